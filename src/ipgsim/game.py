@@ -1,0 +1,306 @@
+"""The potential game of Theorem 1 as one joint optimal control problem.
+
+For agents with stage costs ``L_i = p + c_i`` (``c_i`` independent of agent i), the open-loop
+Nash equilibria are found by minimising the potential
+
+    p(x, u) = sum_i [C_tr,i(x_i, u_i) + C_b,i(x_i)] + sum_{i<j} C_a,ij(x_i, x_j)
+
+plus the terminal potential ``sum_i C_tr,i^T(x_i(T))``, under the joint dynamics and the
+constraints (bodies apart, obstacles, boundary, velocity and input bounds, and optionally the
+terminal goal equality ``x_i(T) = g_i``).
+
+:func:`build_game` assembles the arrays of one game from agents and a pairwise rule:
+``centralized`` (true parameters, ``d_safe = max(s_i/2 + r_j, s_j/2 + r_i)``) or the game
+*imagined* by one agent (:func:`imagined_game`). A game may also contain *external* agents:
+moving obstacles with a fixed predicted trajectory, used by the single-agent baselines.
+
+Agents can be switched off (``active = 0``) without changing array shapes: an inactive agent
+keeps only its input cost, has no constraints and no interaction, so it is decoupled from the
+rest and the optimum for the active agents is that of the game without it.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ipgsim import costs
+from ipgsim.agents import (
+    ESTIMATORS,
+    AgentParams,
+    Estimator,
+    PairRule,
+    centralized_pairs,
+    estimate_copy_own,
+    imagined_pairs,
+)
+from ipgsim.dynamics import joint_step
+from ipgsim.ilqr import Problem, SolverConfig, make_solver
+from ipgsim.world import World, WorldArrays
+
+TerminalMode = Literal["cost", "constraint"]
+INACTIVE = -1.0  # value given to switched-off inequality constraints (comfortably satisfied)
+
+
+class GameParams(NamedTuple):
+    """Arrays of one joint game of ``N`` agents (and ``P`` external predicted agents).
+
+    Per agent: ``goal (N, 4)``, ``Q (N, 4)``, ``R (N, 2)``, ``B (N,)``, ``Qf (N, 4)`` terminal
+    weights, ``eq_on (N,)`` 1 where the terminal goal equality applies, ``radius (N,)`` (m),
+    ``v_min, v_max (N,)`` (m/s), ``u_min, u_max (N, 2)``, ``active (N,)`` 1 or 0.
+    Per pair ``i < j`` (in ``numpy.triu_indices(N, 1)`` order): ``d_safe (N(N-1)/2,)`` (m),
+    ``D (N(N-1)/2,)``.
+    External agents: ``ext_traj (T+1, P, 4)`` predicted states, ``ext_radius (P,)``,
+    ``ext_d_safe (N, P)``, ``ext_D (N, P)``, ``ext_on (N, P)``.
+    ``ts``: sampling time (s). ``world``: obstacles and boundary.
+    """
+
+    goal: jax.Array
+    Q: jax.Array
+    R: jax.Array
+    B: jax.Array
+    Qf: jax.Array
+    eq_on: jax.Array
+    radius: jax.Array
+    v_min: jax.Array
+    v_max: jax.Array
+    u_min: jax.Array
+    u_max: jax.Array
+    active: jax.Array
+    d_safe: jax.Array
+    D: jax.Array
+    ext_traj: jax.Array
+    ext_radius: jax.Array
+    ext_d_safe: jax.Array
+    ext_D: jax.Array
+    ext_on: jax.Array
+    ts: jax.Array
+    world: WorldArrays
+
+
+def n_agents(p: GameParams) -> int:
+    return p.goal.shape[0]
+
+
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, 1)
+
+
+def _dyn(x: jax.Array, u: jax.Array, p: GameParams) -> jax.Array:
+    return joint_step(x, u, p.ts)
+
+
+def stage_cost(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
+    """Potential stage cost ``p(x_k, u_k)``; ``x (4N,)``, ``u (2N,)``."""
+    n = n_agents(p)
+    xs, us = x.reshape(n, 4), u.reshape(n, 2)
+    track = jax.vmap(costs.tracking)(xs, us, p.goal, p.Q, p.R)
+    idle = jnp.sum(p.R * us * us, axis=1)  # inactive agents keep only their input cost
+    rev = jax.vmap(costs.reverse)(xs[:, 3], p.B)
+    own = jnp.sum(jnp.where(p.active > 0, track + rev, idle))
+    i, j = _pairs(n)
+    pos = xs[:, :2]
+    on = p.active[i] * p.active[j]
+    pair = jax.vmap(costs.collision)(pos[i], pos[j], p.d_safe, p.D)
+    total = own + jnp.sum(on * pair)
+    if p.ext_traj.shape[1]:
+        ext = p.ext_traj[k][:, :2]  # (P, 2)
+        c = jax.vmap(lambda pi, ds, dw: jax.vmap(costs.collision, (None, 0, 0, 0))(pi, ext, ds, dw))(
+            pos, p.ext_d_safe, p.ext_D)
+        total = total + jnp.sum(p.ext_on * p.active[:, None] * c)
+    return total
+
+
+def terminal_cost(x: jax.Array, p: GameParams) -> jax.Array:
+    """Terminal potential ``sum_i (x_i(T) - g_i)^T Qf_i (x_i(T) - g_i)`` of active agents."""
+    xs = x.reshape(-1, 4)
+    return jnp.sum(p.active * jax.vmap(costs.goal_terminal)(xs, p.goal, p.Qf))
+
+
+def _state_constraints(xs: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
+    n = xs.shape[0]
+    pos = xs[:, :2]
+    act = p.active[:, None] > 0
+    vb = jax.vmap(costs.velocity_bounds)(xs[:, 3], p.v_min, p.v_max)
+    bd = jax.vmap(costs.boundary_clearance, (0, 0, None))(pos, p.radius, p.world.boundary)
+    parts = [jnp.where(act, vb, INACTIVE), jnp.where(act, bd, INACTIVE)]
+    ob = jax.vmap(costs.obstacle_clearance, (0, 0, None))(pos, p.radius, p.world)
+    if ob.shape[1]:
+        parts.append(jnp.where(act, ob, INACTIVE))
+    i, j = _pairs(n)
+    if len(i):
+        ov = jax.vmap(costs.body_overlap)(pos[i], pos[j], p.radius[i], p.radius[j])
+        on = (p.active[i] * p.active[j]) > 0
+        parts.append(jnp.where(on, ov, INACTIVE)[:, None])
+    if p.ext_traj.shape[1]:
+        ext = p.ext_traj[k]
+        ov = jax.vmap(lambda pi, ri: jax.vmap(costs.body_overlap, (None, 0, None, 0))(
+            pi, ext[:, :2], ri, p.ext_radius))(pos, p.radius)
+        parts.append(jnp.where((p.ext_on * p.active[:, None]) > 0, ov, INACTIVE))
+    return jnp.concatenate([q.reshape(-1) for q in parts])
+
+
+def stage_ineq(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
+    """Stage constraints ``c <= 0``: inputs at every stage; states from stage 1 on (the
+    initial state is given and cannot be changed)."""
+    n = n_agents(p)
+    xs, us = x.reshape(n, 4), u.reshape(n, 2)
+    ub = jax.vmap(costs.input_bounds)(us, p.u_min, p.u_max)
+    ub = jnp.where(p.active[:, None] > 0, ub, INACTIVE).reshape(-1)
+    sc = _state_constraints(xs, k, p)
+    sc = jnp.where(k > 0, sc, INACTIVE)
+    return jnp.concatenate([ub, sc])
+
+
+def terminal_ineq(x: jax.Array, p: GameParams) -> jax.Array:
+    """State constraints at the end of the horizon."""
+    return _state_constraints(x.reshape(-1, 4), jnp.asarray(p.ext_traj.shape[0] - 1), p)
+
+
+def terminal_eq(x: jax.Array, p: GameParams) -> jax.Array:
+    """Terminal goal equality ``x_i(T) - g_i = 0`` where ``eq_on`` (otherwise 0)."""
+    xs = x.reshape(-1, 4)
+    on = (p.eq_on * p.active)[:, None]
+    return (on * jax.vmap(costs.goal_equality)(xs, p.goal)).reshape(-1)
+
+
+GAME = Problem(
+    dynamics=_dyn,
+    stage_cost=stage_cost,
+    terminal_cost=terminal_cost,
+    stage_ineq=stage_ineq,
+    terminal_ineq=terminal_ineq,
+    terminal_eq=terminal_eq,
+)
+
+
+@dataclass(frozen=True)
+class GameOptions:
+    """How the game's terminal condition is posed.
+
+    Attributes:
+        terminal: ``"cost"`` adds ``terminal_weight * Q`` at ``x(T)`` (the paper's formulation);
+            ``"constraint"`` imposes ``x(T) = goal`` (the published records' formulation).
+        terminal_weight: multiplier of ``Q`` in the terminal cost.
+        horizon: planning horizon ``T`` in steps.
+        ts: sampling time in seconds.
+    """
+
+    terminal: TerminalMode = "cost"
+    terminal_weight: float = 1.0
+    horizon: int = 40
+    ts: float = 0.1
+
+
+@functools.lru_cache(maxsize=None)
+def game_solver(config: SolverConfig = SolverConfig()):
+    """The jitted solver of :data:`GAME` for one configuration (compiled per array shape)."""
+    return make_solver(GAME, config)
+
+
+def build_game(
+    agents: Sequence[AgentParams],
+    world: World,
+    rule: PairRule,
+    options: GameOptions = GameOptions(),
+    active: Sequence[float] | None = None,
+    ext_traj: np.ndarray | None = None,
+    ext_radius: Sequence[float] = (),
+    ext_d_safe: np.ndarray | None = None,
+    ext_D: np.ndarray | None = None,
+    ext_on: np.ndarray | None = None,
+    world_arrays: WorldArrays | None = None,
+) -> GameParams:
+    """Arrays of the joint game of ``agents`` (in this order) under the pairwise ``rule``."""
+    n = len(agents)
+    f = lambda vals: jnp.asarray(np.asarray(vals, dtype=float))  # noqa: E731
+    Q = np.array([a.Q for a in agents], float)
+    cost_mode = options.terminal == "cost"
+    i, j = _pairs(n)
+    T = options.horizon
+    if ext_traj is None:
+        ext_traj = np.zeros((T + 1, 0, 4))
+    P = ext_traj.shape[1]
+    zero_np = np.zeros((n, P))
+    return GameParams(
+        goal=f([a.goal for a in agents]),
+        Q=f(Q),
+        R=f([a.R for a in agents]),
+        B=f([a.B for a in agents]),
+        Qf=f(Q * options.terminal_weight if cost_mode else np.zeros_like(Q)),
+        eq_on=f(np.zeros(n) if cost_mode else np.ones(n)),
+        radius=f([a.radius for a in agents]),
+        v_min=f([a.v_bounds[0] for a in agents]),
+        v_max=f([a.v_bounds[1] for a in agents]),
+        u_min=f([a.u_min for a in agents]),
+        u_max=f([a.u_max for a in agents]),
+        active=f(np.ones(n) if active is None else active),
+        d_safe=f(rule.d_safe[i, j]),
+        D=f(rule.D[i, j]),
+        ext_traj=f(ext_traj),
+        ext_radius=f(np.asarray(ext_radius, float).reshape(P)),
+        ext_d_safe=f(zero_np if ext_d_safe is None else ext_d_safe),
+        ext_D=f(zero_np if ext_D is None else ext_D),
+        ext_on=f(zero_np if ext_on is None else ext_on),
+        ts=jnp.asarray(options.ts, dtype=float),
+        world=world.arrays() if world_arrays is None else world_arrays,
+    )
+
+
+def centralized_game(agents: Sequence[AgentParams], world: World,
+                     options: GameOptions = GameOptions()) -> GameParams:
+    """The centralized potential game with every agent's true parameters."""
+    return build_game(agents, world, centralized_pairs(agents), options)
+
+
+def imagined_game(
+    agents: Sequence[AgentParams],
+    ego: int,
+    world: World,
+    options: GameOptions = GameOptions(),
+    estimator: Estimator | str = estimate_copy_own,
+    active: Sequence[float] | None = None,
+) -> GameParams:
+    """The game agent ``ego`` imagines: others' parameters replaced by the ego's estimates
+    (by default copies of its own ``Q, R, D, B, s``) and every pair using the ego's ``s, D``."""
+    est = ESTIMATORS[estimator] if isinstance(estimator, str) else estimator
+    e = agents[ego]
+    believed = [a if k == ego else est(e, a) for k, a in enumerate(agents)]
+    return build_game(believed, world, imagined_pairs(believed, ego), options, active=active)
+
+
+def solve_game(params: GameParams, x0: np.ndarray | jax.Array, U0=None,
+               config: SolverConfig = SolverConfig(), duals0=None, reg0=None):
+    """Solve a game from joint state ``x0 (N, 4)``; returns :class:`ipgsim.ilqr.Solution`
+    whose ``X (T+1, 4N)`` and ``U (T, 2N)`` are flattened joint arrays."""
+    x0 = jnp.asarray(x0, dtype=float).reshape(-1)
+    n = x0.shape[0] // 4
+    T = params.ext_traj.shape[0] - 1
+    if U0 is None:
+        U0 = jnp.zeros((T, 2 * n))
+    return game_solver(config)(params, x0, U0, duals0, reg0)
+
+
+def agent_costs(params: GameParams, X: jax.Array, U: jax.Array) -> jax.Array:
+    """Each agent's own cost ``J_i`` (Theorem 1's ``L_i``, ``S_i``) along a joint trajectory:
+    its tracking, reverse and terminal costs plus the collision costs of every pair it is in.
+    Returns ``(N,)``."""
+    n = n_agents(params)
+    Xs = X.reshape(X.shape[0], n, 4)
+    Us = U.reshape(U.shape[0], n, 2)
+    track = jax.vmap(jax.vmap(costs.tracking), (0, 0, None, None, None))(
+        Xs[:-1], Us, params.goal, params.Q, params.R)
+    rev = jax.vmap(jax.vmap(costs.reverse), (0, None))(Xs[:-1, :, 3], params.B)
+    term = jax.vmap(costs.goal_terminal)(Xs[-1], params.goal, params.Qf)
+    own = track.sum(0) + rev.sum(0) + term
+    i, j = _pairs(n)
+    pair = jax.vmap(jax.vmap(costs.collision), (0, 0, None, None))(
+        Xs[:-1, i, :2], Xs[:-1, j, :2], params.d_safe, params.D).sum(0)
+    inter = jnp.zeros(n).at[i].add(pair).at[j].add(pair)
+    return own + inter

@@ -1,0 +1,184 @@
+"""Static world geometry: a rectangular boundary, circles and convex polygons.
+
+Everything is in metres. ``World`` is the frozen, validated description; ``WorldArrays`` is the
+fixed-shape JAX pytree the solver sees. Signed distance functions are positive outside an
+obstacle and negative inside it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A circular obstacle: centre ``(x, y)`` and radius, metres."""
+
+    center: tuple[float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """A convex polygon obstacle given by its vertices ``((x, y), ...)`` in metres.
+
+    The vertex order may be clockwise or counter-clockwise; it is normalised to
+    counter-clockwise on construction.
+    """
+
+    vertices: tuple[tuple[float, float], ...]
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
+            raise ValueError("a polygon needs at least 3 vertices (x, y)")
+        if signed_area(v) < 0:
+            object.__setattr__(self, "vertices", tuple(map(tuple, v[::-1].tolist())))
+        else:
+            object.__setattr__(self, "vertices", tuple(map(tuple, v.tolist())))
+
+    @staticmethod
+    def rectangle(xmin: float, ymin: float, xmax: float, ymax: float) -> Polygon:
+        """An axis-aligned rectangle ``[xmin, ymin, xmax, ymax]``."""
+        return Polygon(((xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)))
+
+
+def signed_area(v: np.ndarray) -> float:
+    """Shoelace area of a polygon ``(K, 2)``; positive when counter-clockwise."""
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def is_convex_simple(v: np.ndarray) -> bool:
+    """True when the polygon ``(K, 2)`` is simple and strictly convex (no collinear triples).
+
+    A polygon whose consecutive edge turns all have one sign and whose turning angles add up
+    to one full turn is convex and simple.
+    """
+    v = np.asarray(v, dtype=float)
+    e = np.roll(v, -1, axis=0) - v
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    if np.any(np.abs(cross) < 1e-12) or not (np.all(cross > 0) or np.all(cross < 0)):
+        return False
+    ang = np.arctan2(cross, np.sum(e * np.roll(e, -1, axis=0), axis=1))
+    return bool(abs(abs(ang.sum()) - 2 * np.pi) < 1e-6)
+
+
+@dataclass(frozen=True)
+class World:
+    """Rectangular boundary ``[xmin, ymin, xmax, ymax]`` (metres) with static obstacles."""
+
+    boundary: tuple[float, float, float, float]
+    circles: tuple[Circle, ...] = field(default_factory=tuple)
+    polygons: tuple[Polygon, ...] = field(default_factory=tuple)
+
+    def arrays(self) -> WorldArrays:
+        """The fixed-shape pytree used inside jitted code."""
+        return world_arrays(self)
+
+    def sdf(self, p: Sequence[float] | np.ndarray) -> float:
+        """Distance from point ``p`` (metres) to the nearest obstacle (not the boundary)."""
+        return float(obstacle_sdf(self.arrays(), jnp.asarray(p, dtype=float)).min(initial=np.inf))
+
+    def boundary_clearance(self, p: Sequence[float] | np.ndarray) -> float:
+        """Distance from point ``p`` to the boundary, negative when outside it."""
+        return float(boundary_margin(jnp.asarray(self.boundary), jnp.asarray(p, float)).min())
+
+
+class WorldArrays(NamedTuple):
+    """World as arrays: ``boundary (4,)``, ``circles (M, 3)`` rows ``[cx, cy, r]``,
+    ``edges_a, edges_b (P, K, 2)`` polygon edge end points, ``edge_on (P, K)`` 1.0 for a real edge.
+    Polygons with fewer than ``K`` edges are padded with switched-off edges."""
+
+    boundary: jax.Array
+    circles: jax.Array
+    edges_a: jax.Array
+    edges_b: jax.Array
+    edge_on: jax.Array
+
+
+def world_arrays(world: World) -> WorldArrays:
+    circles = np.array([[c.center[0], c.center[1], c.radius] for c in world.circles], float)
+    circles = circles.reshape(-1, 3)
+    k = max([len(p.vertices) for p in world.polygons], default=0)
+    n = len(world.polygons)
+    ea = np.zeros((n, k, 2))
+    eb = np.zeros((n, k, 2))
+    on = np.zeros((n, k))
+    for i, poly in enumerate(world.polygons):
+        v = np.asarray(poly.vertices, float)
+        m = len(v)
+        ea[i, :m] = v
+        eb[i, :m] = np.roll(v, -1, axis=0)
+        ea[i, m:] = v[0]
+        eb[i, m:] = v[0]
+        on[i, :m] = 1.0
+    return WorldArrays(
+        boundary=jnp.asarray(world.boundary, dtype=float),
+        circles=jnp.asarray(circles),
+        edges_a=jnp.asarray(ea),
+        edges_b=jnp.asarray(eb),
+        edge_on=jnp.asarray(on),
+    )
+
+
+def safe_norm(d: jax.Array, axis: int = -1) -> jax.Array:
+    """Euclidean norm with a finite gradient at zero."""
+    return jnp.sqrt(jnp.sum(d * d, axis=axis) + _EPS)
+
+
+def circle_sdf(p: jax.Array, circles: jax.Array) -> jax.Array:
+    """Signed distance from ``p (2,)`` to each circle ``(M, 3)``; returns ``(M,)``."""
+    return safe_norm(p[None, :] - circles[:, :2]) - circles[:, 2]
+
+
+def polygon_sdf(p: jax.Array, ea: jax.Array, eb: jax.Array, on: jax.Array) -> jax.Array:
+    """Signed distance from ``p (2,)`` to each convex CCW polygon; returns ``(P,)``.
+
+    Outside: distance to the nearest edge segment. Inside: the largest (least negative) signed
+    distance to an edge's supporting line, which for a convex polygon is minus the distance to
+    the boundary.
+    """
+    d = eb - ea  # (P, K, 2)
+    len2 = jnp.sum(d * d, axis=-1) + _EPS
+    t = jnp.clip(jnp.sum((p - ea) * d, axis=-1) / len2, 0.0, 1.0)
+    closest = ea + t[..., None] * d
+    seg = safe_norm(p - closest)
+    seg = jnp.where(on > 0, seg, jnp.inf)
+    normal = jnp.stack([d[..., 1], -d[..., 0]], axis=-1) / jnp.sqrt(len2)[..., None]
+    plane = jnp.sum((p - ea) * normal, axis=-1)
+    plane = jnp.where(on > 0, plane, -jnp.inf)
+    outside_dist = jnp.min(seg, axis=-1)
+    inside_val = jnp.max(plane, axis=-1)
+    return jnp.where(inside_val > 0, outside_dist, inside_val)
+
+
+def obstacle_sdf(w: WorldArrays, p: jax.Array) -> jax.Array:
+    """Signed distances from ``p (2,)`` to every obstacle: circles first, then polygons."""
+    parts = []
+    if w.circles.shape[0]:
+        parts.append(circle_sdf(p, w.circles))
+    if w.edges_a.shape[0]:
+        parts.append(polygon_sdf(p, w.edges_a, w.edges_b, w.edge_on))
+    if not parts:
+        return jnp.zeros((0,), dtype=p.dtype)
+    return jnp.concatenate(parts)
+
+
+def num_obstacles(w: WorldArrays) -> int:
+    return int(w.circles.shape[0] + w.edges_a.shape[0])
+
+
+def boundary_margin(boundary: jax.Array, p: jax.Array) -> jax.Array:
+    """Distances ``(4,)`` from ``p (2,)`` to the four sides, positive inside the boundary."""
+    return jnp.stack(
+        [p[0] - boundary[0], p[1] - boundary[1], boundary[2] - p[0], boundary[3] - p[1]]
+    )
