@@ -61,8 +61,14 @@ Estimator = Callable[[AgentParams, AgentParams], AgentParams]
 def estimate_copy_own(ego: AgentParams, other: AgentParams) -> AgentParams:
     """The paper's rule: others share the ego's ``Q, R, D, B, s``; only goal, body size and
     limits are the other's own (the goal is assumed to be predicted)."""
-    return replace(ego, goal=other.goal, radius=other.radius, v_bounds=other.v_bounds,
-                   u_min=other.u_min, u_max=other.u_max)
+    return replace(
+        ego,
+        goal=other.goal,
+        radius=other.radius,
+        v_bounds=other.v_bounds,
+        u_min=other.u_min,
+        u_max=other.u_max,
+    )
 
 
 def estimate_copy_safety(ego: AgentParams, other: AgentParams) -> AgentParams:
@@ -94,7 +100,9 @@ def centralized_pairs(agents: Sequence[AgentParams]) -> PairRule:
     for i in range(n):
         for j in range(n):
             if i != j:
-                d[i, j] = max(agents[i].keep_distance(agents[j]), agents[j].keep_distance(agents[i]))
+                d[i, j] = max(
+                    agents[i].keep_distance(agents[j]), agents[j].keep_distance(agents[i])
+                )
                 w[i, j] = max(agents[i].D, agents[j].D)
     return PairRule(d, w)
 

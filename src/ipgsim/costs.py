@@ -12,7 +12,8 @@ Constraints use the convention ``c <= 0`` (equality ``h = 0``):
 * :func:`body_overlap` bodies do not overlap: ``r_i + r_j - d <= 0``
 * :func:`obstacle_clearance` body clear of every obstacle: ``r - sdf(p) <= 0``
 * :func:`boundary_clearance` body inside the boundary
-* :func:`velocity_bounds`, :func:`input_bounds`
+* :func:`velocity_bounds`; input bounds are a box the solver keeps exactly
+  (:func:`ipgsim.game.control_bounds`)
 * :func:`goal_equality` ``x_T - g = 0`` (the published records' terminal constraint)
 
 Units: metres, radians, seconds; ``x = [px, py, theta, v]``, ``u = [accel, yaw_rate]``.
@@ -70,11 +71,6 @@ def boundary_clearance(p: jax.Array, radius: jax.Array, boundary: jax.Array) -> 
 def velocity_bounds(v: jax.Array, v_min: jax.Array, v_max: jax.Array) -> jax.Array:
     """``[v_min - v, v - v_max] <= 0``."""
     return jnp.stack([v_min - v, v - v_max])
-
-
-def input_bounds(u: jax.Array, u_min: jax.Array, u_max: jax.Array) -> jax.Array:
-    """``[u_min - u, u - u_max] <= 0``; returns ``(4,)``."""
-    return jnp.concatenate([u_min - u, u - u_max])
 
 
 def goal_equality(x: jax.Array, goal: jax.Array) -> jax.Array:

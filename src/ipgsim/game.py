@@ -111,8 +111,9 @@ def stage_cost(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams) -> jax.A
     total = own + jnp.sum(on * pair)
     if p.ext_traj.shape[1]:
         ext = p.ext_traj[k][:, :2]  # (P, 2)
-        c = jax.vmap(lambda pi, ds, dw: jax.vmap(costs.collision, (None, 0, 0, 0))(pi, ext, ds, dw))(
-            pos, p.ext_d_safe, p.ext_D)
+        c = jax.vmap(
+            lambda pi, ds, dw: jax.vmap(costs.collision, (None, 0, 0, 0))(pi, ext, ds, dw)
+        )(pos, p.ext_d_safe, p.ext_D)
         total = total + jnp.sum(p.ext_on * p.active[:, None] * c)
     return total
 
@@ -124,38 +125,49 @@ def terminal_cost(x: jax.Array, p: GameParams) -> jax.Array:
 
 
 def _state_constraints(xs: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
+    """State constraints at stage ``k``.
+
+    Velocity constraints start at stage 1 and position constraints at stage 2: with Euler
+    unicycle dynamics, ``v_1`` is the first velocity and ``p_2`` the first position that the
+    controls can change. Constraints fixed by the initial state would only drive their
+    multipliers up without effect.
+    """
     n = xs.shape[0]
     pos = xs[:, :2]
     act = p.active[:, None] > 0
+    pos_on = k >= 2
+    vel_on = k >= 1
     vb = jax.vmap(costs.velocity_bounds)(xs[:, 3], p.v_min, p.v_max)
     bd = jax.vmap(costs.boundary_clearance, (0, 0, None))(pos, p.radius, p.world.boundary)
-    parts = [jnp.where(act, vb, INACTIVE), jnp.where(act, bd, INACTIVE)]
+    parts = [jnp.where(act & vel_on, vb, INACTIVE), jnp.where(act & pos_on, bd, INACTIVE)]
     ob = jax.vmap(costs.obstacle_clearance, (0, 0, None))(pos, p.radius, p.world)
     if ob.shape[1]:
-        parts.append(jnp.where(act, ob, INACTIVE))
+        parts.append(jnp.where(act & pos_on, ob, INACTIVE))
     i, j = _pairs(n)
     if len(i):
         ov = jax.vmap(costs.body_overlap)(pos[i], pos[j], p.radius[i], p.radius[j])
-        on = (p.active[i] * p.active[j]) > 0
+        on = ((p.active[i] * p.active[j]) > 0) & pos_on
         parts.append(jnp.where(on, ov, INACTIVE)[:, None])
     if p.ext_traj.shape[1]:
         ext = p.ext_traj[k]
-        ov = jax.vmap(lambda pi, ri: jax.vmap(costs.body_overlap, (None, 0, None, 0))(
-            pi, ext[:, :2], ri, p.ext_radius))(pos, p.radius)
-        parts.append(jnp.where((p.ext_on * p.active[:, None]) > 0, ov, INACTIVE))
+        ov = jax.vmap(
+            lambda pi, ri: jax.vmap(costs.body_overlap, (None, 0, None, 0))(
+                pi, ext[:, :2], ri, p.ext_radius
+            )
+        )(pos, p.radius)
+        parts.append(jnp.where(((p.ext_on * p.active[:, None]) > 0) & pos_on, ov, INACTIVE))
     return jnp.concatenate([q.reshape(-1) for q in parts])
 
 
 def stage_ineq(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
-    """Stage constraints ``c <= 0``: inputs at every stage; states from stage 1 on (the
-    initial state is given and cannot be changed)."""
-    n = n_agents(p)
-    xs, us = x.reshape(n, 4), u.reshape(n, 2)
-    ub = jax.vmap(costs.input_bounds)(us, p.u_min, p.u_max)
-    ub = jnp.where(p.active[:, None] > 0, ub, INACTIVE).reshape(-1)
-    sc = _state_constraints(xs, k, p)
-    sc = jnp.where(k > 0, sc, INACTIVE)
-    return jnp.concatenate([ub, sc])
+    """Stage constraints ``c <= 0`` on the states, where controllable. (Input bounds are a box
+    the solver keeps exactly: :func:`control_bounds`.)"""
+    return _state_constraints(x.reshape(n_agents(p), 4), k, p)
+
+
+def control_bounds(p: GameParams) -> tuple[jax.Array, jax.Array]:
+    """Input bounds ``(u_lo (2N,), u_hi (2N,))``: ``[accel, yaw_rate]`` of each agent."""
+    return p.u_min.reshape(-1), p.u_max.reshape(-1)
 
 
 def terminal_ineq(x: jax.Array, p: GameParams) -> jax.Array:
@@ -177,6 +189,7 @@ GAME = Problem(
     stage_ineq=stage_ineq,
     terminal_ineq=terminal_ineq,
     terminal_eq=terminal_eq,
+    control_bounds=control_bounds,
 )
 
 
@@ -253,8 +266,9 @@ def build_game(
     )
 
 
-def centralized_game(agents: Sequence[AgentParams], world: World,
-                     options: GameOptions = GameOptions()) -> GameParams:
+def centralized_game(
+    agents: Sequence[AgentParams], world: World, options: GameOptions = GameOptions()
+) -> GameParams:
     """The centralized potential game with every agent's true parameters."""
     return build_game(agents, world, centralized_pairs(agents), options)
 
@@ -275,8 +289,14 @@ def imagined_game(
     return build_game(believed, world, imagined_pairs(believed, ego), options, active=active)
 
 
-def solve_game(params: GameParams, x0: np.ndarray | jax.Array, U0=None,
-               config: SolverConfig = SolverConfig(), duals0=None, reg0=None):
+def solve_game(
+    params: GameParams,
+    x0: np.ndarray | jax.Array,
+    U0=None,
+    config: SolverConfig = SolverConfig(),
+    duals0=None,
+    reg0=None,
+):
     """Solve a game from joint state ``x0 (N, 4)``; returns :class:`ipgsim.ilqr.Solution`
     whose ``X (T+1, 4N)`` and ``U (T, 2N)`` are flattened joint arrays."""
     x0 = jnp.asarray(x0, dtype=float).reshape(-1)
@@ -295,12 +315,14 @@ def agent_costs(params: GameParams, X: jax.Array, U: jax.Array) -> jax.Array:
     Xs = X.reshape(X.shape[0], n, 4)
     Us = U.reshape(U.shape[0], n, 2)
     track = jax.vmap(jax.vmap(costs.tracking), (0, 0, None, None, None))(
-        Xs[:-1], Us, params.goal, params.Q, params.R)
+        Xs[:-1], Us, params.goal, params.Q, params.R
+    )
     rev = jax.vmap(jax.vmap(costs.reverse), (0, None))(Xs[:-1, :, 3], params.B)
     term = jax.vmap(costs.goal_terminal)(Xs[-1], params.goal, params.Qf)
     own = track.sum(0) + rev.sum(0) + term
     i, j = _pairs(n)
     pair = jax.vmap(jax.vmap(costs.collision), (0, 0, None, None))(
-        Xs[:-1, i, :2], Xs[:-1, j, :2], params.d_safe, params.D).sum(0)
+        Xs[:-1, i, :2], Xs[:-1, j, :2], params.d_safe, params.D
+    ).sum(0)
     inter = jnp.zeros(n).at[i].add(pair).at[j].add(pair)
     return own + inter

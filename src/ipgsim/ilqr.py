@@ -53,7 +53,14 @@ class SolverConfig:
         max_outer: cap on augmented-Lagrangian multiplier updates.
         penalty_init: initial penalty ``mu`` of every constraint.
         penalty_scale: factor by which ``mu`` grows where a constraint stays violated.
-        penalty_max: upper bound on ``mu``.
+        penalty_max: upper bound on ``mu`` of the inequality constraints.
+        penalty_max_eq: upper bound on ``mu`` of the terminal equality constraints. A bound
+            below ``penalty_max`` lets the inequalities (safety) win when the terminal equality
+            cannot be met within the horizon.
+        lam_max, lam_max_eq: bounds on the multipliers' magnitudes (the safeguard of a
+            safeguarded augmented Lagrangian, Birgin & Martinez 2014): with an infeasible
+            equality, e.g. a goal out of reach within the horizon, the multipliers stay bounded
+            and the method settles on the least-violating plan.
         reg_init, reg_min, reg_max, reg_scale: the ``Q_uu`` regulariser schedule.
         n_alphas: number of line-search step sizes ``2^-j``.
         armijo: sufficient-decrease fraction of the predicted decrease.
@@ -67,6 +74,9 @@ class SolverConfig:
     penalty_init: float = 1.0
     penalty_scale: float = 10.0
     penalty_max: float = 1e7
+    penalty_max_eq: float = 1e2
+    lam_max: float = 1e8
+    lam_max_eq: float = 1e3
     reg_init: float = 1e-6
     reg_min: float = 1e-8
     reg_max: float = 1e8
@@ -125,6 +135,9 @@ class Problem:
         stage_ineq: ``c(x, u, k, params) -> (nc,)`` with ``c <= 0`` (optional).
         terminal_ineq: ``c_T(x, params) -> (nct,)`` (optional).
         terminal_eq: ``h_T(x, params) -> (neq,)`` with ``h = 0`` (optional).
+        control_bounds: ``params -> (u_lo (m,), u_hi (m,))`` box on every control (optional).
+            Boxes are kept exactly: the forward pass projects onto them and the backward pass
+            solves for the free controls only (the clamped set of Tassa et al. 2014).
     """
 
     dynamics: Dynamics
@@ -133,6 +146,7 @@ class Problem:
     stage_ineq: StageFn | None = None
     terminal_ineq: TerminalFn | None = None
     terminal_eq: TerminalFn | None = None
+    control_bounds: Callable[[PyTree], tuple[jax.Array, jax.Array]] | None = None
 
 
 def _mm(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -159,6 +173,7 @@ class _Fns(NamedTuple):
     stage_ineq: StageFn
     terminal_ineq: TerminalFn
     terminal_eq: TerminalFn
+    control_bounds: Callable[[PyTree], tuple[jax.Array, jax.Array]] | None
 
 
 def _complete(problem: Problem) -> _Fns:
@@ -172,6 +187,7 @@ def _complete(problem: Problem) -> _Fns:
         problem.stage_ineq or none_stage,
         problem.terminal_ineq or none_term,
         problem.terminal_eq or none_term,
+        problem.control_bounds,
     )
 
 
@@ -213,13 +229,20 @@ def max_violation(problem: Problem, params: PyTree, X: jax.Array, U: jax.Array) 
     return jnp.max(jnp.stack(parts))
 
 
-def init_duals(problem: Problem, params: PyTree, X: jax.Array, U: jax.Array,
-               penalty: float = 1.0) -> Duals:
+def init_duals(
+    problem: Problem, params: PyTree, X: jax.Array, U: jax.Array, penalty: float = 1.0
+) -> Duals:
     """Zero multipliers and uniform penalties shaped for this problem."""
     c, ct, h = constraint_values(problem, params, X, U)
     z = jnp.zeros_like
-    return Duals(z(c), jnp.full_like(c, penalty), z(ct), jnp.full_like(ct, penalty),
-                 z(h), jnp.full_like(h, penalty))
+    return Duals(
+        z(c),
+        jnp.full_like(c, penalty),
+        z(ct),
+        jnp.full_like(ct, penalty),
+        z(h),
+        jnp.full_like(h, penalty),
+    )
 
 
 def shift_warm_start(sol: Solution) -> tuple[jax.Array, Duals]:
@@ -276,7 +299,8 @@ def _make_merit_fns(problem: Problem):
     def merit(X, U, duals, params):
         ks = jnp.arange(U.shape[0])
         s = jax.vmap(stage_merit, in_axes=(0, 0, 0, 0, 0, None))(
-            X[:-1], U, ks, duals.lam, duals.mu, params)
+            X[:-1], U, ks, duals.lam, duals.mu, params
+        )
         return jnp.sum(s) + terminal_merit(X[-1], duals, params)
 
     return fns, stage_merit, terminal_merit, merit
@@ -293,29 +317,75 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
     alphas = 0.5 ** jnp.arange(cfg.n_alphas, dtype=jnp.float64)
 
     def derivatives(X, U, duals, params) -> _Derivs:
-        n, m = X.shape[1], U.shape[1]
+        """Quadratic model of the merit along ``(X, U)``.
+
+        Cost terms: exact gradient and Hessian (autodiff). Constraint terms: exact gradient
+        and the Gauss-Newton Hessian ``J^T diag(mu on the active set) J``, which drops the
+        constraints' own curvature: for concave constraints such as ``r_i + r_j - d <= 0``
+        that curvature is negative and, multiplied by a large multiplier, wrecks the model.
+        """
+        n = X.shape[1]
         ks = jnp.arange(U.shape[0])
 
-        def stage_z(z, k, lam, mu):
-            return stage_merit(z[:n], z[n:], k, lam, mu, params)
+        def cost_z(z, k):
+            return problem.stage_cost(z[:n], z[n:], k, params)
+
+        def ineq_z(z, k):
+            return fns.stage_ineq(z[:n], z[n:], k, params)
 
         Z = jnp.concatenate([X[:-1], U], axis=1)
-        g = jax.vmap(jax.grad(stage_z))(Z, ks, duals.lam, duals.mu)
-        H = jax.vmap(jax.hessian(stage_z))(Z, ks, duals.lam, duals.mu)
+        g = jax.vmap(jax.grad(cost_z))(Z, ks)
+        H = jax.vmap(jax.hessian(cost_z))(Z, ks)
+        c = jax.vmap(ineq_z)(Z, ks)
+        if c.shape[1]:
+            J = jax.vmap(jax.jacfwd(ineq_z))(Z, ks)  # (T, nc, n+m)
+            force = jnp.maximum(0.0, duals.lam + duals.mu * c)
+            w = jnp.where(force > 0, duals.mu, 0.0)
+            g = g + jnp.einsum("tcz,tc->tz", J, force)
+            H = H + jnp.einsum("tcz,tc,tcy->tzy", J, w, J)
         A = jax.vmap(jax.jacfwd(problem.dynamics, 0), in_axes=(0, 0, None))(X[:-1], U, params)
         B = jax.vmap(jax.jacfwd(problem.dynamics, 1), in_axes=(0, 0, None))(X[:-1], U, params)
-        vx = jax.grad(terminal_merit)(X[-1], duals, params)
-        vxx = jax.hessian(terminal_merit)(X[-1], duals, params)
-        return _Derivs(g[:, :n], g[:, n:], H[:, :n, :n], H[:, n:, n:], H[:, n:, :n], A, B,
-                       vx, vxx)
 
-    def backward(d: _Derivs, reg):
+        xT = X[-1]
+        vx = jax.grad(problem.terminal_cost)(xT, params)
+        vxx = jax.hessian(problem.terminal_cost)(xT, params)
+        ct = fns.terminal_ineq(xT, params)
+        if ct.shape[0]:
+            Jt = jax.jacfwd(fns.terminal_ineq)(xT, params)
+            force = jnp.maximum(0.0, duals.lam_t + duals.mu_t * ct)
+            w = jnp.where(force > 0, duals.mu_t, 0.0)
+            vx = vx + Jt.T @ force
+            vxx = vxx + (Jt.T * w) @ Jt
+        h = fns.terminal_eq(xT, params)
+        if h.shape[0]:
+            Jh = jax.jacfwd(fns.terminal_eq)(xT, params)
+            vx = vx + Jh.T @ (duals.lam_eq + duals.mu_eq * h)
+            vxx = vxx + (Jh.T * duals.mu_eq) @ Jh
+        return _Derivs(
+            g[:, :n],
+            g[:, n:],
+            H[:, :n, :n],
+            H[:, n:, n:],
+            H[:, n:, :n],
+            A,
+            B,
+            vx,
+            0.5 * (vxx + vxx.T),
+        )
+
+    def backward(d: _Derivs, reg, U, params):
         m = d.lu.shape[1]
         eye = jnp.eye(m)
+        if fns.control_bounds is None:
+            at_lo = at_hi = jnp.zeros(U.shape, bool)
+        else:
+            lo, hi = fns.control_bounds(params)
+            tol = 1e-9 * (1.0 + jnp.abs(hi - lo))
+            at_lo, at_hi = U <= lo + tol, U >= hi - tol
 
         def step(carry, inp):
             vx, vxx, dv1, dv2, ok = carry
-            lx, lu, lxx, luu, lux, A, B = inp
+            lx, lu, lxx, luu, lux, A, B, lo_k, hi_k = inp
             At, Bt = A.T, B.T
             qx = lx + _mm(At, vx)
             qu = lu + _mm(Bt, vx)
@@ -324,8 +394,14 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
             quu = luu + _mm(Bt, _mm(vxx, B))
             qux = lux + _mm(Bt, vxxA)
             quu = 0.5 * (quu + quu.T)
-            L = jnp.linalg.cholesky(quu + reg * eye)
-            sol = jax.scipy.linalg.cho_solve((L, True), jnp.concatenate([qu[:, None], qux], 1))
+            # controls on a bound that the gradient pushes outward stay there: solve for the rest
+            clamped = (lo_k & (qu > 0)) | (hi_k & (qu < 0))
+            free = ~clamped
+            both = free[:, None] & free[None, :]
+            quu_f = jnp.where(both, quu + reg * eye, eye)
+            L = jnp.linalg.cholesky(quu_f)
+            rhs = jnp.where(free[:, None], jnp.concatenate([qu[:, None], qux], 1), 0.0)
+            sol = jax.scipy.linalg.cho_solve((L, True), rhs)
             kff = -sol[:, 0]
             K = -sol[:, 1:]
             Kt = K.T
@@ -340,13 +416,24 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
 
         init = (d.vx, d.vxx, jnp.zeros(()), jnp.zeros(()), jnp.array(True))
         (_, _, dv1, dv2, ok), (kff, K) = jax.lax.scan(
-            step, init, (d.lx, d.lu, d.lxx, d.luu, d.lux, d.A, d.B), reverse=True)
+            step, init, (d.lx, d.lu, d.lxx, d.luu, d.lux, d.A, d.B, at_lo, at_hi), reverse=True
+        )
         return kff, K, dv1, dv2, ok
 
+    def project(U, params):
+        if fns.control_bounds is None:
+            return U
+        lo, hi = fns.control_bounds(params)
+        return jnp.clip(U, lo, hi)
+
     def forward(X, U, kff, K, alpha, params):
+        lo_hi = None if fns.control_bounds is None else fns.control_bounds(params)
+
         def step(x, inp):
             xb, ub, kk, KK = inp
             u = ub + alpha * kk + _mm(KK, x - xb)
+            if lo_hi is not None:
+                u = jnp.clip(u, lo_hi[0], lo_hi[1])
             xn = problem.dynamics(x, u, params)
             return xn, (xn, u)
 
@@ -360,21 +447,24 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         c, ct, h = constraint_values(problem, params, X, U)
 
         def ineq(lam, mu, c):
-            lam_n = jnp.maximum(0.0, lam + mu * c)
-            mu_n = jnp.where(c > cfg.constraint_tol, jnp.minimum(mu * cfg.penalty_scale,
-                                                                 cfg.penalty_max), mu)
+            lam_n = jnp.clip(lam + mu * c, 0.0, cfg.lam_max)
+            mu_n = jnp.where(
+                c > cfg.constraint_tol, jnp.minimum(mu * cfg.penalty_scale, cfg.penalty_max), mu
+            )
             return lam_n, mu_n
 
         lam, mu = ineq(duals.lam, duals.mu, c)
         lam_t, mu_t = ineq(duals.lam_t, duals.mu_t, ct)
-        lam_eq = duals.lam_eq + duals.mu_eq * h
-        mu_eq = jnp.where(jnp.abs(h) > cfg.constraint_tol,
-                          jnp.minimum(duals.mu_eq * cfg.penalty_scale, cfg.penalty_max),
-                          duals.mu_eq)
+        lam_eq = jnp.clip(duals.lam_eq + duals.mu_eq * h, -cfg.lam_max_eq, cfg.lam_max_eq)
+        mu_eq = jnp.where(
+            jnp.abs(h) > cfg.constraint_tol,
+            jnp.minimum(duals.mu_eq * cfg.penalty_scale, cfg.penalty_max_eq),
+            duals.mu_eq,
+        )
         return Duals(lam, mu, lam_t, mu_t, lam_eq, mu_eq)
 
     def body(s: _State, params: PyTree) -> _State:
-        kff, K, dv1, dv2, ok = backward(s.derivs, s.reg)
+        kff, K, dv1, dv2, ok = backward(s.derivs, s.reg, s.U, params)
 
         def ls_cond(c):
             j, accepted = c[0], c[1]
@@ -401,38 +491,74 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         reg = jnp.where(accepted, jnp.maximum(s.reg / cfg.reg_scale, cfg.reg_min), reg_up)
         stuck = (~accepted) & (reg > cfg.reg_max)
         inner_done = small_step | tiny_model | stuck
-        viol = jax.lax.cond(inner_done, lambda: violation(Xn, Un, params),
-                            lambda: jnp.asarray(jnp.inf, Xn.dtype))
+        viol = jax.lax.cond(
+            inner_done, lambda: violation(Xn, Un, params), lambda: jnp.asarray(jnp.inf, Xn.dtype)
+        )
         feasible = viol <= cfg.constraint_tol
         out_of_outer = s.outer >= cfg.max_outer
         it = s.it + 1
         done = (inner_done & (feasible | out_of_outer)) | (it >= cfg.max_iter)
         converged = inner_done & feasible & ~stuck
         do_update = inner_done & ~done
-        duals = jax.lax.cond(do_update, lambda: update_duals(Xn, Un, s.duals, params),
-                             lambda: s.duals)
+        duals = jax.lax.cond(
+            do_update, lambda: update_duals(Xn, Un, s.duals, params), lambda: s.duals
+        )
         reg = jnp.where(do_update, jnp.maximum(reg, cfg.reg_init), reg)
         reg = jnp.where(stuck & do_update, cfg.reg_init, reg)
         need = (accepted | do_update) & ~done
         mn = jnp.where(do_update, merit(Xn, Un, duals, params), mn)
-        derivs = jax.lax.cond(need, lambda: derivatives(Xn, Un, duals, params),
-                              lambda: s.derivs)
-        return _State(Xn, Un, duals, mn, derivs, reg, it, s.outer + do_update.astype(jnp.int32),
-                      done, converged, stuck & done)
+        derivs = jax.lax.cond(need, lambda: derivatives(Xn, Un, duals, params), lambda: s.derivs)
+        return _State(
+            Xn,
+            Un,
+            duals,
+            mn,
+            derivs,
+            reg,
+            it,
+            s.outer + do_update.astype(jnp.int32),
+            done,
+            converged,
+            stuck & done,
+        )
 
-    def solve(params: PyTree, x0: jax.Array, U0: jax.Array, duals0: Duals | None = None,
-              reg0: jax.Array | None = None) -> Solution:
+    def solve(
+        params: PyTree,
+        x0: jax.Array,
+        U0: jax.Array,
+        duals0: Duals | None = None,
+        reg0: jax.Array | None = None,
+    ) -> Solution:
+        U0 = project(U0, params)
         X = rollout(problem, params, x0, U0)
         duals = init_duals(problem, params, X, U0, cfg.penalty_init) if duals0 is None else duals0
         reg = jnp.asarray(cfg.reg_init if reg0 is None else reg0, dtype=X.dtype)
         m0 = merit(X, U0, duals, params)
-        s0 = _State(X, U0, duals, m0, derivatives(X, U0, duals, params), reg,
-                    jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), jnp.array(False),
-                    jnp.array(False), jnp.array(False))
+        s0 = _State(
+            X,
+            U0,
+            duals,
+            m0,
+            derivatives(X, U0, duals, params),
+            reg,
+            jnp.zeros((), jnp.int32),
+            jnp.zeros((), jnp.int32),
+            jnp.array(False),
+            jnp.array(False),
+            jnp.array(False),
+        )
         s = jax.lax.while_loop(lambda s: ~s.done, lambda s: body(s, params), s0)
         return Solution(
-            X=s.X, U=s.U, cost=objective(problem, params, s.X, s.U), converged=s.converged,
-            iterations=s.it, outer=s.outer, max_violation=violation(s.X, s.U, params),
-            duals=s.duals, reg=s.reg, failed=s.failed)
+            X=s.X,
+            U=s.U,
+            cost=objective(problem, params, s.X, s.U),
+            converged=s.converged,
+            iterations=s.it,
+            outer=s.outer,
+            max_violation=violation(s.X, s.U, params),
+            duals=s.duals,
+            reg=s.reg,
+            failed=s.failed,
+        )
 
     return jax.jit(solve)
