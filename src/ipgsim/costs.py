@@ -29,7 +29,10 @@ from ipgsim.world import WorldArrays, boundary_margin, obstacle_sdf, safe_norm
 
 
 def tracking(x: jax.Array, u: jax.Array, goal: jax.Array, Q: jax.Array, R: jax.Array) -> jax.Array:
-    """Stage tracking cost of one agent: ``x (4,)``, ``u (2,)``, ``goal (4,)``, ``Q (4,)``, ``R (2,)``."""
+    """Stage tracking cost of one agent.
+
+    Shapes: ``x (4,)``, ``u (2,)``, ``goal (4,)``, ``Q (4,)``, ``R (2,)``.
+    """
     e = x - goal
     return jnp.sum(Q * e * e) + jnp.sum(R * u * u)
 

@@ -211,7 +211,7 @@ class GameOptions:
     ts: float = 0.1
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def game_solver(config: SolverConfig = SolverConfig()):
     """The jitted solver of :data:`GAME` for one configuration (compiled per array shape)."""
     return make_solver(GAME, config)

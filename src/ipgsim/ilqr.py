@@ -381,7 +381,7 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         else:
             lo, hi = fns.control_bounds(params)
             tol = 1e-9 * (1.0 + jnp.abs(hi - lo))
-            at_lo, at_hi = U <= lo + tol, U >= hi - tol
+            at_lo, at_hi = lo + tol >= U, hi - tol <= U
 
         def step(carry, inp):
             vx, vxx, dv1, dv2, ok = carry
