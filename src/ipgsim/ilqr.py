@@ -275,12 +275,14 @@ class _State(NamedTuple):
     duals: Duals
     merit: jax.Array
     derivs: _Derivs
+    stale: jax.Array  # merit and derivs must be recomputed (new point or new multipliers)
     reg: jax.Array
     it: jax.Array
     outer: jax.Array
     done: jax.Array
     converged: jax.Array
     failed: jax.Array
+    violation: jax.Array
 
 
 def _make_merit_fns(problem: Problem):
@@ -440,31 +442,37 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         _, (xs, us) = jax.lax.scan(step, X[0], (X[:-1], U, kff, K))
         return jnp.concatenate([X[:1], xs], axis=0), us
 
-    def violation(X, U, params):
-        return max_violation(problem, params, X, U)
+    def violation_of(c, ct, h):
+        parts = [jnp.zeros((), c.dtype)]
+        for v in (c.reshape(-1), ct):
+            if v.size:
+                parts.append(jnp.max(jnp.maximum(v, 0.0)))
+        if h.size:
+            parts.append(jnp.max(jnp.abs(h)))
+        return jnp.max(jnp.stack(parts))
 
-    def update_duals(X, U, duals: Duals, params) -> Duals:
-        c, ct, h = constraint_values(problem, params, X, U)
+    def update_duals(cvals, duals: Duals) -> Duals:
+        c, ct, h = cvals
 
         def ineq(lam, mu, c):
             lam_n = jnp.clip(lam + mu * c, 0.0, cfg.lam_max)
-            mu_n = jnp.where(
-                c > cfg.constraint_tol, jnp.minimum(mu * cfg.penalty_scale, cfg.penalty_max), mu
-            )
-            return lam_n, mu_n
+            grow = jnp.minimum(mu * cfg.penalty_scale, cfg.penalty_max)
+            return lam_n, jnp.where(c > cfg.constraint_tol, grow, mu)
 
         lam, mu = ineq(duals.lam, duals.mu, c)
         lam_t, mu_t = ineq(duals.lam_t, duals.mu_t, ct)
         lam_eq = jnp.clip(duals.lam_eq + duals.mu_eq * h, -cfg.lam_max_eq, cfg.lam_max_eq)
-        mu_eq = jnp.where(
-            jnp.abs(h) > cfg.constraint_tol,
-            jnp.minimum(duals.mu_eq * cfg.penalty_scale, cfg.penalty_max_eq),
-            duals.mu_eq,
-        )
+        grow_eq = jnp.minimum(duals.mu_eq * cfg.penalty_scale, cfg.penalty_max_eq)
+        mu_eq = jnp.where(jnp.abs(h) > cfg.constraint_tol, grow_eq, duals.mu_eq)
         return Duals(lam, mu, lam_t, mu_t, lam_eq, mu_eq)
 
     def body(s: _State, params: PyTree) -> _State:
-        kff, K, dv1, dv2, ok = backward(s.derivs, s.reg, s.U, params)
+        # One place computes the model, so it appears once in the compiled loop.
+        merit0, derivs = jax.lax.cond(
+            s.stale,
+            lambda: (merit(s.X, s.U, s.duals, params), derivatives(s.X, s.U, s.duals, params)),
+            lambda: (s.merit, s.derivs))
+        kff, K, dv1, dv2, ok = backward(derivs, s.reg, s.U, params)
 
         def ls_cond(c):
             j, accepted = c[0], c[1]
@@ -476,89 +484,55 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
             Xn, Un = forward(s.X, s.U, kff, K, a, params)
             mn = merit(Xn, Un, s.duals, params)
             expected = -(a * dv1 + a * a * dv2)  # predicted decrease, >= 0 for a descent step
-            good = jnp.isfinite(mn) & (s.merit - mn >= cfg.armijo * expected) & (mn <= s.merit)
+            good = jnp.isfinite(mn) & (merit0 - mn >= cfg.armijo * expected) & (mn <= merit0)
             return j + 1, good, Xn, Un, mn
 
-        init = (jnp.zeros((), jnp.int32), jnp.array(False), s.X, s.U, s.merit)
+        init = (jnp.zeros((), jnp.int32), jnp.array(False), s.X, s.U, merit0)
         _, accepted, Xc, Uc, mc = jax.lax.while_loop(ls_cond, ls_body, init)
         Xn = jnp.where(accepted, Xc, s.X)
         Un = jnp.where(accepted, Uc, s.U)
-        mn = jnp.where(accepted, mc, s.merit)
-        decrease = s.merit - mn
+        mn = jnp.where(accepted, mc, merit0)
+        decrease = merit0 - mn
         tiny_model = ok & (-(dv1 + dv2) <= cfg.abs_tol)
-        small_step = accepted & (decrease <= cfg.rel_tol * (jnp.abs(s.merit) + 1e-12))
+        small_step = accepted & (decrease <= cfg.rel_tol * (jnp.abs(merit0) + 1e-12))
         reg_up = jnp.minimum(s.reg * cfg.reg_scale, cfg.reg_max * 10)
         reg = jnp.where(accepted, jnp.maximum(s.reg / cfg.reg_scale, cfg.reg_min), reg_up)
         stuck = (~accepted) & (reg > cfg.reg_max)
         inner_done = small_step | tiny_model | stuck
-        viol = jax.lax.cond(
-            inner_done, lambda: violation(Xn, Un, params), lambda: jnp.asarray(jnp.inf, Xn.dtype)
-        )
-        feasible = viol <= cfg.constraint_tol
-        out_of_outer = s.outer >= cfg.max_outer
         it = s.it + 1
-        done = (inner_done & (feasible | out_of_outer)) | (it >= cfg.max_iter)
+        last = it >= cfg.max_iter
+        shapes = jax.eval_shape(lambda: constraint_values(problem, params, Xn, Un))
+        cvals = jax.lax.cond(inner_done | last,
+                             lambda: constraint_values(problem, params, Xn, Un),
+                             lambda: jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes))
+        viol = jnp.where(inner_done | last, violation_of(*cvals), jnp.inf)
+        feasible = viol <= cfg.constraint_tol
+        done = (inner_done & (feasible | (s.outer >= cfg.max_outer))) | last
         converged = inner_done & feasible & ~stuck
         do_update = inner_done & ~done
-        duals = jax.lax.cond(
-            do_update, lambda: update_duals(Xn, Un, s.duals, params), lambda: s.duals
-        )
+        duals = jax.lax.cond(do_update, lambda: update_duals(cvals, s.duals), lambda: s.duals)
         reg = jnp.where(do_update, jnp.maximum(reg, cfg.reg_init), reg)
         reg = jnp.where(stuck & do_update, cfg.reg_init, reg)
-        need = (accepted | do_update) & ~done
-        mn = jnp.where(do_update, merit(Xn, Un, duals, params), mn)
-        derivs = jax.lax.cond(need, lambda: derivatives(Xn, Un, duals, params), lambda: s.derivs)
-        return _State(
-            Xn,
-            Un,
-            duals,
-            mn,
-            derivs,
-            reg,
-            it,
-            s.outer + do_update.astype(jnp.int32),
-            done,
-            converged,
-            stuck & done,
-        )
+        return _State(Xn, Un, duals, mn, derivs, accepted | do_update, reg, it,
+                      s.outer + do_update.astype(jnp.int32), done, converged, stuck & done, viol)
 
-    def solve(
-        params: PyTree,
-        x0: jax.Array,
-        U0: jax.Array,
-        duals0: Duals | None = None,
-        reg0: jax.Array | None = None,
-    ) -> Solution:
+    def solve(params: PyTree, x0: jax.Array, U0: jax.Array, duals0: Duals | None = None,
+              reg0: jax.Array | None = None) -> Solution:
         U0 = project(U0, params)
         X = rollout(problem, params, x0, U0)
         duals = init_duals(problem, params, X, U0, cfg.penalty_init) if duals0 is None else duals0
         reg = jnp.asarray(cfg.reg_init if reg0 is None else reg0, dtype=X.dtype)
-        m0 = merit(X, U0, duals, params)
-        s0 = _State(
-            X,
-            U0,
-            duals,
-            m0,
-            derivatives(X, U0, duals, params),
-            reg,
-            jnp.zeros((), jnp.int32),
-            jnp.zeros((), jnp.int32),
-            jnp.array(False),
-            jnp.array(False),
-            jnp.array(False),
-        )
+        zero_derivs = jax.tree.map(
+            lambda a: jnp.zeros(a.shape, a.dtype),
+            jax.eval_shape(lambda: derivatives(X, U0, duals, params)))
+        f = jnp.array(False)
+        s0 = _State(X, U0, duals, jnp.zeros((), X.dtype), zero_derivs, jnp.array(True), reg,
+                    jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), f, f, f,
+                    jnp.asarray(jnp.inf, X.dtype))
         s = jax.lax.while_loop(lambda s: ~s.done, lambda s: body(s, params), s0)
         return Solution(
-            X=s.X,
-            U=s.U,
-            cost=objective(problem, params, s.X, s.U),
-            converged=s.converged,
-            iterations=s.it,
-            outer=s.outer,
-            max_violation=violation(s.X, s.U, params),
-            duals=s.duals,
-            reg=s.reg,
-            failed=s.failed,
-        )
+            X=s.X, U=s.U, cost=objective(problem, params, s.X, s.U), converged=s.converged,
+            iterations=s.it, outer=s.outer, max_violation=s.violation,
+            duals=s.duals, reg=s.reg, failed=s.failed)
 
     return jax.jit(solve)

@@ -1,0 +1,162 @@
+"""Experiments: run methods over sets of cases and tabulate them as in the paper's Table I.
+
+* success / deadlock / collision counts per method, with Wilson 95% intervals on the rates;
+* AET (average extra time): the mean, over a method's successful cases, of its completion time
+  minus the centralized game's completion time on the same case (cases where the centralized
+  game itself did not succeed have no baseline and are left out of AET, and counted).
+
+Every run records up to ``max_time`` seconds, so the same runs answer for any time limit up
+to it (:func:`table`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ipgsim.metrics import min_clearance, path_length, wilson_interval
+from ipgsim.scenarios import Scenario
+from ipgsim.sim import Episode, SimConfig, run
+
+log = logging.getLogger(__name__)
+
+TABLE_METHODS = ("centralized", "ipg", "vanilla", "brake")
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """One method on one case: the raw times, so that outcomes can be re-derived for any
+    time limit up to ``recorded_s``."""
+
+    case: str
+    method: str
+    status_by_limit: dict[str, str]
+    completion_time: float | None  # s, first success within the recorded time (None: never)
+    collision_time: float | None  # s, first collision (None: never)
+    arrival_times: tuple[float | None, ...]
+    min_clearance: float
+    path_length: tuple[float, ...]
+    recorded_s: float
+    wall_s: float
+    solver_iterations_mean: float
+    fallback_steps: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def status(self, time_limit: float) -> str:
+        """``success``, ``collision`` or ``deadlock`` under ``time_limit`` (s)."""
+        if self.collision_time is not None and self.collision_time <= time_limit + 1e-9 and (
+            self.completion_time is None or self.collision_time <= self.completion_time
+        ):
+            return "collision"
+        if self.completion_time is not None and self.completion_time <= time_limit + 1e-9:
+            return "success"
+        return "deadlock"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "case": self.case,
+            "method": self.method,
+            "status": self.status_by_limit,
+            "completion_time": self.completion_time,
+            "collision_time": self.collision_time,
+            "arrival_times": list(self.arrival_times),
+            "min_clearance": self.min_clearance,
+            "path_length": list(self.path_length),
+            "recorded_s": self.recorded_s,
+            "wall_s": self.wall_s,
+            "solver_iterations_mean": self.solver_iterations_mean,
+            "fallback_steps": self.fallback_steps,
+            **self.extra,
+        }
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> CaseResult:
+        known = {"case", "method", "status", "completion_time", "collision_time",
+                 "arrival_times", "min_clearance", "path_length", "recorded_s", "wall_s",
+                 "solver_iterations_mean", "fallback_steps"}
+        return CaseResult(
+            case=d["case"], method=d["method"], status_by_limit=dict(d["status"]),
+            completion_time=d["completion_time"], collision_time=d["collision_time"],
+            arrival_times=tuple(d["arrival_times"]), min_clearance=d["min_clearance"],
+            path_length=tuple(d["path_length"]), recorded_s=d["recorded_s"], wall_s=d["wall_s"],
+            solver_iterations_mean=d["solver_iterations_mean"],
+            fallback_steps=d["fallback_steps"],
+            extra={k: v for k, v in d.items() if k not in known})
+
+
+def summarize_episode(ep: Episode, method: str, time_limits: Sequence[float]) -> CaseResult:
+    """Reduce an episode to its :class:`CaseResult`."""
+    o = ep.outcome(ep.n_steps * ep.scenario.ts)
+    radii = np.array([a.radius for a in ep.scenario.params])
+    clearance = min_clearance(ep.states, radii)
+    return CaseResult(
+        case=ep.scenario.name,
+        method=method,
+        status_by_limit={_key(t): ep.outcome(t).status for t in time_limits},
+        completion_time=o.completion_time,
+        collision_time=o.end_time if o.status == "collision" else None,
+        arrival_times=o.arrival_times,
+        min_clearance=float(np.min(clearance)) if np.isfinite(clearance).any() else math.inf,
+        path_length=tuple(float(v) for v in path_length(ep.states)),
+        recorded_s=round(ep.n_steps * ep.scenario.ts, 10),
+        wall_s=ep.wall_s,
+        solver_iterations_mean=float(ep.iterations.mean()) if ep.iterations.size else 0.0,
+        fallback_steps=int(ep.fallback.any(axis=1).sum()) if ep.fallback.size else 0,
+    )
+
+
+def _key(t: float) -> str:
+    return f"{t:g}"
+
+
+def run_case(scenario: Scenario, method: str, config: SimConfig,
+             time_limits: Sequence[float]) -> CaseResult:
+    """Run ``method`` on ``scenario`` (every agent driven by it) and summarize."""
+    ep = run(scenario.with_method(method), config)
+    return summarize_episode(ep, method, time_limits)
+
+
+def iter_runs(cases: Sequence[Scenario], methods: Sequence[str], config: SimConfig,
+              time_limits: Sequence[float], skip: Callable[[str, str], bool] | None = None,
+              ) -> Iterable[CaseResult]:
+    """Yield the result of every (case, method) pair not skipped, case by case."""
+    for sc in cases:
+        for m in methods:
+            if skip is not None and skip(sc.name, m):
+                continue
+            yield run_case(sc, m, config, time_limits)
+
+
+def table(results: Sequence[CaseResult], time_limit: float,
+          methods: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+    """Table I under ``time_limit``: per method ``trials, success, deadlock, collision, aet_s``,
+    rates with Wilson 95% intervals, and ``aet_cases`` (successes with a centralized baseline).
+    """
+    methods = list(methods or dict.fromkeys(r.method for r in results))
+    central = {r.case: r for r in results if r.method == "centralized"}
+    out: dict[str, dict[str, Any]] = {}
+    for m in methods:
+        rs = [r for r in results if r.method == m]
+        counts = {"success": 0, "deadlock": 0, "collision": 0}
+        extra = []
+        for r in rs:
+            s = r.status(time_limit)
+            counts[s] += 1
+            c = central.get(r.case)
+            if s == "success" and c is not None and c.status(time_limit) == "success":
+                extra.append(r.completion_time - c.completion_time)
+        n = len(rs)
+        row: dict[str, Any] = {"trials": n, **counts}
+        for k in counts:
+            lo, hi = wilson_interval(counts[k], n)
+            row[f"{k}_rate"] = counts[k] / n if n else math.nan
+            row[f"{k}_ci95"] = [lo, hi]
+        row["aet_s"] = float(np.mean(extra)) if extra else None
+        row["aet_cases"] = len(extra)
+        out[m] = row
+    return out

@@ -1,0 +1,437 @@
+"""Planners behind one interface.
+
+A planner drives a set of agents (its *egos*) of one scenario. Each step it receives the joint
+state and who sees whom (:class:`StepContext`) and returns, for each ego, its own first control,
+its own plan, the predictions it made of the other agents and solver statistics
+(:class:`PlanOutput`). Its warm-start memory is an explicit value passed in and returned, so the
+planner object itself holds only configuration and precomputed arrays.
+
+Methods (Section V of the paper):
+
+* ``ipg``: each ego solves the potential game it *imagines* over itself and the agents it sees
+  (others' parameters are its estimates, by default copies of its own), warm-started from its
+  own previous solution, and applies only its own first control. All IPG egos of a step are
+  solved in one batched (``vmap``) call.
+* ``centralized``: one joint game with every agent's true parameters; each ego applies its part.
+* ``vanilla``: a single-agent planner against constant-velocity predictions of the agents it
+  sees. When its plan is not collision-free it follows its previous plan (``fallback =
+  "previous"``, the paper's rule, default) or re-solves from zero controls and executes that
+  (``"resolve"``, the published records).
+* ``brake``: like vanilla, but when its plan collides it decelerates at its limit to a stop.
+* ``ignore``: plans to its goal as if no other agent existed.
+
+A plan *collides* when it overlaps another (predicted) body, an obstacle or the boundary by
+more than ``plan_tol`` metres, or breaks a velocity bound by as much.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ipgsim import ilqr
+from ipgsim.agents import ESTIMATORS, centralized_pairs, imagined_pairs
+from ipgsim.dynamics import constant_velocity, rollout
+from ipgsim.game import GAME, GameOptions, GameParams, TerminalMode, build_game
+from ipgsim.scenarios import PLANNER_NAMES, Scenario
+
+# Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
+# bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
+# switch on).
+CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=8)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings shared by the planners.
+
+    Attributes:
+        solver: iLQR settings of one closed-loop solve.
+        terminal: ``"constraint"`` (x(T) = goal, the published records; default) or ``"cost"``
+            (terminal cost ``terminal_weight * Q``, the paper's text).
+        terminal_weight: multiplier of ``Q`` in the terminal cost.
+        estimator: how an IPG ego estimates others' parameters (``copy_own``: the paper;
+            ``copy_safety``: only ``s`` and ``D`` copied, the published records).
+        fallback: vanilla's rule when its plan collides: ``"previous"`` or ``"resolve"``.
+        plan_tol: metres of overlap above which a plan counts as colliding.
+        warm_duals: carry the augmented-Lagrangian multipliers over between steps.
+    """
+
+    solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
+    terminal: TerminalMode = "constraint"
+    terminal_weight: float = 1.0
+    estimator: str = "copy_own"
+    fallback: Literal["previous", "resolve"] = "previous"
+    plan_tol: float = 0.15
+    warm_duals: bool = True
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What the planners see at one step: joint ``states (N, 4)`` and ``visible (N, N)``
+    (``visible[i, j]``: agent i sees agent j)."""
+
+    step: int
+    states: np.ndarray
+    visible: np.ndarray
+
+
+class PlanOutput(NamedTuple):
+    """One ego's decision at one step.
+
+    Attributes:
+        u: control to apply ``[accel, yaw_rate]``.
+        plan: the ego's own planned states ``(T+1, 4)``.
+        predictions: predicted states of every agent ``(T+1, N, 4)``; NaN for the ego itself
+            and for agents it does not predict (unseen, or the ``ignore`` method).
+        iterations, converged, violation, cost: statistics of the solve behind the plan.
+        fallback: the planner did not execute its fresh solution (vanilla kept its previous
+            plan or re-solved; brake braked).
+        solve_ms: wall time of the (batched) solve that produced it, milliseconds.
+    """
+
+    u: np.ndarray
+    plan: np.ndarray
+    predictions: np.ndarray
+    iterations: int
+    converged: bool
+    violation: float
+    cost: float
+    fallback: bool
+    solve_ms: float
+
+
+class Memory(NamedTuple):
+    """Warm-start memory of a planner's egos, stacked along axis 0 (one row per solve)."""
+
+    U: jax.Array
+    duals: ilqr.Duals
+    reg: jax.Array
+    prev_U: jax.Array  # controls of the plan last executed (vanilla's fallback)
+    has_prev: jax.Array
+    started: jax.Array
+
+
+def _stack(trees: Sequence[Any]) -> Any:
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def _row(tree: Any, i: int) -> Any:
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def _plan_violation(p: GameParams, X: jax.Array, U: jax.Array) -> jax.Array:
+    c, ct, _ = ilqr.constraint_values(GAME, p, X, U)
+    return jnp.maximum(jnp.max(c, initial=0.0), jnp.max(ct, initial=0.0))
+
+
+@functools.cache
+def _batched_step(cfg: ilqr.SolverConfig, warm_duals: bool):
+    """Jitted: shift each row's warm start, solve the batch of games, measure plan violation."""
+    solve = ilqr.make_solver(GAME, cfg)
+
+    def one(p: GameParams, x0, mem: Memory):
+        T = mem.U.shape[0]
+        fresh_U = jnp.zeros_like(mem.U)
+        X0 = ilqr.rollout(GAME, p, x0, fresh_U)
+        fresh = ilqr.init_duals(GAME, p, X0, fresh_U, cfg.penalty_init)
+        shifted_U = jnp.concatenate([mem.U[1:], mem.U[-1:]], axis=0)
+        shifted_duals = jax.tree.map(
+            lambda a: jnp.concatenate([a[1:], a[-1:]], axis=0) if a.ndim == 2 and a.shape[0] == T
+            else a, mem.duals)
+        U0 = jnp.where(mem.started, shifted_U, fresh_U)
+        duals0 = jax.tree.map(lambda a, b: jnp.where(mem.started & warm_duals, a, b),
+                              shifted_duals, fresh)
+        reg0 = jnp.clip(mem.reg, cfg.reg_min, 1.0)
+        sol = solve(p, x0, U0, duals0, reg0)
+        return sol, _plan_violation(p, sol.X, sol.U)
+
+    return jax.jit(jax.vmap(one))
+
+
+@functools.cache
+def _batched_cold(cfg: ilqr.SolverConfig):
+    """Jitted: solve a batch from zero controls and fresh multipliers (vanilla's re-solve)."""
+    solve = ilqr.make_solver(GAME, cfg)
+
+    def one(p: GameParams, x0, U):
+        U0 = jnp.zeros_like(U)
+        X0 = ilqr.rollout(GAME, p, x0, U0)
+        sol = solve(p, x0, U0, ilqr.init_duals(GAME, p, X0, U0, cfg.penalty_init))
+        return sol, _plan_violation(p, sol.X, sol.U)
+
+    return jax.jit(jax.vmap(one))
+
+
+def _init_memory(params: GameParams, n_solves: int, n_game: int, horizon: int,
+                 cfg: ilqr.SolverConfig) -> Memory:
+    return _init_memory_jit(params, n_solves, n_game, horizon, cfg.penalty_init, cfg.reg_init)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _init_memory_jit(params, n_solves, n_game, horizon, penalty, reg):
+    U = jnp.zeros((n_solves, horizon, 2 * n_game))
+    x0 = jnp.zeros((n_solves, 4 * n_game))
+
+    def duals(p, x, u):
+        return ilqr.init_duals(GAME, p, ilqr.rollout(GAME, p, x, u), u, penalty)
+
+    d = jax.vmap(duals)(params, x0, U)
+    reg = jnp.full((n_solves,), reg, dtype=U.dtype)
+    return Memory(U, d, reg, U[:, :, :2], jnp.zeros((n_solves,), bool),
+                  jnp.zeros((n_solves,), bool))
+
+
+class Planner:
+    """Base class: a method driving ``egos`` of ``scenario``."""
+
+    name = "base"
+
+    def __init__(self, scenario: Scenario, egos: Sequence[int], config: PlannerConfig):
+        self.scenario = scenario
+        self.egos = tuple(egos)
+        self.config = config
+        self.options = GameOptions(config.terminal, config.terminal_weight, scenario.horizon,
+                                   scenario.ts)
+        self.world_arrays = scenario.world.arrays()
+
+    def init_memory(self) -> Memory:
+        raise NotImplementedError
+
+    def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
+        raise NotImplementedError
+
+
+def _nan_predictions(T: int, n: int) -> np.ndarray:
+    return np.full((T + 1, n, 4), np.nan)
+
+
+class GamePlanner(Planner):
+    """``ipg`` and ``centralized``: plans are joint games over all agents of the scenario."""
+
+    def _templates(self) -> list[GameParams]:
+        raise NotImplementedError
+
+    def __init__(self, scenario: Scenario, egos: Sequence[int], config: PlannerConfig):
+        super().__init__(scenario, egos, config)
+        self.params = _stack(self._templates())
+        self.n_solves = int(self.params.goal.shape[0])
+
+    def init_memory(self) -> Memory:
+        return _init_memory(self.params, self.n_solves, self.scenario.n_agents,
+                            self.scenario.horizon, self.config.solver)
+
+    def _active(self, ctx: StepContext) -> np.ndarray:
+        raise NotImplementedError
+
+    def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
+        n, T = self.scenario.n_agents, self.scenario.horizon
+        params = self.params._replace(active=jnp.asarray(self._active(ctx), float))
+        x0 = jnp.broadcast_to(jnp.asarray(ctx.states.reshape(-1)), (self.n_solves, 4 * n))
+        t0 = time.perf_counter()
+        sol, viol = _batched_step(self.config.solver, self.config.warm_duals)(params, x0, memory)
+        X = np.asarray(sol.X).reshape(self.n_solves, T + 1, n, 4)
+        U = np.asarray(sol.U).reshape(self.n_solves, T, n, 2)
+        ms = (time.perf_counter() - t0) * 1e3
+        stats = jax.tree.map(np.asarray, (sol.iterations, sol.converged, viol, sol.cost))
+        out = []
+        for e, ego in enumerate(self.egos):
+            r = self._row_of(e)
+            pred = X[r].copy()
+            seen = self._active(ctx)[r] > 0
+            pred[:, ~seen] = np.nan
+            pred[:, ego] = np.nan
+            out.append(PlanOutput(U[r, 0, ego].copy(), X[r, :, ego].copy(), pred,
+                                  int(stats[0][r]), bool(stats[1][r]), float(stats[2][r]),
+                                  float(stats[3][r]), False, ms))
+        new = memory._replace(U=sol.U, duals=sol.duals, reg=sol.reg,
+                              started=jnp.ones_like(memory.started))
+        return out, new
+
+    def _row_of(self, e: int) -> int:
+        return e
+
+
+class IPGPlanner(GamePlanner):
+    """Each ego solves the potential game it imagines (one batched call for all egos)."""
+
+    name = "ipg"
+
+    def _templates(self) -> list[GameParams]:
+        est = ESTIMATORS[self.config.estimator]
+        agents = self.scenario.params
+        out = []
+        for ego in self.egos:
+            believed = [a if k == ego else est(agents[ego], a) for k, a in enumerate(agents)]
+            out.append(build_game(believed, self.scenario.world, imagined_pairs(believed, ego),
+                                  self.options, world_arrays=self.world_arrays))
+        return out
+
+    def _active(self, ctx: StepContext) -> np.ndarray:
+        return ctx.visible[list(self.egos)]
+
+
+class CentralizedPlanner(GamePlanner):
+    """One joint game with every agent's true parameters; every ego applies its own part."""
+
+    name = "centralized"
+
+    def _templates(self) -> list[GameParams]:
+        agents = self.scenario.params
+        return [build_game(agents, self.scenario.world, centralized_pairs(agents), self.options,
+                           world_arrays=self.world_arrays)]
+
+    def _active(self, ctx: StepContext) -> np.ndarray:
+        return np.ones((1, self.scenario.n_agents))
+
+    def _row_of(self, e: int) -> int:
+        return 0
+
+
+class SinglePlanner(Planner):
+    """``vanilla``, ``brake`` and ``ignore``: a single-agent game per ego, the other agents
+    (if any) as moving obstacles with constant-velocity predictions."""
+
+    uses_predictions = True
+
+    def __init__(self, scenario: Scenario, egos: Sequence[int], config: PlannerConfig):
+        super().__init__(scenario, egos, config)
+        agents = scenario.params
+        n, T = scenario.n_agents, scenario.horizon
+        self.others = [[j for j in range(n) if j != ego] for ego in self.egos]
+        templates = []
+        for ego, others in zip(self.egos, self.others, strict=True):
+            a = agents[ego]
+            P = len(others) if self.uses_predictions else 0
+            kw = {}
+            if P:
+                kw = dict(
+                    ext_traj=np.zeros((T + 1, P, 4)),
+                    ext_radius=[agents[j].radius for j in others],
+                    ext_d_safe=np.array([[a.keep_distance(agents[j]) for j in others]]),
+                    ext_D=np.full((1, P), a.D),
+                    ext_on=np.ones((1, P)),
+                )
+            templates.append(build_game([a], scenario.world, imagined_pairs([a], 0),
+                                        self.options, world_arrays=self.world_arrays, **kw))
+        self.params = _stack(templates)
+
+    def init_memory(self) -> Memory:
+        return _init_memory(self.params, len(self.egos), 1, self.scenario.horizon,
+                            self.config.solver)
+
+    def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
+        n, T, ts = self.scenario.n_agents, self.scenario.horizon, self.scenario.ts
+        E = len(self.egos)
+        params = self.params
+        preds = np.asarray(constant_velocity(jnp.asarray(ctx.states), T, ts))  # (T+1, N, 4)
+        if self.uses_predictions and n > 1:
+            ext = np.stack([preds[:, others] for others in self.others])
+            on = np.stack([ctx.visible[ego, others] for ego, others in
+                           zip(self.egos, self.others, strict=True)])[:, None, :]
+            params = params._replace(ext_traj=jnp.asarray(ext), ext_on=jnp.asarray(on, float))
+        x0 = jnp.asarray(ctx.states[list(self.egos)])
+        t0 = time.perf_counter()
+        sol, viol = _batched_step(self.config.solver, self.config.warm_duals)(params, x0, memory)
+        viol = np.asarray(viol)
+        collides = viol > self.config.plan_tol
+        cold = None
+        if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():
+            cold = _batched_cold(self.config.solver)(params, x0, memory.U)
+        ms = (time.perf_counter() - t0) * 1e3
+        X = np.asarray(sol.X)
+        U = np.asarray(sol.U)
+        prev_U = np.asarray(memory.prev_U)
+        has_prev = np.asarray(memory.has_prev)
+        out, new_prev = [], []
+        for e, ego in enumerate(self.egos):
+            x = ctx.states[ego]
+            Ue, fell = self._choose(e, x, U[e], prev_U[e], bool(has_prev[e]), bool(collides[e]),
+                                    cold)
+            plan = X[e] if not fell else np.asarray(rollout(jnp.asarray(x), jnp.asarray(Ue), ts))
+            pred = _nan_predictions(T, n)
+            if self.uses_predictions:
+                seen = ctx.visible[ego].copy()
+                seen[ego] = False
+                pred[:, seen] = preds[:, seen]
+            out.append(PlanOutput(Ue[0].copy(), plan, pred, int(sol.iterations[e]),
+                                  bool(sol.converged[e]), float(viol[e]), float(sol.cost[e]),
+                                  fell, ms))
+            new_prev.append(np.concatenate([Ue[1:], Ue[-1:]], axis=0))
+        new = memory._replace(U=sol.U, duals=sol.duals, reg=sol.reg,
+                              prev_U=jnp.asarray(np.stack(new_prev)),
+                              has_prev=jnp.ones((E,), bool),
+                              started=jnp.ones((E,), bool))
+        return out, new
+
+    def _choose(self, e, x, U, prev_U, has_prev, collides, cold):
+        return U, False
+
+
+class VanillaPlanner(SinglePlanner):
+    """Constant-velocity predictions; keeps its previous plan (or re-solves) when its fresh
+    plan collides."""
+
+    name = "vanilla"
+
+    def _choose(self, e, x, U, prev_U, has_prev, collides, cold):
+        if not collides:
+            return U, False
+        if self.config.fallback == "resolve":
+            return np.asarray(cold[0].U[e]), True
+        if has_prev:
+            return prev_U, True
+        return U, False  # nothing to fall back on at the first step
+
+
+class BrakePlanner(SinglePlanner):
+    """Constant-velocity predictions; brakes to a stop when its plan collides."""
+
+    name = "brake"
+
+    def _choose(self, e, x, U, prev_U, has_prev, collides, cold):
+        if not collides:
+            return U, False
+        a = self.scenario.params[self.egos[e]]
+        v = float(x[3])
+        steps = []
+        ts = self.scenario.ts
+        for _ in range(U.shape[0]):
+            acc = -np.sign(v) * min(a.u_max[0] if v < 0 else -a.u_min[0], abs(v) / ts)
+            steps.append((acc, 0.0))
+            v += ts * acc
+        return np.asarray(steps, float), True
+
+
+class IgnorePlanner(SinglePlanner):
+    """Plans to its goal as if no other agent existed."""
+
+    name = "ignore"
+    uses_predictions = False
+
+
+PLANNERS: dict[str, type[Planner]] = {
+    "ipg": IPGPlanner,
+    "centralized": CentralizedPlanner,
+    "vanilla": VanillaPlanner,
+    "brake": BrakePlanner,
+    "ignore": IgnorePlanner,
+}
+assert set(PLANNERS) == set(PLANNER_NAMES)
+
+
+def make_planners(scenario: Scenario, config: PlannerConfig) -> list[Planner]:
+    """One planner per method present in the scenario, each driving its agents."""
+    out = []
+    for name in PLANNER_NAMES:
+        egos = [i for i, p in enumerate(scenario.planners) if p == name]
+        if egos:
+            out.append(PLANNERS[name](scenario, egos, config))
+    return out

@@ -1,0 +1,167 @@
+"""The closed loop (the paper's Algorithm 1), written once for every method.
+
+Each step: every agent observes (:mod:`ipgsim.perception`), every planner plans from the same
+joint state (all egos of one method in one batched solve), controls are clipped to their
+bounds, the state advances with the unicycle step, and everything is recorded in an
+:class:`Episode`. The run stops at success, at a collision, or at ``max_time``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from ipgsim.dynamics import unicycle_step
+from ipgsim.metrics import Outcome, OutcomeRules, collision_at, is_success, outcome
+from ipgsim.perception import visibility
+from ipgsim.planners import Memory, PlannerConfig, StepContext, make_planners
+from ipgsim.scenarios import Scenario
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Closed-loop settings.
+
+    Attributes:
+        planner: settings shared by the planners.
+        rules: success / collision thresholds.
+        max_time: run at most this long (s); default the scenario's time limit. A longer run
+            lets :meth:`Episode.outcome` answer for several time limits.
+        stop_on_collision: end the run at the first collision.
+        record_plans: keep every step's plans and predictions (the largest arrays).
+    """
+
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    rules: OutcomeRules = field(default_factory=OutcomeRules)
+    max_time: float | None = None
+    stop_on_collision: bool = True
+    record_plans: bool = True
+
+
+@dataclass
+class Episode:
+    """Everything a closed-loop run recorded. ``K`` steps, ``N`` agents, horizon ``T``.
+
+    Attributes:
+        scenario: what was run.
+        states: ``(K+1, N, 4)``; controls: ``(K, N, 2)`` (after clipping).
+        plans: ``(K, N, T+1, 4)`` each agent's own plan at each step.
+        predictions: ``(K, N, N, T+1, 4)``: ``[k, i, j]`` is agent i's prediction of agent j
+            (NaN where it made none).
+        visible: ``(K, N, N)`` who saw whom.
+        iterations, converged, violation, cost, fallback, solve_ms: ``(K, N)`` planner stats.
+        wall_s: wall time of the run, seconds.
+    """
+
+    scenario: Scenario
+    states: np.ndarray
+    controls: np.ndarray
+    plans: np.ndarray | None
+    predictions: np.ndarray | None
+    visible: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    violation: np.ndarray
+    cost: np.ndarray
+    fallback: np.ndarray
+    solve_ms: np.ndarray
+    rules: OutcomeRules
+    wall_s: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.controls)
+
+    @property
+    def times(self) -> np.ndarray:
+        """Time (s) of each recorded state, ``(K+1,)``."""
+        return np.arange(len(self.states)) * self.scenario.ts
+
+    def outcome(self, time_limit: float | None = None) -> Outcome:
+        """Outcome under ``time_limit`` (s; default the scenario's)."""
+        return outcome(self.states, self.scenario, self.rules, time_limit)
+
+
+def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
+    """Simulate ``scenario`` in closed loop and record the episode."""
+    config = config or SimConfig()
+    n, T, ts = scenario.n_agents, scenario.horizon, scenario.ts
+    max_time = scenario.time_limit if config.max_time is None else config.max_time
+    n_steps = int(round(max_time / ts))
+    planners = make_planners(scenario, config.planner)
+    memories: list[Memory] = [p.init_memory() for p in planners]
+    radii = np.array([a.radius for a in scenario.params])
+    goals = scenario.goals
+    u_lo = np.array([a.u_min for a in scenario.params])
+    u_hi = np.array([a.u_max for a in scenario.params])
+    wa = scenario.world.arrays()
+
+    x = scenario.starts.copy()
+    states = [x]
+    rec: dict[str, list] = {k: [] for k in ("controls", "plans", "predictions", "visible",
+                                            "iterations", "converged", "violation", "cost",
+                                            "fallback", "solve_ms")}
+    t_start = time.perf_counter()
+    for k in range(n_steps):
+        vis = np.asarray(visibility(jnp.asarray(x), jnp.asarray(radii), wa, scenario.perception))
+        ctx = StepContext(k, x, vis)
+        u = np.zeros((n, 2))
+        plans = np.full((n, T + 1, 4), np.nan)
+        preds = np.full((n, n, T + 1, 4), np.nan)
+        stats = np.zeros((6, n))
+        for pi, planner in enumerate(planners):
+            outs, memories[pi] = planner.plan(ctx, memories[pi])
+            for ego, o in zip(planner.egos, outs, strict=True):
+                u[ego] = o.u
+                plans[ego] = o.plan
+                preds[ego] = o.predictions.transpose(1, 0, 2)
+                stats[:, ego] = (o.iterations, o.converged, o.violation, o.cost, o.fallback,
+                                 o.solve_ms)
+        u = np.clip(u, u_lo, u_hi)
+        x = np.asarray(unicycle_step(jnp.asarray(x), jnp.asarray(u), ts))
+        states.append(x)
+        rec["controls"].append(u)
+        rec["visible"].append(vis)
+        if config.record_plans:
+            rec["plans"].append(plans)
+            rec["predictions"].append(preds)
+        for name, row in zip(("iterations", "converged", "violation", "cost", "fallback",
+                              "solve_ms"), stats, strict=True):
+            rec[name].append(row)
+        if config.stop_on_collision and collision_at(x, radii, scenario.world,
+                                                     config.rules.collision_tol):
+            log.info("%s: collision at step %d", scenario.name, k + 1)
+            break
+        if is_success(x[None], goals, config.rules)[0]:
+            log.info("%s: success at %.1f s", scenario.name, (k + 1) * ts)
+            break
+    wall = time.perf_counter() - t_start
+
+    def arr(name, dtype=float, shape=(n,)):
+        v = rec[name]
+        return np.asarray(v, dtype) if v else np.zeros((0, *shape), dtype)
+
+    return Episode(
+        scenario=scenario,
+        states=np.asarray(states),
+        controls=arr("controls", shape=(n, 2)),
+        plans=arr("plans", shape=(n, T + 1, 4)) if config.record_plans else None,
+        predictions=arr("predictions", shape=(n, n, T + 1, 4)) if config.record_plans else None,
+        visible=arr("visible", bool, (n, n)),
+        iterations=arr("iterations", np.int32),
+        converged=arr("converged", bool),
+        violation=arr("violation"),
+        cost=arr("cost"),
+        fallback=arr("fallback", bool),
+        solve_ms=arr("solve_ms"),
+        rules=config.rules,
+        wall_s=wall,
+    )
