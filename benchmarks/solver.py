@@ -68,7 +68,7 @@ WARM_REPEATS = {2: 5, 4: 3, 8: 3}
 IPOPT_REPEATS = {2: 5, 4: 3, 8: 2}
 IPOPT_MID = {2: 20, 4: 15}  # also compare at the true state after this many warm steps
 IPOPT_MAX_ITER = 1000
-COLD_AT_STRIDE = {2: 1, 4: 1, 8: 3}  # cold re-solves at every k-th state of the warm run
+COLD_AT_STRIDE = {2: 1, 4: 1, 8: 5}  # cold re-solves at every k-th state of the warm run
 CONFIG = SolverConfig()
 OPTIONS = GameOptions(terminal="cost", horizon=HORIZON, ts=TS)
 IPOPT_TOL = 1e-6  # IPOPT's scaled NLP error; ipgsim's inner rel_tol is 1e-6
@@ -244,6 +244,24 @@ def bench_ipgsim(n: int, params: GameParams, x0: np.ndarray) -> tuple[dict, obje
         f"[n{n}] cold at warm-run states: iters median {np.median(c_it)}, max {max(c_it)}; "
         f"ms median {np.median(c_ms):.2f}, max {max(c_ms):.2f}"
     )
+    # which constraints the augmented Lagrangian worked on: multipliers / penalties by type
+    m = int(params.world.circles.shape[0] + params.world.edges_a.shape[0])
+    kinds = np.array(
+        ["velocity"] * (2 * n)
+        + ["boundary"] * (4 * n)
+        + ["obstacle"] * (m * n)
+        + ["body_overlap"] * (n * (n - 1) // 2)
+    )
+    lam_any = np.zeros(len(kinds), bool)
+    for w in sols:
+        lam_any |= (np.asarray(w.duals.lam) > 0).any(axis=0)
+    mu_end = np.asarray(sols[-1].duals.mu).max(axis=0)
+    al = {
+        "outer_updates_total": int(sum(outer)),
+        "stage_kinds_with_positive_multiplier": sorted(set(kinds[lam_any].tolist())),
+        "stage_penalty_max_end": {k: float(mu_end[kinds == k].max()) for k in sorted(set(kinds))},
+        "terminal_penalty_max_end": float(np.asarray(sols[-1].duals.mu_t).max()),
+    }
     x_end = states[-1].reshape(n, 4)
     goal_err = float(np.linalg.norm(x_end[:, :2] - np.asarray(params.goal)[:, :2], axis=1).sum())
     res = {
@@ -274,6 +292,7 @@ def bench_ipgsim(n: int, params: GameParams, x0: np.ndarray) -> tuple[dict, obje
         "warm_steps": WARM_STEPS,
         "warm_repeats": WARM_REPEATS[n],
         "warm_iters_deterministic": deterministic,
+        "warm_augmented_lagrangian": al,
         "cold_at_warm_states": {
             "stride": COLD_AT_STRIDE[n],
             "iters_median": float(np.median(c_it)),
@@ -533,13 +552,17 @@ def main() -> None:
         "zero controls (states held at x0); per-N comparisons in nK.ipopt, harder mid-run states "
         "in nK.ipopt_mid"
     )
-    out["ipopt_ratio_by_case"] = {
-        f"{k}{suffix}": v[key]["ipopt_ratio"]
-        for k, v in out.items()
-        if isinstance(v, dict)
-        for key, suffix in (("ipopt", ""), ("ipopt_mid", "_mid"))
-        if key in v
-    }
+    out["ipopt_ratio_by_case"] = {}
+    for k, v in list(out.items()):
+        if not (isinstance(v, dict) and k.startswith("n")):
+            continue
+        for key, suffix in (("ipopt", ""), ("ipopt_mid", "_mid")):
+            if key in v:
+                out["ipopt_ratio_by_case"][f"{k}{suffix}"] = {
+                    "ratio": v[key]["ipopt_ratio"],
+                    "ipopt_success": v[key]["ipopt_success"],
+                    "cost_gap_rel": v[key]["cost_gap_rel"],
+                }
     targets = {
         "warm_n2_median_ms<=1": n2["warm_ms_median"] <= 1.0,
         "cold_n2_ms<=15": n2["cold_ms_median"] <= 15.0,
@@ -562,7 +585,10 @@ def main() -> None:
         "game_options": asdict(OPTIONS),
         "horizon": HORIZON,
         "warm_steps": WARM_STEPS,
-        "timing": "wall clock, jax.block_until_ready, compile excluded",
+        "timing": (
+            "wall clock, jax.block_until_ready, compile excluded; a shared machine inflates "
+            "medians: compare *_min figures and loadavg"
+        ),
     }
     out["wall_s"] = time.perf_counter() - t_start
     log(f"done in {out['wall_s']:.1f} s")

@@ -28,7 +28,7 @@ def _reference_dirs() -> list[Path]:
     dirs += [
         _HERE.parent / "shared" / "reference",
         _HERE.parent.parent / "shared" / "reference",
-        _HERE / "data",
+        _HERE.parent / "src" / "ipgsim" / "data",  # the package's copy
     ]
     return dirs
 

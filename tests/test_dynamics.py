@@ -110,8 +110,12 @@ def test_rollout_constant_turn_closed_form():
     s = np.sin(k * d / 2) / np.sin(d / 2)
     np.testing.assert_allclose(X[:, 2], th0 + d * k, atol=1e-12)
     np.testing.assert_allclose(X[:, 3], v, atol=1e-14)
-    np.testing.assert_allclose(X[:, 0], 0.5 + TS * v * s * np.cos(th0 + (k - 1) * d / 2), atol=1e-12)
-    np.testing.assert_allclose(X[:, 1], -0.5 + TS * v * s * np.sin(th0 + (k - 1) * d / 2), atol=1e-12)
+    np.testing.assert_allclose(
+        X[:, 0], 0.5 + TS * v * s * np.cos(th0 + (k - 1) * d / 2), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        X[:, 1], -0.5 + TS * v * s * np.sin(th0 + (k - 1) * d / 2), atol=1e-12
+    )
 
 
 def test_rollout_matches_hand_loop_with_random_controls():

@@ -39,7 +39,11 @@ from ipgsim.ilqr import SolverConfig, objective
 
 TS = 0.1
 HORIZON = 40
-PAIRS3 = [(0, 1), (0, 2), (1, 2)]
+
+# jitted once per shape: the value checks below call these many times
+stage_cost_j = jax.jit(stage_cost)
+agent_costs_j = jax.jit(agent_costs)
+objective_j = jax.jit(lambda p, X, U: objective(GAME, p, X, U))
 
 # ---------------------------------------------------------------------------------------------
 # independent reference implementation of the paper's costs
@@ -63,8 +67,17 @@ def ref_rollout(x0: np.ndarray, U: np.ndarray, ts: float = TS) -> np.ndarray:
     X = [np.asarray(x0, float)]
     for u in U:
         px, py, th, v = X[-1].T
-        X.append(np.stack([px + ts * v * np.cos(th), py + ts * v * np.sin(th), th + ts * u[:, 1],
-                           v + ts * u[:, 0]], axis=1))  # fmt: skip
+        X.append(
+            np.stack(
+                [
+                    px + ts * v * np.cos(th),
+                    py + ts * v * np.sin(th),
+                    th + ts * u[:, 1],
+                    v + ts * u[:, 0],
+                ],
+                axis=1,
+            )
+        )
     return np.stack(X)
 
 
@@ -93,7 +106,11 @@ def ref_agent_costs(agents, X, U, d_safe, D, terminal_weight):
     for i, a in enumerate(agents):
         g, Q, R = np.asarray(a.goal), np.asarray(a.Q), np.asarray(a.R)
         e = X[:-1, i] - g
-        J[i] = np.sum(Q * e * e) + np.sum(R * U[:, i] ** 2) + a.B * np.sum(np.maximum(-X[:-1, i, 3], 0))
+        J[i] = (
+            np.sum(Q * e * e)
+            + np.sum(R * U[:, i] ** 2)
+            + a.B * np.sum(np.maximum(-X[:-1, i, 3], 0))
+        )
         eT = X[-1, i] - g
         J[i] += terminal_weight * np.sum(Q * eT * eT)
         for j in range(n):
@@ -106,8 +123,9 @@ def ref_agent_costs(agents, X, U, d_safe, D, terminal_weight):
 def _euler_jax(x0, U, ts):
     def f(x, u):
         px, py, th, v = x[0], x[1], x[2], x[3]
-        xn = jnp.stack([px + ts * v * jnp.cos(th), py + ts * v * jnp.sin(th), th + ts * u[1],
-                        v + ts * u[0]])  # fmt: skip
+        xn = jnp.stack(
+            [px + ts * v * jnp.cos(th), py + ts * v * jnp.sin(th), th + ts * u[1], v + ts * u[0]]
+        )
         return xn, xn
 
     _, xs = jax.lax.scan(f, x0, U)
@@ -188,14 +206,19 @@ def min_pair_distance(X, i, j, start=0):
 def _three_agents():
     return [
         AgentParams(goal=(5.0, 0.0, 0.0, 0.0), safety=1.6, radius=0.4, D=40.0),
-        AgentParams(goal=(0.0, 3.0, 1.0, 0.0), safety=2.0, radius=0.5, D=10.0, Q=(0.1, 0.1, 0.2, 0.3)),
-        AgentParams(goal=(-2.0, -1.0, 0.0, 0.0), safety=1.0, radius=0.3, D=20.0, R=(0.5, 2.0), B=4.0),
+        AgentParams(
+            goal=(0.0, 3.0, 1.0, 0.0), safety=2.0, radius=0.5, D=10.0, Q=(0.1, 0.1, 0.2, 0.3)
+        ),
+        AgentParams(
+            goal=(-2.0, -1.0, 0.0, 0.0), safety=1.0, radius=0.3, D=20.0, R=(0.5, 2.0), B=4.0
+        ),
     ]
 
 
 def test_centralized_pair_rule_by_hand(open_world):
     p = centralized_game(_three_agents(), open_world)
-    # (0,1): max(0.8 + 0.5, 1.0 + 0.4); (0,2): max(0.8 + 0.3, 0.5 + 0.4); (1,2): max(1.0 + 0.3, 0.5 + 0.5)
+    # (0,1): max(0.8 + 0.5, 1.0 + 0.4); (0,2): max(0.8 + 0.3, 0.5 + 0.4);
+    # (1,2): max(1.0 + 0.3, 0.5 + 0.5)
     np.testing.assert_allclose(p.d_safe, [1.4, 1.1, 1.3])
     np.testing.assert_allclose(p.D, [40.0, 40.0, 20.0])
     rule = centralized_pairs(_three_agents())
@@ -220,6 +243,19 @@ def test_imagined_game_by_hand(open_world):
     np.testing.assert_allclose(rule.d_safe[0, 1], 0.8 + 0.5)
     np.testing.assert_allclose(rule.d_safe[1, 2], 0.8 + 0.5)
     np.testing.assert_allclose(rule.D[0, 1], 40.0)
+
+
+def test_imagined_game_copy_safety_estimator(open_world):
+    agents = _three_agents()
+    p = imagined_game(agents, 0, open_world, estimator="copy_safety")
+    # only s and D are the ego's; Q, R, B are the others' true weights
+    for k in range(3):
+        np.testing.assert_allclose(p.Q[k], agents[k].Q)
+        np.testing.assert_allclose(p.R[k], agents[k].R)
+        assert float(p.B[k]) == agents[k].B
+    # ego 0: s = 1.6, D = 40; (0,1): 0.8 + 0.5; (0,2): 0.8 + 0.3; (1,2): 0.8 + max(0.5, 0.3)
+    np.testing.assert_allclose(p.d_safe, [1.3, 1.1, 1.3])
+    np.testing.assert_allclose(p.D, [40.0, 40.0, 40.0])
 
 
 def test_imagined_equals_centralized_for_identical_agents(open_world):
@@ -250,10 +286,12 @@ def test_stage_and_terminal_cost_equal_the_potential(open_world):
     for _ in range(20):
         x = rng.uniform(-1.0, 1.0, size=12)
         u = rng.uniform(-2.0, 2.0, size=6)
-        got = float(stage_cost(jnp.asarray(x), jnp.asarray(u), jnp.asarray(0), p))
+        got = float(stage_cost_j(jnp.asarray(x), jnp.asarray(u), jnp.asarray(0), p))
         assert got == pytest.approx(ref_potential(agents, x, u, d_safe, D), rel=1e-10)
         xs = x.reshape(3, 4)
-        want_T = sum(2.0 * np.sum(np.asarray(a.Q) * (xs[i] - a.goal) ** 2) for i, a in enumerate(agents))
+        want_T = sum(
+            2.0 * np.sum(np.asarray(a.Q) * (xs[i] - a.goal) ** 2) for i, a in enumerate(agents)
+        )
         assert float(terminal_cost(jnp.asarray(x), p)) == pytest.approx(want_T, rel=1e-12)
 
 
@@ -265,10 +303,17 @@ def test_inactive_agent_keeps_only_its_input_cost(open_world):
     x = np.array([0.0, 0.0, 0.1, -0.5, 0.3, 0.2, 0.0, -1.0, 0.5, -0.4, 0.2, 0.3])
     u = np.array([0.5, 0.1, -0.3, 0.2, 1.0, -1.0])
     live = [agents[0], agents[2]]
-    want = ref_potential(live, x.reshape(3, 4)[[0, 2]], u.reshape(3, 2)[[0, 2]],
-                         d[np.ix_([0, 2], [0, 2])], w[np.ix_([0, 2], [0, 2])])  # fmt: skip
+    want = ref_potential(
+        live,
+        x.reshape(3, 4)[[0, 2]],
+        u.reshape(3, 2)[[0, 2]],
+        d[np.ix_([0, 2], [0, 2])],
+        w[np.ix_([0, 2], [0, 2])],
+    )
     want += np.sum(np.asarray(agents[1].R) * u[2:4] ** 2)
-    assert float(stage_cost(jnp.asarray(x), jnp.asarray(u), jnp.asarray(0), p)) == pytest.approx(want)
+    assert float(stage_cost_j(jnp.asarray(x), jnp.asarray(u), jnp.asarray(0), p)) == pytest.approx(
+        want
+    )
 
 
 def test_external_agent_collision_cost(open_world):
@@ -296,7 +341,7 @@ def test_external_agent_collision_cost(open_world):
         d0 = np.linalg.norm(x[:2] - e)
         d1 = np.linalg.norm(x[4:6] - e)
         want = base + 10.0 * min(d0 - 1.5, 0) ** 2 + 3.0 * min(d1 - 2.0, 0) ** 2
-        got = float(stage_cost(jnp.asarray(x), jnp.asarray(u), jnp.asarray(k), p))
+        got = float(stage_cost_j(jnp.asarray(x), jnp.asarray(u), jnp.asarray(k), p))
         assert got == pytest.approx(want, rel=1e-10), k
 
 
@@ -328,7 +373,7 @@ def test_own_cost_differs_from_potential_by_a_term_free_of_own_controls(open_wor
     def both(U):
         X = ref_rollout(x0, U)
         Xf, Uf = jnp.asarray(X.reshape(13, -1)), jnp.asarray(U.reshape(12, -1))
-        return np.asarray(agent_costs(p, Xf, Uf)), float(objective(GAME, p, Xf, Uf))
+        return np.asarray(agent_costs_j(p, Xf, Uf)), float(objective_j(p, Xf, Uf))
 
     J, phi = both(U)
     for i in range(3):
@@ -338,6 +383,82 @@ def test_own_cost_differs_from_potential_by_a_term_free_of_own_controls(open_wor
         assert J2[i] - J[i] == pytest.approx(phi2 - phi, rel=1e-9, abs=1e-9)
 
 
+def _own_control_changes(p, x0, U, agents_to_move, seed=3):
+    """``(dJ_i, dPhi)`` for a random change of agent i's controls only, for each i given."""
+    rng = np.random.default_rng(seed)
+    T = U.shape[0]
+
+    def both(U):
+        X = ref_rollout(x0, U)
+        Xf, Uf = jnp.asarray(X.reshape(T + 1, -1)), jnp.asarray(U.reshape(T, -1))
+        return np.asarray(agent_costs_j(p, Xf, Uf)), float(objective_j(p, Xf, Uf))
+
+    J, phi = both(U)
+    out = []
+    for i in agents_to_move:
+        U2 = U.copy()
+        U2[:, i] += rng.normal(scale=0.5, size=(T, 2))
+        J2, phi2 = both(U2)
+        out.append((J2[i] - J[i], phi2 - phi))
+    return out
+
+
+def test_agent_costs_with_a_switched_off_agent(open_world):
+    """A switched-off agent "has no interaction" (ipgsim.game docstring), so the J_i of the
+    active agents are those of the game without it, and they still follow the potential."""
+    agents = _three_agents()
+    opts = GameOptions(terminal="cost", terminal_weight=3.0, horizon=12)
+    p = build_game(agents, open_world, centralized_pairs(agents), opts, active=[1.0, 0.0, 1.0])
+    x0 = np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.2, math.pi, 1.0], [0.5, -1.0, 1.5, -0.5]])
+    U = np.random.default_rng(1).uniform(-1.0, 1.0, size=(12, 3, 2))
+    X = ref_rollout(x0, U)
+    d_safe, D = ref_d_safe_centralized(agents)
+    assert min_pair_distance(X, 0, 1) < d_safe[0, 1] - 0.5  # the ghost is close to agent 0
+    live = [0, 2]
+    want = ref_agent_costs(
+        [agents[k] for k in live],
+        X[:, live],
+        U[:, live],
+        d_safe[np.ix_(live, live)],
+        D[np.ix_(live, live)],
+        3.0,
+    )
+    got = np.asarray(
+        agent_costs_j(p, jnp.asarray(X.reshape(13, -1)), jnp.asarray(U.reshape(12, -1)))
+    )
+    np.testing.assert_allclose(got[live], want, rtol=1e-10)
+    for i, dj_dphi in zip(live, _own_control_changes(p, x0, U, live), strict=True):
+        assert dj_dphi[0] == pytest.approx(dj_dphi[1], rel=1e-9, abs=1e-9), f"agent {i}"
+
+
+def test_agent_costs_with_an_external_agent(open_world):
+    """An external (predicted) agent's collision cost is part of the potential of the agents
+    near it (ipgsim.game.stage_cost); changing agent i's controls alone must change J_i as it
+    changes the potential (Theorem 1's L_i = p + c_i)."""
+    agents = _three_agents()[:2]
+    T = 12
+    ext = np.zeros((T + 1, 1, 4))
+    ext[:, 0, 0] = 0.3 + 0.1 * np.arange(T + 1)
+    ext[:, 0, 1] = 0.2
+    p = build_game(
+        agents,
+        open_world,
+        centralized_pairs(agents),
+        GameOptions(terminal="cost", terminal_weight=3.0, horizon=T),
+        ext_traj=ext,
+        ext_radius=[0.4],
+        ext_d_safe=np.array([[1.5], [1.5]]),
+        ext_D=np.array([[10.0], [10.0]]),
+        ext_on=np.ones((2, 1)),
+    )
+    x0 = np.array([[0.0, 0.0, 0.0, 1.0], [3.0, 0.4, math.pi, 1.0]])
+    U = np.random.default_rng(4).uniform(-1.0, 1.0, size=(T, 2, 2))
+    X = ref_rollout(x0, U)
+    assert np.linalg.norm(X[:-1, 0, :2] - ext[:-1, 0, :2], axis=1).min() < 1.0  # inside 1.5
+    for i, (dj, dphi) in enumerate(_own_control_changes(p, x0, U, [0, 1])):
+        assert dj == pytest.approx(dphi, rel=1e-9, abs=1e-9), f"agent {i}"
+
+
 # ---------------------------------------------------------------------------------------------
 # Nash property (Theorem 1) with an independent optimiser
 
@@ -345,8 +466,14 @@ def test_own_cost_differs_from_potential_by_a_term_free_of_own_controls(open_wor
 def _nash2():
     agents = [
         AgentParams(goal=(8.0, 0.0, 0.0, 0.0), Q=(0.05, 0.05, 0.0, 0.0), D=10.0),
-        AgentParams(goal=(0.0, 0.3, math.pi, 0.0), Q=(0.05, 0.05, 0.0, 0.02), R=(0.5, 2.0),
-                    safety=2.0, D=10.0, B=5.0),  # fmt: skip
+        AgentParams(
+            goal=(0.0, 0.3, math.pi, 0.0),
+            Q=(0.05, 0.05, 0.0, 0.02),
+            R=(0.5, 2.0),
+            safety=2.0,
+            D=10.0,
+            B=5.0,
+        ),
     ]
     x0 = np.array([[0.0, 0.0, 0.0, 1.5], [8.0, 0.3, math.pi, 1.5]])
     return agents, x0, GameOptions(terminal="cost", terminal_weight=1.0)
@@ -369,9 +496,13 @@ def _solve_and_best_respond(open_world, agents, x0, opts):
     rng = np.random.default_rng(0)
     out = []
     for i in range(n):
-        J0, J_br, _ = best_response(agents, i, x0, X, U, d_safe, D, opts.terminal_weight, U[:, i].reshape(-1))
+        J0, J_br, _ = best_response(
+            agents, i, x0, X, U, d_safe, D, opts.terminal_weight, U[:, i].reshape(-1)
+        )
         start = U[:, i].reshape(-1) + 0.3 * rng.standard_normal(U[:, i].size)
-        _, J_pert, U_pert = best_response(agents, i, x0, X, U, d_safe, D, opts.terminal_weight, start)
+        _, J_pert, U_pert = best_response(
+            agents, i, x0, X, U, d_safe, D, opts.terminal_weight, start
+        )
         out.append(dict(J0=J0, J_br=J_br, J_pert=J_pert, U_pert=U_pert))
     return dict(sol=sol, X=X, U=U, d_safe=d_safe, D=D, agents=agents, x0=x0, opts=opts, br=out)
 
@@ -398,8 +529,12 @@ def test_nash_scenario_interacts_without_hard_constraints(nash):
     for i in range(n):
         a = agents[i]
         assert np.all(np.abs(X[:, i, :2]) < 40.0)  # boundary at +-50 is far
-        assert np.all(X[1:, i, 3] > a.v_bounds[0] + 1.0) and np.all(X[1:, i, 3] < a.v_bounds[1] - 1.0)
-        assert np.all(U[:, i] >= np.asarray(a.u_min) - 1e-9) and np.all(U[:, i] <= np.asarray(a.u_max) + 1e-9)
+        assert np.all(X[1:, i, 3] > a.v_bounds[0] + 1.0) and np.all(
+            X[1:, i, 3] < a.v_bounds[1] - 1.0
+        )
+        assert np.all(U[:, i] >= np.asarray(a.u_min) - 1e-9) and np.all(
+            U[:, i] <= np.asarray(a.u_max) + 1e-9
+        )
         partners = 0
         for j in range(n):
             if j != i:
@@ -414,8 +549,14 @@ def test_agent_costs_at_the_joint_solution(nash, open_world):
     got = np.asarray(agent_costs(p, nash["sol"].X, nash["sol"].U))
     want = np.array([b["J0"] for b in nash["br"]])
     np.testing.assert_allclose(got, want, rtol=1e-10)
-    want_np = ref_agent_costs(nash["agents"], ref_rollout(nash["x0"], nash["U"]), nash["U"],
-                              nash["d_safe"], nash["D"], nash["opts"].terminal_weight)  # fmt: skip
+    want_np = ref_agent_costs(
+        nash["agents"],
+        ref_rollout(nash["x0"], nash["U"]),
+        nash["U"],
+        nash["d_safe"],
+        nash["D"],
+        nash["opts"].terminal_weight,
+    )
     np.testing.assert_allclose(got, want_np, rtol=1e-9)
 
 
@@ -447,7 +588,9 @@ def test_best_response_detects_a_non_equilibrium(open_world):
     d_safe, D = ref_d_safe_centralized(agents)
     gains = []
     for i in range(2):
-        J0, J_br, _ = best_response(agents, i, x0, X, U, d_safe, D, opts.terminal_weight, U[:, i].reshape(-1))
+        J0, J_br, _ = best_response(
+            agents, i, x0, X, U, d_safe, D, opts.terminal_weight, U[:, i].reshape(-1)
+        )
         gains.append((J0 - J_br) / J0)
     assert max(gains) > 1e-2
 
@@ -526,7 +669,9 @@ def test_terminal_goal_constraint_reached(open_world):
         err = np.linalg.norm(X[-1, i] - np.asarray(a.goal))
         assert err < 1e-3, f"agent {i}: |x_T - goal| = {err:.2e}"
     # the plain terminal cost, for contrast, stops short of the goal with these small weights
-    X_c, _ = split(solve_game(centralized_game(agents, open_world, GameOptions(terminal="cost")), x0), 2)
+    X_c, _ = split(
+        solve_game(centralized_game(agents, open_world, GameOptions(terminal="cost")), x0), 2
+    )
     assert np.linalg.norm(X_c[-1, 0] - np.asarray(agents[0].goal)) > 1e-2
 
 
@@ -546,6 +691,19 @@ def test_swapping_mirror_symmetric_agents_swaps_solutions(open_world):
     # and the plan itself is mirror-symmetric: (px, py, th, v) -> (px, -py, -th, v)
     np.testing.assert_allclose(X1[:, 1], X1[:, 0] * [1, -1, -1, 1], atol=1e-6)
     np.testing.assert_allclose(U1[:, 1], U1[:, 0] * [1, -1], atol=1e-6)
+
+
+def test_warm_start_from_a_solution_stays_there(open_world, nash2):
+    """Re-solving from a solution with its multipliers and regulariser (the receding-horizon
+    warm start) takes few iterations and does not move the plan."""
+    sol = nash2["sol"]
+    p = centralized_game(nash2["agents"], open_world, nash2["opts"])
+    again = solve_game(p, nash2["x0"], U0=sol.U, duals0=sol.duals, reg0=sol.reg)
+    assert int(again.iterations) <= 3
+    assert bool(again.converged)
+    assert float(again.cost) <= float(sol.cost) + 1e-9
+    assert float(again.cost) == pytest.approx(float(sol.cost), rel=1e-5)
+    np.testing.assert_allclose(np.asarray(again.X), np.asarray(sol.X), atol=1e-3)
 
 
 def test_permuting_heterogeneous_agents_permutes_solution(open_world, nash3):
@@ -575,10 +733,17 @@ def test_vmap_matches_one_by_one(open_world):
     params, x0s = [], []
     for b in range(3):
         agents = [
-            AgentParams(goal=(8.0 + rng.uniform(-1, 1), rng.uniform(-1, 1), 0.0, 0.0), D=10.0,
-                        Q=(0.05, 0.05, 0.0, 0.0)),  # fmt: skip
-            AgentParams(goal=(rng.uniform(-1, 1), 0.3 + rng.uniform(-1, 1), math.pi, 0.0),
-                        safety=2.0, D=10.0, Q=(0.05, 0.05, 0.0, 0.0)),  # fmt: skip
+            AgentParams(
+                goal=(8.0 + rng.uniform(-1, 1), rng.uniform(-1, 1), 0.0, 0.0),
+                D=10.0,
+                Q=(0.05, 0.05, 0.0, 0.0),
+            ),
+            AgentParams(
+                goal=(rng.uniform(-1, 1), 0.3 + rng.uniform(-1, 1), math.pi, 0.0),
+                safety=2.0,
+                D=10.0,
+                Q=(0.05, 0.05, 0.0, 0.0),
+            ),
         ]
         params.append(centralized_game(agents, open_world, GameOptions(terminal="cost")))
         x0s.append(np.array([[0.0, 0.0, 0.0, 1.5], [8.0, 0.3 + 0.2 * b, math.pi, 1.5]]).reshape(-1))

@@ -13,6 +13,7 @@ from ipgsim.ilqr import (
     Duals,
     Problem,
     Solution,
+    SolverConfig,
     constraint_values,
     init_duals,
     make_solver,
@@ -143,7 +144,7 @@ def test_lq_with_input_box_matches_bounded_qp(lq):
     )
     U = np.asarray(sol.U)
     assert np.sum(np.isclose(ref.x, np.tile(lo, T)) | np.isclose(ref.x, np.tile(hi, T))) > 5
-    assert np.all(U >= lo - 1e-12) and np.all(U <= hi + 1e-12)  # the box is kept exactly
+    assert np.all(lo - 1e-12 <= U) and np.all(hi + 1e-12 >= U)  # the box is kept exactly
     np.testing.assert_allclose(U.reshape(-1), ref.x, atol=1e-6)
     assert float(sol.cost) == pytest.approx(ref.fun, rel=1e-8)
     assert bool(sol.converged)
@@ -194,12 +195,14 @@ def wall_solver():
         return jnp.max(jnp.abs(u)) > p["thr"]
 
     prob = Problem(
-        dynamics=lambda x, u, p: p["A"] @ x
-        + p["B"] @ u
-        + jnp.where(bad(u, p) & (p["dyn_nan"] > 0), jnp.nan, 0.0),
-        stage_cost=lambda x, u, k, p: x @ p["Q"] @ x
-        + u @ p["R"] @ u
-        + jnp.where(bad(u, p) & (p["cost_nan"] > 0), p["bad"], 0.0),
+        dynamics=lambda x, u, p: (
+            p["A"] @ x + p["B"] @ u + jnp.where(bad(u, p) & (p["dyn_nan"] > 0), jnp.nan, 0.0)
+        ),
+        stage_cost=lambda x, u, k, p: (
+            x @ p["Q"] @ x
+            + u @ p["R"] @ u
+            + jnp.where(bad(u, p) & (p["cost_nan"] > 0), p["bad"], 0.0)
+        ),
         terminal_cost=lambda x, p: x @ p["Qf"] @ x,
     )
     return make_solver(prob)
@@ -255,9 +258,13 @@ def test_objective_and_constraint_values_by_hand():
     assert float(max_violation(prob, None, X, U)) == pytest.approx(1.0)
     X2 = jnp.array([[0.5], [0.6], [0.7], [0.1]])
     assert float(max_violation(prob, None, X2, U)) == pytest.approx(0.4)  # |h| = |0.1 - 0.5|
-    d = init_duals(prob, None, X, U, penalty=3.0)
+    d = init_duals(prob, None, X, U, SolverConfig(penalty_init=3.0, penalty_init_eq=5.0))
     assert d.lam.shape == (3, 1) and d.lam_t.shape == (2,) and d.lam_eq.shape == (1,)
-    assert float(jnp.sum(jnp.abs(d.lam))) == 0.0 and float(jnp.min(d.mu)) == 3.0
+    assert float(jnp.sum(jnp.abs(d.lam)) + jnp.sum(jnp.abs(d.lam_t))) == 0.0
+    assert float(jnp.sum(jnp.abs(d.lam_eq))) == 0.0
+    np.testing.assert_array_equal(d.mu, 3.0)
+    np.testing.assert_array_equal(d.mu_t, 3.0)
+    np.testing.assert_array_equal(d.mu_eq, 5.0)
 
 
 def test_shift_warm_start():

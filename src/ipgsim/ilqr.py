@@ -51,7 +51,8 @@ class SolverConfig:
         abs_tol: inner stop when the predicted decrease is below this (absolute) value.
         constraint_tol: a solve has converged when no constraint is violated by more.
         max_outer: cap on augmented-Lagrangian multiplier updates.
-        penalty_init: initial penalty ``mu`` of every constraint.
+        penalty_init: initial penalty ``mu`` of the inequality constraints.
+        penalty_init_eq: initial penalty ``mu`` of the terminal equality constraints.
         penalty_scale: factor by which ``mu`` grows where a constraint stays violated.
         penalty_max: upper bound on ``mu`` of the inequality constraints.
         penalty_max_eq: upper bound on ``mu`` of the terminal equality constraints. A bound
@@ -72,6 +73,7 @@ class SolverConfig:
     constraint_tol: float = 1e-4
     max_outer: int = 12
     penalty_init: float = 1.0
+    penalty_init_eq: float = 1.0
     penalty_scale: float = 10.0
     penalty_max: float = 1e7
     penalty_max_eq: float = 1e2
@@ -230,18 +232,20 @@ def max_violation(problem: Problem, params: PyTree, X: jax.Array, U: jax.Array) 
 
 
 def init_duals(
-    problem: Problem, params: PyTree, X: jax.Array, U: jax.Array, penalty: float = 1.0
+    problem: Problem, params: PyTree, X: jax.Array, U: jax.Array, config: SolverConfig | None = None
 ) -> Duals:
-    """Zero multipliers and uniform penalties shaped for this problem."""
+    """Zero multipliers; initial penalties ``config.penalty_init`` (inequalities) and
+    ``config.penalty_init_eq`` (terminal equalities), shaped for this problem."""
+    config = config or SolverConfig()
     c, ct, h = constraint_values(problem, params, X, U)
     z = jnp.zeros_like
     return Duals(
         z(c),
-        jnp.full_like(c, penalty),
+        jnp.full_like(c, config.penalty_init),
         z(ct),
-        jnp.full_like(ct, penalty),
+        jnp.full_like(ct, config.penalty_init),
         z(h),
-        jnp.full_like(h, penalty),
+        jnp.full_like(h, config.penalty_init_eq),
     )
 
 
@@ -309,10 +313,11 @@ def _make_merit_fns(problem: Problem):
 
 
 def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
-    """Compile-ready solver ``solve(params, x0, U0, duals0=None, reg0=None) -> Solution``.
+    """Compile-ready solver ``solve(params, x0, U0, duals0=None, reg0=None, max_iter=None)``.
 
-    The returned function is jitted; wrap it in ``jax.vmap`` to solve a batch of problems of
-    equal shape (all arguments batched, or ``params`` only, as ``in_axes`` says).
+    Returns a :class:`Solution`. The function is jitted; ``max_iter`` (default
+    ``config.max_iter``) is a traced argument, so budgets can change without recompiling.
+    Wrap it in ``jax.vmap`` to solve a batch of problems of equal shape.
     """
     fns, stage_merit, terminal_merit, merit = _make_merit_fns(problem)
     cfg = config
@@ -466,7 +471,7 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         mu_eq = jnp.where(jnp.abs(h) > cfg.constraint_tol, grow_eq, duals.mu_eq)
         return Duals(lam, mu, lam_t, mu_t, lam_eq, mu_eq)
 
-    def body(s: _State, params: PyTree) -> _State:
+    def body(s: _State, params: PyTree, max_iter: jax.Array) -> _State:
         # One place computes the model, so it appears once in the compiled loop.
         merit0, derivs = jax.lax.cond(
             s.stale,
@@ -500,7 +505,7 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         stuck = (~accepted) & (reg > cfg.reg_max)
         inner_done = small_step | tiny_model | stuck
         it = s.it + 1
-        last = it >= cfg.max_iter
+        last = it >= max_iter
         shapes = jax.eval_shape(lambda: constraint_values(problem, params, Xn, Un))
         cvals = jax.lax.cond(inner_done | last,
                              lambda: constraint_values(problem, params, Xn, Un),
@@ -517,10 +522,11 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
                       s.outer + do_update.astype(jnp.int32), done, converged, stuck & done, viol)
 
     def solve(params: PyTree, x0: jax.Array, U0: jax.Array, duals0: Duals | None = None,
-              reg0: jax.Array | None = None) -> Solution:
+              reg0: jax.Array | None = None, max_iter: jax.Array | int | None = None
+              ) -> Solution:
         U0 = project(U0, params)
         X = rollout(problem, params, x0, U0)
-        duals = init_duals(problem, params, X, U0, cfg.penalty_init) if duals0 is None else duals0
+        duals = init_duals(problem, params, X, U0, cfg) if duals0 is None else duals0
         reg = jnp.asarray(cfg.reg_init if reg0 is None else reg0, dtype=X.dtype)
         zero_derivs = jax.tree.map(
             lambda a: jnp.zeros(a.shape, a.dtype),
@@ -529,7 +535,8 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         s0 = _State(X, U0, duals, jnp.zeros((), X.dtype), zero_derivs, jnp.array(True), reg,
                     jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), f, f, f,
                     jnp.asarray(jnp.inf, X.dtype))
-        s = jax.lax.while_loop(lambda s: ~s.done, lambda s: body(s, params), s0)
+        cap = jnp.asarray(cfg.max_iter if max_iter is None else max_iter, jnp.int32)
+        s = jax.lax.while_loop(lambda s: ~s.done, lambda s: body(s, params, cap), s0)
         return Solution(
             X=s.X, U=s.U, cost=objective(problem, params, s.X, s.U), converged=s.converged,
             iterations=s.it, outer=s.outer, max_violation=s.violation,

@@ -62,6 +62,7 @@ class PlannerConfig:
         fallback: vanilla's rule when its plan collides: ``"previous"`` or ``"resolve"``.
         plan_tol: metres of overlap above which a plan counts as colliding.
         warm_duals: carry the augmented-Lagrangian multipliers over between steps.
+        rescue_iter: iteration budget of the rescue solves when a plan collides (0: none).
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -71,6 +72,7 @@ class PlannerConfig:
     fallback: Literal["previous", "resolve"] = "previous"
     plan_tol: float = 0.15
     warm_duals: bool = True
+    rescue_iter: int = 100
 
 
 @dataclass(frozen=True)
@@ -132,16 +134,27 @@ def _plan_violation(p: GameParams, X: jax.Array, U: jax.Array) -> jax.Array:
     return jnp.maximum(jnp.max(c, initial=0.0), jnp.max(ct, initial=0.0))
 
 
-@functools.cache
-def _batched_step(cfg: ilqr.SolverConfig, warm_duals: bool):
-    """Jitted: shift each row's warm start, solve the batch of games, measure plan violation."""
-    solve = ilqr.make_solver(GAME, cfg)
+def _fresh_start(p: GameParams, x0: jax.Array, U: jax.Array, cfg: ilqr.SolverConfig):
+    U0 = jnp.zeros_like(U)
+    X0 = ilqr.rollout(GAME, p, x0, U0)
+    return U0, ilqr.init_duals(GAME, p, X0, U0, cfg)
 
-    def one(p: GameParams, x0, mem: Memory):
+
+@functools.cache
+def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
+    """Jitted, batched (``vmap``) pieces of a planning step, compiled once per shape.
+
+    ``prepare``: the warm start of each row (its previous solution shifted by one step, with
+    its multipliers if ``warm_duals``; zeros and fresh multipliers at the first step).
+    ``solve``: solve every row within ``max_iter`` iterations (a traced budget) and measure
+    each plan's constraint violation (metres of overlap, the terminal goal not counted).
+    ``fresh``: zero controls and fresh multipliers, for a cold restart.
+    """
+    solver = ilqr.make_solver(GAME, cfg)
+
+    def prepare(p: GameParams, x0, mem: Memory):
         T = mem.U.shape[0]
-        fresh_U = jnp.zeros_like(mem.U)
-        X0 = ilqr.rollout(GAME, p, x0, fresh_U)
-        fresh = ilqr.init_duals(GAME, p, X0, fresh_U, cfg.penalty_init)
+        fresh_U, fresh = _fresh_start(p, x0, mem.U, cfg)
         shifted_U = jnp.concatenate([mem.U[1:], mem.U[-1:]], axis=0)
         shifted_duals = jax.tree.map(
             lambda a: jnp.concatenate([a[1:], a[-1:]], axis=0) if a.ndim == 2 and a.shape[0] == T
@@ -149,42 +162,67 @@ def _batched_step(cfg: ilqr.SolverConfig, warm_duals: bool):
         U0 = jnp.where(mem.started, shifted_U, fresh_U)
         duals0 = jax.tree.map(lambda a, b: jnp.where(mem.started & warm_duals, a, b),
                               shifted_duals, fresh)
-        reg0 = jnp.clip(mem.reg, cfg.reg_min, 1.0)
-        sol = solve(p, x0, U0, duals0, reg0)
+        return U0, duals0, jnp.clip(mem.reg, cfg.reg_min, 1.0)
+
+    def solve(p: GameParams, x0, U0, duals0, reg0, max_iter):
+        sol = solver(p, x0, U0, duals0, reg0, max_iter)
         return sol, _plan_violation(p, sol.X, sol.U)
 
-    return jax.jit(jax.vmap(one))
+    def fresh(p: GameParams, x0, U):
+        return _fresh_start(p, x0, U, cfg)
+
+    return (jax.jit(jax.vmap(prepare)), jax.jit(jax.vmap(solve, (0, 0, 0, 0, 0, None))),
+            jax.jit(jax.vmap(fresh)))
 
 
-@functools.cache
-def _batched_cold(cfg: ilqr.SolverConfig):
-    """Jitted: solve a batch from zero controls and fresh multipliers (vanilla's re-solve)."""
-    solve = ilqr.make_solver(GAME, cfg)
+def _pick(a, b, take_b: np.ndarray):
+    """Row-wise choice between two batched pytrees."""
+    m = jnp.asarray(take_b)
+    return jax.tree.map(lambda x, y: jnp.where(m.reshape((-1,) + (1,) * (x.ndim - 1)), y, x),
+                        a, b)
 
-    def one(p: GameParams, x0, U):
-        U0 = jnp.zeros_like(U)
-        X0 = ilqr.rollout(GAME, p, x0, U0)
-        sol = solve(p, x0, U0, ilqr.init_duals(GAME, p, X0, U0, cfg.penalty_init))
-        return sol, _plan_violation(p, sol.X, sol.U)
 
-    return jax.jit(jax.vmap(one))
+def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: PlannerConfig):
+    """Solve a batch of games warm-started from ``memory``.
+
+    Rows whose plan collides get a rescue: ``rescue_iter`` more iterations from where they
+    are, and a cold restart from zero controls (the published records restarted cold too);
+    each row keeps the least-violating of its candidates. Returns ``(solution, violation (E,),
+    rescued (E,))``.
+    """
+    prepare, solve, fresh = _batched(config.solver, config.warm_duals)
+    U0, duals0, reg0 = prepare(params, x0, memory)
+    sol, viol = solve(params, x0, U0, duals0, reg0, config.solver.max_iter)
+    viol = np.asarray(viol)
+    need = viol > config.plan_tol
+    if config.rescue_iter <= 0 or not need.any():
+        return sol, viol, np.zeros_like(need)
+    more, v_more = solve(params, x0, sol.U, sol.duals, sol.reg, config.rescue_iter)
+    Uc, dc = fresh(params, x0, memory.U)
+    cold, v_cold = solve(params, x0, Uc, dc, reg0, config.rescue_iter)
+    best, vbest = sol, viol
+    for cand, vc in ((more, np.asarray(v_more)), (cold, np.asarray(v_cold))):
+        better = need & (vc < vbest - 1e-9)
+        best = _pick(best, cand, better)
+        vbest = np.where(better, vc, vbest)
+    return best, vbest, need
 
 
 def _init_memory(params: GameParams, n_solves: int, n_game: int, horizon: int,
                  cfg: ilqr.SolverConfig) -> Memory:
-    return _init_memory_jit(params, n_solves, n_game, horizon, cfg.penalty_init, cfg.reg_init)
+    return _init_memory_jit(params, n_solves, n_game, horizon, cfg)
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2, 3))
-def _init_memory_jit(params, n_solves, n_game, horizon, penalty, reg):
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _init_memory_jit(params, n_solves, n_game, horizon, cfg):
     U = jnp.zeros((n_solves, horizon, 2 * n_game))
     x0 = jnp.zeros((n_solves, 4 * n_game))
 
     def duals(p, x, u):
-        return ilqr.init_duals(GAME, p, ilqr.rollout(GAME, p, x, u), u, penalty)
+        return ilqr.init_duals(GAME, p, ilqr.rollout(GAME, p, x, u), u, cfg)
 
     d = jax.vmap(duals)(params, x0, U)
-    reg = jnp.full((n_solves,), reg, dtype=U.dtype)
+    reg = jnp.full((n_solves,), cfg.reg_init, dtype=U.dtype)
     return Memory(U, d, reg, U[:, :, :2], jnp.zeros((n_solves,), bool),
                   jnp.zeros((n_solves,), bool))
 
@@ -236,7 +274,7 @@ class GamePlanner(Planner):
         params = self.params._replace(active=jnp.asarray(self._active(ctx), float))
         x0 = jnp.broadcast_to(jnp.asarray(ctx.states.reshape(-1)), (self.n_solves, 4 * n))
         t0 = time.perf_counter()
-        sol, viol = _batched_step(self.config.solver, self.config.warm_duals)(params, x0, memory)
+        sol, viol, _ = solve_rows(params, x0, memory, self.config)
         X = np.asarray(sol.X).reshape(self.n_solves, T + 1, n, 4)
         U = np.asarray(sol.U).reshape(self.n_solves, T, n, 2)
         ms = (time.perf_counter() - t0) * 1e3
@@ -339,12 +377,14 @@ class SinglePlanner(Planner):
             params = params._replace(ext_traj=jnp.asarray(ext), ext_on=jnp.asarray(on, float))
         x0 = jnp.asarray(ctx.states[list(self.egos)])
         t0 = time.perf_counter()
-        sol, viol = _batched_step(self.config.solver, self.config.warm_duals)(params, x0, memory)
-        viol = np.asarray(viol)
+        sol, viol, _ = solve_rows(params, x0, memory, self.config)
         collides = viol > self.config.plan_tol
         cold = None
         if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():
-            cold = _batched_cold(self.config.solver)(params, x0, memory.U)
+            _, solve, fresh = _batched(self.config.solver, self.config.warm_duals)
+            Uc, dc = fresh(params, x0, memory.U)
+            cold = solve(params, x0, Uc, dc, jnp.full((E,), self.config.solver.reg_init),
+                         self.config.solver.max_iter)
         ms = (time.perf_counter() - t0) * 1e3
         X = np.asarray(sol.X)
         U = np.asarray(sol.U)

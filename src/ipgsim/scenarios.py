@@ -84,7 +84,8 @@ class WorldModel(_Strict):
     @classmethod
     def _ordered(cls, b: tuple[float, ...]) -> tuple[float, ...]:
         if not (b[0] < b[2] and b[1] < b[3]):
-            raise ValueError("boundary must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
+            raise ValueError(
+                "boundary must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
         return b
 
     @field_validator("rectangles")

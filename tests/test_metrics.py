@@ -1,0 +1,97 @@
+"""Outcome detection and summary metrics on hand-made trajectories."""
+
+import math
+
+import numpy as np
+
+from ipgsim.agents import AgentParams
+from ipgsim.metrics import (
+    OutcomeRules,
+    collision_at,
+    min_clearance,
+    outcome,
+    path_length,
+    polygon_sdf_np,
+    wilson_interval,
+)
+from ipgsim.scenarios import AgentSpec, Scenario
+from ipgsim.world import Circle, World
+
+
+def scenario(goals, world=None):
+    world = world or World((-10, -10, 10, 10))
+    agents = tuple(AgentSpec(AgentParams(goal=(*g, 0.0, 0.0)), (0.0, 0.0, 0.0, 0.0)) for g in goals)
+    return Scenario("hand", world, agents, ts=0.1, time_limit=1.0)
+
+
+def traj(*paths):
+    """States (K+1, N, 4) from per-agent lists of (x, y)."""
+    k = len(paths[0])
+    s = np.zeros((k, len(paths), 4))
+    for i, p in enumerate(paths):
+        s[:, i, :2] = p
+    return s
+
+
+def test_success_sum_rule_and_time():
+    sc = scenario([(5, 0), (-5, 0)])
+    xs = np.linspace(0, 5, 11)
+    # agent 0 walks to its goal in 10 steps; agent 1 sits 0.4 m from its goal
+    states = traj([(x, 0) for x in xs], [(-4.6, 0)] * 11)
+    o = outcome(states, sc, OutcomeRules())
+    # sum of distances < 1.0 first when agent 0 is within 0.6: x >= 4.5 -> step 9 (x = 4.5
+    # gives 0.5 + 0.4 = 0.9 < 1)
+    assert o.status == "success" and math.isclose(o.completion_time, 0.9)
+    assert o.arrival_times[1] == 0.1  # within 0.5 m from the first recorded step
+    # per-agent rule with 0.3 m: agent 1 never gets there
+    o = outcome(states, sc, OutcomeRules(success_rule="each", success_tol=0.3))
+    assert o.status == "deadlock"
+
+
+def test_collision_tolerance_and_kinds():
+    w = World((-10, -10, 10, 10), circles=(Circle((0.0, 5.0), 1.0),))
+    sc = scenario([(9, 9), (-9, -9)], w)
+    radii = np.array([0.4, 0.4])
+    # bodies 0.8 m apart touching: overlap 0 -> no collision; 0.7 m -> overlap 0.1 < 0.15;
+    # 0.6 m -> 0.2 > 0.15 -> collision
+    for d, hit in ((0.8, False), (0.7, False), (0.6, True)):
+        s = traj([(0, 0)], [(d, 0)])[0]
+        assert (collision_at(s, radii, w, 0.15) is not None) == hit
+    # obstacle: centre 1.3 m from the circle's centre: overlap 1 + 0.4 - 1.3 = 0.1 -> within
+    # the tolerance; 1.2 m -> 0.2 -> collision
+    assert collision_at(traj([(0, 3.7)], [(5, -5)])[0], radii, w, 0.15) is None
+    c = collision_at(traj([(0, 3.8)], [(5, -5)])[0], radii, w, 0.15)
+    assert c[0] == "obstacle" and c[1] == (0,)
+    # boundary: centre 0.2 m from the wall: overlap 0.2
+    c = collision_at(traj([(9.8, 0)], [(0, 0)])[0], radii, w, 0.15)
+    assert c[0] == "boundary"
+    states = traj([(0, 0), (0, 0), (0, 0)], [(2, 0), (1, 0), (0.5, 0)])
+    o = outcome(states, sc, OutcomeRules())
+    assert o.status == "collision" and o.collision.step == 2 and o.collision.agents == (0, 1)
+
+
+def test_time_limit_cuts_the_record():
+    sc = scenario([(5, 0)])
+    states = traj([(x, 0) for x in np.linspace(0, 5, 21)])  # success at step 17 (x = 4.25)
+    assert outcome(states, sc, OutcomeRules(), time_limit=1.0).status == "deadlock"
+    assert outcome(states, sc, OutcomeRules(), time_limit=2.0).status == "success"
+
+
+def test_clearance_and_path_length():
+    states = traj([(0, 0), (3, 4)], [(2, 0), (2, 0)])
+    np.testing.assert_allclose(path_length(states), [5.0, 0.0])
+    np.testing.assert_allclose(min_clearance(states, np.array([0.4, 0.5])), [1.1, 1.1])
+
+
+def test_polygon_sdf_np():
+    sq = np.array([[0, 0], [2, 0], [2, 2], [0, 2]], float)
+    assert math.isclose(polygon_sdf_np(sq, np.array([1.0, 1.0])), -1.0)
+    assert math.isclose(polygon_sdf_np(sq, np.array([3.0, 1.0])), 1.0)
+    assert math.isclose(polygon_sdf_np(sq, np.array([3.0, 3.0])), math.sqrt(2))
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(20, 20)
+    assert hi == 1.0 and math.isclose(lo, 0.8389, abs_tol=1e-4)
+    lo, hi = wilson_interval(13, 20)
+    assert math.isclose(lo, 0.4329, abs_tol=1e-3) and math.isclose(hi, 0.8188, abs_tol=1e-3)

@@ -1,0 +1,93 @@
+"""Perception rules against geometry worked out by hand."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ipgsim  # noqa: F401  (float64)
+from ipgsim.perception import (
+    PerceptionConfig,
+    line_of_sight_blocked,
+    occluded,
+    segment_hits_circles,
+    tangent_points,
+    visibility,
+)
+from ipgsim.world import Circle, Polygon, World
+
+WALL = World((-10, -10, 10, 10), polygons=(Polygon.rectangle(-0.5, -3, 0.5, 3),))
+POST = World((-10, -10, 10, 10), circles=(Circle((0.0, 0.0), 1.0),))
+
+
+def state(x, y, th=0.0):
+    return jnp.array([x, y, th, 0.0])
+
+
+def test_tangent_points_by_hand():
+    # From (0, 0) to a circle of radius 1 at (2, 0): tangent points at angle +-30 deg,
+    # distance sqrt(3) from the origin: (1.5, +-sqrt(3)/2).
+    t1, t2 = tangent_points(jnp.array([0.0, 0.0]), jnp.array([2.0, 0.0]), jnp.array(1.0))
+    got = sorted([tuple(np.round(np.asarray(t), 9)) for t in (t1, t2)])
+    want = sorted([(1.5, round(math.sqrt(3) / 2, 9)), (1.5, -round(math.sqrt(3) / 2, 9))])
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_segment_circle_intersection():
+    c = jnp.array([[0.0, 0.0, 1.0]])
+    assert bool(segment_hits_circles(jnp.array([-2.0, 0.5]), jnp.array([2.0, 0.5]), c))
+    assert not bool(segment_hits_circles(jnp.array([-2.0, 1.5]), jnp.array([2.0, 1.5]), c))
+    # segment ends before reaching the circle
+    assert not bool(segment_hits_circles(jnp.array([-3.0, 0.0]), jnp.array([-1.5, 0.0]), c))
+
+
+def test_segment_polygon_intersection():
+    w = WALL.arrays()
+    assert bool(line_of_sight_blocked(jnp.array([-2.0, 0.0]), jnp.array([2.0, 0.0]), w))
+    # passes above the wall (wall top at y = 3)
+    assert not bool(line_of_sight_blocked(jnp.array([-2.0, 3.5]), jnp.array([2.0, 3.5]), w))
+    # diagonal that clips the wall's corner region: from (-2, 2) to (2, 4): at x = -0.5,
+    # y = 2.75 < 3 -> inside the wall
+    assert bool(line_of_sight_blocked(jnp.array([-2.0, 2.0]), jnp.array([2.0, 4.0]), w))
+    # both on the same side
+    assert not bool(line_of_sight_blocked(jnp.array([-3.0, 0.0]), jnp.array([-1.0, 1.0]), w))
+
+
+def test_occlusion_needs_both_tangents_blocked():
+    w = POST.arrays()
+    # other agent (r = 0.4) directly behind the post: both tangent lines hit it.
+    assert bool(occluded(jnp.array([-3.0, 0.0]), jnp.array([3.0, 0.0]), jnp.array(0.4), w))
+    # Other at (3, 2): the centre line from (-3, 0) has angle atan2(2, 6) = 0.3217 rad and
+    # passes the post's centre at 3 sin(0.3217) = 0.949 < 1 (blocked), but the upper tangent
+    # (angle 0.3217 + asin(0.4 / 6.325) = 0.385) passes at 3 sin(0.385) = 1.127 > 1: seen.
+    assert not bool(occluded(jnp.array([-3.0, 0.0]), jnp.array([3.0, 2.0]), jnp.array(0.4), w))
+    # at (3, 1.2) the upper tangent passes at 3 sin(0.2628) = 0.779 < 1: hidden
+    assert bool(occluded(jnp.array([-3.0, 0.0]), jnp.array([3.0, 1.2]), jnp.array(0.4), w))
+
+
+def test_behind_and_range_rules():
+    w = World((-10, -10, 10, 10)).arrays()
+    cfg = PerceptionConfig(sensing_range=1.5)
+    r = jnp.array([0.4, 0.4])
+    # ego heading +x; other behind at 1.0 m -> seen; at 2.0 m -> unseen; ahead at 8 m -> seen
+    for other, seen in (((-1.0, 0.0), True), ((-2.0, 0.0), False), ((8.0, 0.0), True)):
+        s = jnp.stack([state(0, 0, 0.0), state(*other, 0.0)])
+        vis = np.asarray(visibility(s, r, w, cfg))
+        assert vis[0, 1] == seen, other
+        assert vis[0, 0] and vis[1, 1]
+    # a front range limits agents ahead
+    s = jnp.stack([state(0, 0, 0.0), state(8.0, 0.0)])
+    assert not np.asarray(visibility(s, r, w, PerceptionConfig(front_range=5.0)))[0, 1]
+    # perception switched off: everyone sees everyone, even through walls and behind
+    s = jnp.stack([state(-3, 0, math.pi), state(3, 0)])
+    assert np.asarray(visibility(s, r, WALL.arrays(), PerceptionConfig(enabled=False))).all()
+
+
+@pytest.mark.parametrize("occlusion", [True, False])
+def test_wall_hides_agent(occlusion):
+    s = jnp.stack([state(-3, 0, 0.0), state(3, 0, math.pi)])
+    vis = np.asarray(
+        visibility(s, jnp.array([0.4, 0.4]), WALL.arrays(), PerceptionConfig(occlusion=occlusion))
+    )
+    assert vis[0, 1] == (not occlusion) and vis[1, 0] == (not occlusion)

@@ -1,0 +1,108 @@
+"""Scenario files, the published cases and the random sampler."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from ipgsim import scenarios
+from ipgsim.scenarios import (
+    NarrowWaySampler,
+    ScenarioError,
+    builtin_names,
+    load_scenario,
+    paper_cases,
+    random_narrow_way,
+    scenario_from_dict,
+)
+
+REF = "/work/shared/reference/narrow_way_paper_cases.json"
+
+
+def test_builtins_load():
+    names = builtin_names()
+    for required in (
+        "narrow_way",
+        "t_intersection",
+        "open_area",
+        "hetero_vanilla",
+        "hetero_ignore",
+    ):
+        assert required in names
+    for n in names:
+        sc = load_scenario(n)
+        assert sc.n_agents >= 1 and sc.name == n
+
+
+def test_paper_cases_match_the_published_file():
+    cases = paper_cases()
+    assert len(cases) == 20
+    raw = json.loads((scenarios.DATA / "narrow_way_paper_cases.json").read_text())
+    for sc, c in zip(cases, raw, strict=True):
+        assert sc.name == c["name"] and sc.horizon == 40 and sc.ts == 0.1
+        for a, r in zip(sc.agents, c["agents"], strict=True):
+            assert a.start == tuple(r["initial_state"])
+            assert a.params.goal == tuple(r["target_state"])
+            assert a.params.safety == r["safety_distance"]
+
+
+def test_sampler_rules():
+    for sc in random_narrow_way(30, seed=3):
+        (a, b) = sc.agents
+        assert (a.start[0] < 4) != (b.start[0] < 4)  # agents start on opposite sides
+        for ag in sc.agents:
+            assert (ag.start[0] < 4) != (ag.params.goal[0] < 4)
+            bearing = math.atan2(ag.params.goal[1] - ag.start[1], ag.params.goal[0] - ag.start[0])
+            for th in (ag.start[2], ag.params.goal[2]):
+                d = (th - bearing + math.pi) % (2 * math.pi) - math.pi
+                assert abs(d) <= math.pi / 2 + 1e-9
+            assert 0.8 <= ag.params.safety <= 2.3
+            for p in (ag.start[:2], ag.params.goal[:2]):
+                assert sc.world.sdf(p) >= ag.params.radius
+                assert sc.world.boundary_clearance(p) >= ag.params.radius
+        assert math.dist(a.start[:2], b.start[:2]) >= NarrowWaySampler().min_separation
+
+
+def test_sampler_is_split_invariant():
+    a = random_narrow_way(10, seed=7)
+    b = random_narrow_way(4, seed=7)
+    assert [s.agents for s in a[:4]] == [s.agents for s in b]
+    assert random_narrow_way(3, seed=8)[0].agents != a[0].agents
+
+
+def test_yaml_round_trip(tmp_path):
+    data = yaml.safe_load(scenarios.builtin_path("narrow_way").read_text())
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(data))
+    assert load_scenario(p) == load_scenario("narrow_way")
+
+
+@pytest.mark.parametrize(
+    "patch, message",
+    [
+        (lambda d: d.update(bogus=1), "bogus: unknown key"),
+        (lambda d: d["agents"][0].update(planner="magic"), "unknown planner 'magic'"),
+        (lambda d: d["agents"][0].update(start=[0.0, 0.0, 0.0, 0.0]), "overlaps an obstacle"),
+        (lambda d: d["agents"].clear(), "agents"),
+        (lambda d: d["agents"][0].update(safety=float("nan")), "finite"),
+    ],
+)
+def test_invalid_scenarios_are_refused(patch, message):
+    d = yaml.safe_load(scenarios.builtin_path("narrow_way").read_text())
+    d["world"]["circles"].append({"center": [0.0, 0.0], "radius": 0.5})
+    if "overlaps" not in message:
+        d["world"]["circles"].pop()
+    patch(d)
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_dict(d, "x.yaml")
+    assert message in str(e.value)
+
+
+def test_with_method():
+    sc = load_scenario("hetero_vanilla").with_method("brake")
+    assert sc.planners == ("brake", "brake")
+    with pytest.raises(ScenarioError):
+        sc.with_method("nope")
+    assert np.allclose(sc.starts, load_scenario("hetero_vanilla").starts)
