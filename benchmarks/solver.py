@@ -31,6 +31,15 @@ Measurements (all with :class:`ipgsim.ilqr.SolverConfig` defaults, float64, wall
   out from ``x0``, i.e. held at ``x0``). Both optima are evaluated with
   :func:`ipgsim.ilqr.objective` on states re-simulated from the controls with ipgsim's dynamics,
   and their constraint violations with :func:`ipgsim.ilqr.max_violation` (plus the input box).
+  Done at each scenario's initial state (``nK.ipopt``; the top-level ``ipopt_ratio`` and
+  ``cost_gap_rel`` are those of ``n2``) and, for n2/n4, at a harder mid-run state
+  (``nK.ipopt_mid``). IPOPT is capped at ``IPOPT_MAX_ITER`` iterations: where the optimum sits
+  on the kink of the reverse cost ``B max(-v, 0)`` (an agent stopping with v = 0) it cannot
+  certify optimality and runs to the cap (``ipopt_success: false``).
+* Diagnostics: ``cold_at_warm_states`` (cold solves at the true states of the warm run: does
+  warm starting save iterations, and does it end at the same cost?), ``warm_augmented_lagrangian``
+  (multiplier updates and the penalties they left behind), ``warm_fit`` (time = fixed +
+  per_iter x iterations over the warm steps).
 """
 
 from __future__ import annotations
@@ -63,12 +72,12 @@ N2_CASE = "2_agent_0903131308"
 HORIZON = 40
 TS = 0.1
 WARM_STEPS = 30
-COLD_REPEATS = {2: 15, 4: 7, 8: 5}
-WARM_REPEATS = {2: 5, 4: 3, 8: 3}
+COLD_REPEATS = {2: 15, 4: 7, 8: 3}
+WARM_REPEATS = {2: 5, 4: 3, 8: 2}
 IPOPT_REPEATS = {2: 5, 4: 3, 8: 2}
 IPOPT_MID = {2: 20, 4: 15}  # also compare at the true state after this many warm steps
 IPOPT_MAX_ITER = 1000
-COLD_AT_STRIDE = {2: 1, 4: 1, 8: 5}  # cold re-solves at every k-th state of the warm run
+COLD_AT_STRIDE = {2: 1, 4: 1, 8: 10}  # cold re-solves at every k-th state of the warm run
 CONFIG = SolverConfig()
 OPTIONS = GameOptions(terminal="cost", horizon=HORIZON, ts=TS)
 IPOPT_TOL = 1e-6  # IPOPT's scaled NLP error; ipgsim's inner rel_tol is 1e-6

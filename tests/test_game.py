@@ -1,14 +1,18 @@
 """The joint potential game (paper Sec. III-B, IV-A, Theorem 1).
 
-* arrays and cost assembly against the pairwise rules and the potential written out by hand;
+* arrays and cost assembly against the pairwise rules and the potential written out by hand,
+  including ``agent_costs`` (J_i) with switched-off and external agents;
 * the Nash property of the joint solution, checked with an independent optimiser (scipy
-  L-BFGS-B) on each agent's own cost ``J_i``, implemented here from the paper's formulas;
-* constraints of solved narrow-way plans, checked with numpy geometry written here;
-* the terminal goal equality, symmetry under swapping agents, switched-off agents and
-  ``jax.vmap`` of the solver.
+  L-BFGS-B) on each agent's own cost ``J_i``, implemented here from the paper's formulas,
+  plus a negative control that the check detects a non-equilibrium;
+* constraints of the solved open-loop plans of all 20 published narrow-way cases (centralized
+  game and both imagined games), checked with numpy geometry written here;
+* the terminal goal equality, symmetry under swapping agents, permutations, switched-off
+  agents, warm starts and ``jax.vmap`` of the solver.
 
 Compiled solver shapes used here (each compiles once): 2 agents / open world, 3 agents / open
-world, 2 agents / two circles (the narrow way), and the vmapped 2-agent solver.
+world, 2 agents / two circles (the narrow way), the 2-agent warm start (duals given) and the
+vmapped 2-agent solver. All horizons are T = 40, as in the published cases.
 """
 
 from __future__ import annotations

@@ -15,8 +15,11 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Multi-agent navigation interactions with Imagined Potential Games.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Multi-agent navigation interactions with Imagined Potential Games.",
+)
 console = Console()
 err = Console(stderr=True)
 
@@ -43,25 +46,35 @@ def _setup() -> None:
 
 
 def _progress() -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=err, transient=False)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=False,
+    )
 
 
 @app.command()
 def bench(
     scenario: Annotated[str, typer.Argument(help="Scenario family (narrow_way).")] = "narrow_way",
-    cases: Annotated[str, typer.Option(help="'paper' (the 20 published cases) or 'random'.")]
-    = "paper",
+    cases: Annotated[
+        str, typer.Option(help="'paper' (the 20 published cases) or 'random'.")
+    ] = "paper",
     trials: Annotated[int, typer.Option(help="Random cases to draw (--cases random).")] = 200,
     seed: Annotated[int, typer.Option(help="Seed of the random cases.")] = 0,
-    methods: Annotated[str, typer.Option(help="Comma-separated methods.")]
-    = "centralized,ipg,vanilla,brake",
+    methods: Annotated[
+        str, typer.Option(help="Comma-separated methods.")
+    ] = "centralized,ipg,vanilla,brake",
     time_limit: Annotated[float, typer.Option(help="Deadlock time limit (s).")] = 10.0,
-    max_time: Annotated[float, typer.Option(help="Record runs this long (s), to report "
-                                                  "longer limits too.")] = 15.0,
+    max_time: Annotated[
+        float, typer.Option(help="Record runs this long (s), to report longer limits too.")
+    ] = 15.0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
-    resume: Annotated[bool, typer.Option(help="Reuse finished runs of an interrupted bench.")]
-    = False,
+    resume: Annotated[
+        bool, typer.Option(help="Reuse finished runs of an interrupted bench.")
+    ] = False,
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I."""
     _setup()
@@ -90,8 +103,10 @@ def bench(
     done: dict[tuple[str, str], experiments.CaseResult] = {}
     if runs_path and runs_path.exists():
         if not resume:
-            raise UsageError(f"{runs_path} exists (an interrupted bench); pass --resume to "
-                             "continue it or delete it")
+            raise UsageError(
+                f"{runs_path} exists (an interrupted bench); pass --resume to "
+                "continue it or delete it"
+            )
         for line in runs_path.read_text().splitlines():
             if line.strip():
                 r = experiments.CaseResult.from_dict(json.loads(line))
@@ -118,11 +133,16 @@ def bench(
     _print_table(tab, time_limit, cases == "paper")
     if json_out:
         payload = {
-            "scenario": scenario, "cases": cases, "trials": len(case_list),
-            "seed": seed if cases == "random" else None, "time_limit": time_limit,
-            "max_time": max_time, "methods": tab,
+            "scenario": scenario,
+            "cases": cases,
+            "trials": len(case_list),
+            "seed": seed if cases == "random" else None,
+            "time_limit": time_limit,
+            "max_time": max_time,
+            "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in limits},
-            "runs": [r.to_dict() for r in results], "wall_s": wall,
+            "runs": [r.to_dict() for r in results],
+            "wall_s": wall,
         }
         _atomic_write(json_out, json.dumps(payload, indent=1))
         if runs_path and runs_path.exists():
@@ -139,12 +159,18 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool) -> None:
     for m, row in tab.items():
         n = row["trials"]
         aet = "-" if row["aet_s"] is None or m == "centralized" else f"{row['aet_s']:+.3f}"
-        cells = [m, f"{row['success']}/{n}", f"{row['deadlock']}/{n}", f"{row['collision']}/{n}",
-                 aet]
+        cells = [
+            m,
+            f"{row['success']}/{n}",
+            f"{row['deadlock']}/{n}",
+            f"{row['collision']}/{n}",
+            aet,
+        ]
         if with_paper:
             p = PAPER_TABLE.get(m)
-            cells.append(f"{p['success']}/{p['deadlock']}/{p['collision']} {p['aet_s']:+.3f}"
-                         if p else "")
+            cells.append(
+                f"{p['success']}/{p['deadlock']}/{p['collision']} {p['aet_s']:+.3f}" if p else ""
+            )
         t.add_row(*cells)
     console.print(t)
 
@@ -168,9 +194,11 @@ def demo(
     with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
         ep = run(sc)
     o = ep.outcome()
-    console.print(f"[bold]{sc.name}[/]: {o.status}"
-                  + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
-                  + f" ({ep.n_steps} steps, wall {ep.wall_s:.1f} s)")
+    console.print(
+        f"[bold]{sc.name}[/]: {o.status}"
+        + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
+        + f" ({ep.n_steps} steps, wall {ep.wall_s:.1f} s)"
+    )
 
 
 @app.command("scenarios")

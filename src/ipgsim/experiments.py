@@ -49,8 +49,10 @@ class CaseResult:
 
     def status(self, time_limit: float) -> str:
         """``success``, ``collision`` or ``deadlock`` under ``time_limit`` (s)."""
-        if self.collision_time is not None and self.collision_time <= time_limit + 1e-9 and (
-            self.completion_time is None or self.collision_time <= self.completion_time
+        if (
+            self.collision_time is not None
+            and self.collision_time <= time_limit + 1e-9
+            and (self.completion_time is None or self.collision_time <= self.completion_time)
         ):
             return "collision"
         if self.completion_time is not None and self.completion_time <= time_limit + 1e-9:
@@ -76,17 +78,35 @@ class CaseResult:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> CaseResult:
-        known = {"case", "method", "status", "completion_time", "collision_time",
-                 "arrival_times", "min_clearance", "path_length", "recorded_s", "wall_s",
-                 "solver_iterations_mean", "fallback_steps"}
+        known = {
+            "case",
+            "method",
+            "status",
+            "completion_time",
+            "collision_time",
+            "arrival_times",
+            "min_clearance",
+            "path_length",
+            "recorded_s",
+            "wall_s",
+            "solver_iterations_mean",
+            "fallback_steps",
+        }
         return CaseResult(
-            case=d["case"], method=d["method"], status_by_limit=dict(d["status"]),
-            completion_time=d["completion_time"], collision_time=d["collision_time"],
-            arrival_times=tuple(d["arrival_times"]), min_clearance=d["min_clearance"],
-            path_length=tuple(d["path_length"]), recorded_s=d["recorded_s"], wall_s=d["wall_s"],
+            case=d["case"],
+            method=d["method"],
+            status_by_limit=dict(d["status"]),
+            completion_time=d["completion_time"],
+            collision_time=d["collision_time"],
+            arrival_times=tuple(d["arrival_times"]),
+            min_clearance=d["min_clearance"],
+            path_length=tuple(d["path_length"]),
+            recorded_s=d["recorded_s"],
+            wall_s=d["wall_s"],
             solver_iterations_mean=d["solver_iterations_mean"],
             fallback_steps=d["fallback_steps"],
-            extra={k: v for k, v in d.items() if k not in known})
+            extra={k: v for k, v in d.items() if k not in known},
+        )
 
 
 def summarize_episode(ep: Episode, method: str, time_limits: Sequence[float]) -> CaseResult:
@@ -114,16 +134,21 @@ def _key(t: float) -> str:
     return f"{t:g}"
 
 
-def run_case(scenario: Scenario, method: str, config: SimConfig,
-             time_limits: Sequence[float]) -> CaseResult:
+def run_case(
+    scenario: Scenario, method: str, config: SimConfig, time_limits: Sequence[float]
+) -> CaseResult:
     """Run ``method`` on ``scenario`` (every agent driven by it) and summarize."""
     ep = run(scenario.with_method(method), config)
     return summarize_episode(ep, method, time_limits)
 
 
-def iter_runs(cases: Sequence[Scenario], methods: Sequence[str], config: SimConfig,
-              time_limits: Sequence[float], skip: Callable[[str, str], bool] | None = None,
-              ) -> Iterable[CaseResult]:
+def iter_runs(
+    cases: Sequence[Scenario],
+    methods: Sequence[str],
+    config: SimConfig,
+    time_limits: Sequence[float],
+    skip: Callable[[str, str], bool] | None = None,
+) -> Iterable[CaseResult]:
     """Yield the result of every (case, method) pair not skipped, case by case."""
     for sc in cases:
         for m in methods:
@@ -132,8 +157,9 @@ def iter_runs(cases: Sequence[Scenario], methods: Sequence[str], config: SimConf
             yield run_case(sc, m, config, time_limits)
 
 
-def table(results: Sequence[CaseResult], time_limit: float,
-          methods: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+def table(
+    results: Sequence[CaseResult], time_limit: float, methods: Sequence[str] | None = None
+) -> dict[str, dict[str, Any]]:
     """Table I under ``time_limit``: per method ``trials, success, deadlock, collision, aet_s``,
     rates with Wilson 95% intervals, and ``aet_cases`` (successes with a centralized baseline).
     """

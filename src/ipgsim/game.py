@@ -96,26 +96,34 @@ def _dyn(x: jax.Array, u: jax.Array, p: GameParams) -> jax.Array:
     return joint_step(x, u, p.ts)
 
 
-def stage_cost(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
-    """Potential stage cost ``p(x_k, u_k)``; ``x (4N,)``, ``u (2N,)``."""
+def _stage_terms(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
+    """The stage cost split by who pays it: ``own (N,)`` (tracking + reverse, or only the
+    input cost of an inactive agent), ``pair (N(N-1)/2,)`` collision costs of active pairs,
+    ``ext (N,)`` collision costs with external agents."""
     n = n_agents(p)
     xs, us = x.reshape(n, 4), u.reshape(n, 2)
     track = jax.vmap(costs.tracking)(xs, us, p.goal, p.Q, p.R)
     idle = jnp.sum(p.R * us * us, axis=1)  # inactive agents keep only their input cost
     rev = jax.vmap(costs.reverse)(xs[:, 3], p.B)
-    own = jnp.sum(jnp.where(p.active > 0, track + rev, idle))
+    own = jnp.where(p.active > 0, track + rev, idle)
     i, j = _pairs(n)
     pos = xs[:, :2]
     on = p.active[i] * p.active[j]
-    pair = jax.vmap(costs.collision)(pos[i], pos[j], p.d_safe, p.D)
-    total = own + jnp.sum(on * pair)
+    pair = on * jax.vmap(costs.collision)(pos[i], pos[j], p.d_safe, p.D)
+    ext = jnp.zeros(n, x.dtype)
     if p.ext_traj.shape[1]:
-        ext = p.ext_traj[k][:, :2]  # (P, 2)
-        c = jax.vmap(
-            lambda pi, ds, dw: jax.vmap(costs.collision, (None, 0, 0, 0))(pi, ext, ds, dw)
-        )(pos, p.ext_d_safe, p.ext_D)
-        total = total + jnp.sum(p.ext_on * p.active[:, None] * c)
-    return total
+        e = p.ext_traj[k][:, :2]  # (P, 2)
+        c = jax.vmap(lambda pi, ds, dw: jax.vmap(costs.collision, (None, 0, 0, 0))(pi, e, ds, dw))(
+            pos, p.ext_d_safe, p.ext_D
+        )
+        ext = jnp.sum(p.ext_on * p.active[:, None] * c, axis=1)
+    return own, pair, ext
+
+
+def stage_cost(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
+    """Potential stage cost ``p(x_k, u_k)``; ``x (4N,)``, ``u (2N,)``."""
+    own, pair, ext = _stage_terms(x, u, k, p)
+    return jnp.sum(own) + jnp.sum(pair) + jnp.sum(ext)
 
 
 def terminal_cost(x: jax.Array, p: GameParams) -> jax.Array:
@@ -308,21 +316,20 @@ def solve_game(
 
 
 def agent_costs(params: GameParams, X: jax.Array, U: jax.Array) -> jax.Array:
-    """Each agent's own cost ``J_i`` (Theorem 1's ``L_i``, ``S_i``) along a joint trajectory:
-    its tracking, reverse and terminal costs plus the collision costs of every pair it is in.
-    Returns ``(N,)``."""
+    """Each agent's own cost ``J_i`` (Theorem 1's ``L_i``, ``S_i``) along a joint trajectory
+    ``X (T+1, 4N)``, ``U (T, 2N)``: its own terms plus the collision costs of every active pair
+    it is in and of its external agents. Returns ``(N,)``.
+
+    ``J_i`` differs from the potential (:func:`stage_cost` + :func:`terminal_cost`) only by
+    terms that agent i's controls cannot change, which is what makes the game a potential game.
+    """
     n = n_agents(params)
-    Xs = X.reshape(X.shape[0], n, 4)
-    Us = U.reshape(U.shape[0], n, 2)
-    track = jax.vmap(jax.vmap(costs.tracking), (0, 0, None, None, None))(
-        Xs[:-1], Us, params.goal, params.Q, params.R
-    )
-    rev = jax.vmap(jax.vmap(costs.reverse), (0, None))(Xs[:-1, :, 3], params.B)
-    term = jax.vmap(costs.goal_terminal)(Xs[-1], params.goal, params.Qf)
-    own = track.sum(0) + rev.sum(0) + term
+    ks = jnp.arange(U.shape[0])
+    own, pair, ext = jax.vmap(_stage_terms, (0, 0, 0, None))(X[:-1], U, ks, params)
     i, j = _pairs(n)
-    pair = jax.vmap(jax.vmap(costs.collision), (0, 0, None, None))(
-        Xs[:-1, i, :2], Xs[:-1, j, :2], params.d_safe, params.D
-    ).sum(0)
-    inter = jnp.zeros(n).at[i].add(pair).at[j].add(pair)
-    return own + inter
+    pair = pair.sum(0)
+    inter = jnp.zeros(n, X.dtype).at[i].add(pair).at[j].add(pair)
+    term = params.active * jax.vmap(costs.goal_terminal)(
+        X[-1].reshape(n, 4), params.goal, params.Qf
+    )
+    return own.sum(0) + ext.sum(0) + inter + term

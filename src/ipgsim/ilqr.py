@@ -151,15 +151,45 @@ class Problem:
     control_bounds: Callable[[PyTree], tuple[jax.Array, jax.Array]] | None = None
 
 
-def _mm(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Small matrix product as a broadcast multiply-and-sum.
+# Largest broadcast intermediate (elements) for which a small matrix product is written as a
+# multiply-and-sum rather than a ``dot``: XLA on CPU fuses the former into one loop, whereas a
+# ``dot`` on tiny matrices pays a kernel call (5x slower in the backward pass at 2 agents); for
+# larger matrices the broadcast intermediate costs more than the call (2-3x slower at 8 agents).
+_MM_MAX = 4096
 
-    XLA on CPU fuses this into one loop, whereas a ``dot`` on tiny matrices pays a kernel call
-    each time; inside the backward pass that was 5x slower.
-    """
+
+def _mm(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Small matrix product ``a @ b`` (``b`` a matrix or a vector), picked by size: a broadcast
+    multiply-and-sum for tiny operands, a ``dot`` otherwise."""
+    size = a.shape[0] * a.shape[1] * (1 if b.ndim == 1 else b.shape[1])
+    if size > _MM_MAX:
+        return jnp.dot(a, b)
     if b.ndim == 1:
         return jnp.sum(a * b[None, :], axis=1)
     return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+
+
+def _spd_solve(A: jax.Array, rhs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Solve ``A X = rhs`` for a small symmetric ``A``; ``ok`` is false unless ``A`` is
+    positive definite (and the result finite).
+
+    Gauss-Jordan elimination without pivoting, unrolled over the columns: each step is one
+    fused elementwise update of ``[A | rhs]``, far cheaper inside a ``scan`` than LAPACK calls
+    on tiny matrices. Its pivots are those of ``A = L D L^T``, so they are all positive exactly
+    when ``A`` is positive definite (where a Cholesky factorisation exists).
+    """
+    m = A.shape[0]
+    M = jnp.concatenate([A, rhs], axis=1)
+    eye = jnp.eye(m, dtype=A.dtype)
+    ok = jnp.array(True)
+    for j in range(m):
+        p = M[j, j]
+        ok = ok & (p > 0.0)
+        row = M[j] / p
+        # rows i != j: M_i - M_ij row; row j: M_j - (M_jj - 1) row = row
+        M = M - (M[:, j] - eye[:, j])[:, None] * row[None, :]
+    X = M[:, m:]
+    return X, ok & jnp.all(jnp.isfinite(X))
 
 
 def _phr(c: jax.Array, lam: jax.Array, mu: jax.Array) -> jax.Array:
@@ -261,25 +291,31 @@ def shift_warm_start(sol: Solution) -> tuple[jax.Array, Duals]:
     return U, d._replace(lam=lam, mu=mu)
 
 
-class _Derivs(NamedTuple):
-    lx: jax.Array
-    lu: jax.Array
-    lxx: jax.Array
-    luu: jax.Array
-    lux: jax.Array
-    A: jax.Array
-    B: jax.Array
-    vx: jax.Array
-    vxx: jax.Array
+class _Model(NamedTuple):
+    """Quadratic model of the merit along a trajectory, ``z = (x, u)`` stacked."""
+
+    gz: jax.Array  # (T, n+m) stage gradients
+    Hz: jax.Array  # (T, n+m, n+m) stage Hessians
+    F: jax.Array  # (T, n, n+m) dynamics Jacobians [A B]
+    vx: jax.Array  # (n,) terminal gradient
+    vxx: jax.Array  # (n, n) terminal Hessian
+
+
+class _Point(NamedTuple):
+    """A trajectory with its objective, constraint values ``(c, ct, h)`` and merit."""
+
+    X: jax.Array
+    U: jax.Array
+    cost: jax.Array
+    cvals: tuple[jax.Array, jax.Array, jax.Array]
+    merit: jax.Array
 
 
 class _State(NamedTuple):
-    X: jax.Array
-    U: jax.Array
+    pt: _Point
     duals: Duals
-    merit: jax.Array
-    derivs: _Derivs
-    stale: jax.Array  # merit and derivs must be recomputed (new point or new multipliers)
+    model: _Model
+    stale: jax.Array  # the model must be recomputed (new point or new multipliers)
     reg: jax.Array
     it: jax.Array
     outer: jax.Array
@@ -289,27 +325,27 @@ class _State(NamedTuple):
     violation: jax.Array
 
 
-def _make_merit_fns(problem: Problem):
-    fns = _complete(problem)
+def _violation(c: jax.Array, ct: jax.Array, h: jax.Array) -> jax.Array:
+    parts = [jnp.zeros((), c.dtype)]
+    for v in (c.reshape(-1), ct):
+        if v.size:
+            parts.append(jnp.max(jnp.maximum(v, 0.0)))
+    if h.size:
+        parts.append(jnp.max(jnp.abs(h)))
+    return jnp.max(jnp.stack(parts))
 
-    def stage_merit(x, u, k, lam, mu, params):
-        return problem.stage_cost(x, u, k, params) + _phr(fns.stage_ineq(x, u, k, params), lam, mu)
 
-    def terminal_merit(x, duals, params):
-        return (
-            problem.terminal_cost(x, params)
-            + _phr(fns.terminal_ineq(x, params), duals.lam_t, duals.mu_t)
-            + _eq_term(fns.terminal_eq(x, params), duals.lam_eq, duals.mu_eq)
-        )
-
-    def merit(X, U, duals, params):
-        ks = jnp.arange(U.shape[0])
-        s = jax.vmap(stage_merit, in_axes=(0, 0, 0, 0, 0, None))(
-            X[:-1], U, ks, duals.lam, duals.mu, params
-        )
-        return jnp.sum(s) + terminal_merit(X[-1], duals, params)
-
-    return fns, stage_merit, terminal_merit, merit
+def _duals_like(cvals, config: SolverConfig) -> Duals:
+    c, ct, h = cvals
+    z = jnp.zeros_like
+    return Duals(
+        z(c),
+        jnp.full_like(c, config.penalty_init),
+        z(ct),
+        jnp.full_like(ct, config.penalty_init),
+        z(h),
+        jnp.full_like(h, config.penalty_init_eq),
+    )
 
 
 def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
@@ -319,69 +355,78 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
     ``config.max_iter``) is a traced argument, so budgets can change without recompiling.
     Wrap it in ``jax.vmap`` to solve a batch of problems of equal shape.
     """
-    fns, stage_merit, terminal_merit, merit = _make_merit_fns(problem)
+    fns = _complete(problem)
     cfg = config
     alphas = 0.5 ** jnp.arange(cfg.n_alphas, dtype=jnp.float64)
 
-    def derivatives(X, U, duals, params) -> _Derivs:
+    def evaluate(X, U, duals, params) -> _Point:
+        """Objective, constraint values and merit of a trajectory (one pass over the stages)."""
+        ks = jnp.arange(U.shape[0])
+
+        def stage(x, u, k):
+            return problem.stage_cost(x, u, k, params), fns.stage_ineq(x, u, k, params)
+
+        l, c = jax.vmap(stage)(X[:-1], U, ks)
+        xT = X[-1]
+        cost = jnp.sum(l) + problem.terminal_cost(xT, params)
+        cvals = (c, fns.terminal_ineq(xT, params), fns.terminal_eq(xT, params))
+        return _Point(X, U, cost, cvals, merit_of(cost, cvals, duals))
+
+    def merit_of(cost, cvals, duals: Duals):
+        c, ct, h = cvals
+        return (
+            cost
+            + _phr(c, duals.lam, duals.mu)
+            + _phr(ct, duals.lam_t, duals.mu_t)
+            + _eq_term(h, duals.lam_eq, duals.mu_eq)
+        )
+
+    def derivatives(X, U, duals, params) -> _Model:
         """Quadratic model of the merit along ``(X, U)``.
 
         Cost terms: exact gradient and Hessian (autodiff). Constraint terms: exact gradient
         and the Gauss-Newton Hessian ``J^T diag(mu on the active set) J``, which drops the
         constraints' own curvature: for concave constraints such as ``r_i + r_j - d <= 0``
         that curvature is negative and, multiplied by a large multiplier, wrecks the model.
+
+        One forward-mode Jacobian per stage of ``z -> (grad l(z), c(z), f(z))`` gives the cost
+        Hessian, the constraint Jacobian and the dynamics Jacobian together.
         """
         n = X.shape[1]
         ks = jnp.arange(U.shape[0])
 
-        def cost_z(z, k):
-            return problem.stage_cost(z[:n], z[n:], k, params)
-
-        def ineq_z(z, k):
-            return fns.stage_ineq(z[:n], z[n:], k, params)
+        def stage_z(z, k):
+            x, u = z[:n], z[n:]
+            g = jax.grad(lambda z: problem.stage_cost(z[:n], z[n:], k, params))(z)
+            out = (g, fns.stage_ineq(x, u, k, params), problem.dynamics(x, u, params))
+            return out, out[:2]
 
         Z = jnp.concatenate([X[:-1], U], axis=1)
-        g = jax.vmap(jax.grad(cost_z))(Z, ks)
-        H = jax.vmap(jax.hessian(cost_z))(Z, ks)
-        c = jax.vmap(ineq_z)(Z, ks)
+        (H, J, F), (g, c) = jax.vmap(jax.jacfwd(stage_z, has_aux=True))(Z, ks)
         if c.shape[1]:
-            J = jax.vmap(jax.jacfwd(ineq_z))(Z, ks)  # (T, nc, n+m)
             force = jnp.maximum(0.0, duals.lam + duals.mu * c)
             w = jnp.where(force > 0, duals.mu, 0.0)
             g = g + jnp.einsum("tcz,tc->tz", J, force)
-            H = H + jnp.einsum("tcz,tc,tcy->tzy", J, w, J)
-        A = jax.vmap(jax.jacfwd(problem.dynamics, 0), in_axes=(0, 0, None))(X[:-1], U, params)
-        B = jax.vmap(jax.jacfwd(problem.dynamics, 1), in_axes=(0, 0, None))(X[:-1], U, params)
+            H = H + jnp.einsum("tcz,tcy->tzy", J * w[:, :, None], J)
 
-        xT = X[-1]
-        vx = jax.grad(problem.terminal_cost)(xT, params)
-        vxx = jax.hessian(problem.terminal_cost)(xT, params)
-        ct = fns.terminal_ineq(xT, params)
+        def terminal(x):
+            vx = jax.grad(problem.terminal_cost)(x, params)
+            out = (vx, fns.terminal_ineq(x, params), fns.terminal_eq(x, params))
+            return out, out
+
+        (vxx, Jt, Jh), (vx, ct, h) = jax.jacfwd(terminal, has_aux=True)(X[-1])
         if ct.shape[0]:
-            Jt = jax.jacfwd(fns.terminal_ineq)(xT, params)
             force = jnp.maximum(0.0, duals.lam_t + duals.mu_t * ct)
             w = jnp.where(force > 0, duals.mu_t, 0.0)
             vx = vx + Jt.T @ force
             vxx = vxx + (Jt.T * w) @ Jt
-        h = fns.terminal_eq(xT, params)
         if h.shape[0]:
-            Jh = jax.jacfwd(fns.terminal_eq)(xT, params)
             vx = vx + Jh.T @ (duals.lam_eq + duals.mu_eq * h)
             vxx = vxx + (Jh.T * duals.mu_eq) @ Jh
-        return _Derivs(
-            g[:, :n],
-            g[:, n:],
-            H[:, :n, :n],
-            H[:, n:, n:],
-            H[:, n:, :n],
-            A,
-            B,
-            vx,
-            0.5 * (vxx + vxx.T),
-        )
+        return _Model(g, H, F, vx, 0.5 * (vxx + vxx.T))
 
-    def backward(d: _Derivs, reg, U, params):
-        m = d.lu.shape[1]
+    def backward(d: _Model, reg, U, params):
+        n, m = d.vx.shape[0], U.shape[1]
         eye = jnp.eye(m)
         if fns.control_bounds is None:
             at_lo = at_hi = jnp.zeros(U.shape, bool)
@@ -392,40 +437,36 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
 
         def step(carry, inp):
             vx, vxx, dv1, dv2, ok = carry
-            lx, lu, lxx, luu, lux, A, B, lo_k, hi_k = inp
-            At, Bt = A.T, B.T
-            qx = lx + _mm(At, vx)
-            qu = lu + _mm(Bt, vx)
-            vxxA = _mm(vxx, A)
-            qxx = lxx + _mm(At, vxxA)
-            quu = luu + _mm(Bt, _mm(vxx, B))
-            qux = lux + _mm(Bt, vxxA)
-            quu = 0.5 * (quu + quu.T)
+            gz, Hz, F, lo_k, hi_k = inp
+            Ft = F.T
+            qz = gz + _mm(Ft, vx)
+            Qzz = Hz + _mm(Ft, _mm(vxx, F))
+            Qzz = 0.5 * (Qzz + Qzz.T)
+            qx, qu = qz[:n], qz[n:]
+            qxx, qux, quu = Qzz[:n, :n], Qzz[n:, :n], Qzz[n:, n:]
             # controls on a bound that the gradient pushes outward stay there: solve for the rest
             clamped = (lo_k & (qu > 0)) | (hi_k & (qu < 0))
             free = ~clamped
             both = free[:, None] & free[None, :]
             quu_f = jnp.where(both, quu + reg * eye, eye)
-            L = jnp.linalg.cholesky(quu_f)
-            rhs = jnp.where(free[:, None], jnp.concatenate([qu[:, None], qux], 1), 0.0)
-            sol = jax.scipy.linalg.cho_solve((L, True), rhs)
-            kff = -sol[:, 0]
-            K = -sol[:, 1:]
-            Kt = K.T
-            KtQuu = _mm(Kt, quu)
-            vx_n = qx + _mm(KtQuu, kff) + _mm(Kt, qu) + _mm(qux.T, kff)
-            vxx_n = qxx + _mm(KtQuu, K) + _mm(Kt, qux) + _mm(qux.T, K)
+            G = jnp.concatenate([qu[:, None], qux], 1)  # (m, 1+n)
+            sol, ok_k = _spd_solve(quu_f, jnp.where(free[:, None], G, 0.0))
+            S = -sol  # [k K]
+            St = S.T
+            SQS = _mm(St, _mm(quu, S))  # [k K]^T Quu [k K]
+            SG = _mm(St, G)  # [k K]^T [qu Qux]
+            vx_n = qx + SQS[1:, 0] + SG[1:, 0] + SG[0, 1:]
+            vxx_n = qxx + SQS[1:, 1:] + SG[1:, 1:] + SG[1:, 1:].T
             vxx_n = 0.5 * (vxx_n + vxx_n.T)
-            ok = ok & jnp.all(jnp.isfinite(L))
-            dv1 = dv1 + jnp.sum(kff * qu)
-            dv2 = dv2 + 0.5 * jnp.sum(kff * _mm(quu, kff))
-            return (vx_n, vxx_n, dv1, dv2, ok), (kff, K)
+            dv1 = dv1 + SG[0, 0]
+            dv2 = dv2 + 0.5 * SQS[0, 0]
+            return (vx_n, vxx_n, dv1, dv2, ok & ok_k), S
 
         init = (d.vx, d.vxx, jnp.zeros(()), jnp.zeros(()), jnp.array(True))
-        (_, _, dv1, dv2, ok), (kff, K) = jax.lax.scan(
-            step, init, (d.lx, d.lu, d.lxx, d.luu, d.lux, d.A, d.B, at_lo, at_hi), reverse=True
+        (_, _, dv1, dv2, ok), S = jax.lax.scan(
+            step, init, (d.gz, d.Hz, d.F, at_lo, at_hi), reverse=True
         )
-        return kff, K, dv1, dv2, ok
+        return S, dv1, dv2, ok
 
     def project(U, params):
         if fns.control_bounds is None:
@@ -433,28 +474,19 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         lo, hi = fns.control_bounds(params)
         return jnp.clip(U, lo, hi)
 
-    def forward(X, U, kff, K, alpha, params):
+    def forward(X, U, S, alpha, params):
         lo_hi = None if fns.control_bounds is None else fns.control_bounds(params)
 
         def step(x, inp):
-            xb, ub, kk, KK = inp
-            u = ub + alpha * kk + _mm(KK, x - xb)
+            xb, ub, Sk = inp
+            u = ub + alpha * Sk[:, 0] + _mm(Sk[:, 1:], x - xb)
             if lo_hi is not None:
                 u = jnp.clip(u, lo_hi[0], lo_hi[1])
             xn = problem.dynamics(x, u, params)
             return xn, (xn, u)
 
-        _, (xs, us) = jax.lax.scan(step, X[0], (X[:-1], U, kff, K))
+        _, (xs, us) = jax.lax.scan(step, X[0], (X[:-1], U, S))
         return jnp.concatenate([X[:1], xs], axis=0), us
-
-    def violation_of(c, ct, h):
-        parts = [jnp.zeros((), c.dtype)]
-        for v in (c.reshape(-1), ct):
-            if v.size:
-                parts.append(jnp.max(jnp.maximum(v, 0.0)))
-        if h.size:
-            parts.append(jnp.max(jnp.abs(h)))
-        return jnp.max(jnp.stack(parts))
 
     def update_duals(cvals, duals: Duals) -> Duals:
         c, ct, h = cvals
@@ -471,13 +503,18 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         mu_eq = jnp.where(jnp.abs(h) > cfg.constraint_tol, grow_eq, duals.mu_eq)
         return Duals(lam, mu, lam_t, mu_t, lam_eq, mu_eq)
 
+    def select(pred, a, b):
+        return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
+
     def body(s: _State, params: PyTree, max_iter: jax.Array) -> _State:
-        # One place computes the model, so it appears once in the compiled loop.
-        merit0, derivs = jax.lax.cond(
-            s.stale,
-            lambda: (merit(s.X, s.U, s.duals, params), derivatives(s.X, s.U, s.duals, params)),
-            lambda: (s.merit, s.derivs))
-        kff, K, dv1, dv2, ok = backward(derivs, s.reg, s.U, params)
+        pt = s.pt
+        # One place computes the model, so it appears once in the compiled loop. The merit of
+        # the current point is known: from the line search, or re-priced after a dual update.
+        model = jax.lax.cond(
+            s.stale, lambda: derivatives(pt.X, pt.U, s.duals, params), lambda: s.model
+        )
+        S, dv1, dv2, ok = backward(model, s.reg, pt.U, params)
+        merit0 = pt.merit
 
         def ls_cond(c):
             j, accepted = c[0], c[1]
@@ -486,18 +523,17 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         def ls_body(c):
             j = c[0]
             a = alphas[j]
-            Xn, Un = forward(s.X, s.U, kff, K, a, params)
-            mn = merit(Xn, Un, s.duals, params)
+            Xn, Un = forward(pt.X, pt.U, S, a, params)
+            trial = evaluate(Xn, Un, s.duals, params)
+            mn = trial.merit
             expected = -(a * dv1 + a * a * dv2)  # predicted decrease, >= 0 for a descent step
             good = jnp.isfinite(mn) & (merit0 - mn >= cfg.armijo * expected) & (mn <= merit0)
-            return j + 1, good, Xn, Un, mn
+            return j + 1, good, trial
 
-        init = (jnp.zeros((), jnp.int32), jnp.array(False), s.X, s.U, merit0)
-        _, accepted, Xc, Uc, mc = jax.lax.while_loop(ls_cond, ls_body, init)
-        Xn = jnp.where(accepted, Xc, s.X)
-        Un = jnp.where(accepted, Uc, s.U)
-        mn = jnp.where(accepted, mc, merit0)
-        decrease = merit0 - mn
+        init = (jnp.zeros((), jnp.int32), jnp.array(False), pt)
+        _, accepted, trial = jax.lax.while_loop(ls_cond, ls_body, init)
+        new = select(accepted, trial, pt)
+        decrease = merit0 - new.merit
         tiny_model = ok & (-(dv1 + dv2) <= cfg.abs_tol)
         small_step = accepted & (decrease <= cfg.rel_tol * (jnp.abs(merit0) + 1e-12))
         reg_up = jnp.minimum(s.reg * cfg.reg_scale, cfg.reg_max * 10)
@@ -506,40 +542,79 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         inner_done = small_step | tiny_model | stuck
         it = s.it + 1
         last = it >= max_iter
-        shapes = jax.eval_shape(lambda: constraint_values(problem, params, Xn, Un))
-        cvals = jax.lax.cond(inner_done | last,
-                             lambda: constraint_values(problem, params, Xn, Un),
-                             lambda: jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes))
-        viol = jnp.where(inner_done | last, violation_of(*cvals), jnp.inf)
+        viol = _violation(*new.cvals)
         feasible = viol <= cfg.constraint_tol
         done = (inner_done & (feasible | (s.outer >= cfg.max_outer))) | last
         converged = inner_done & feasible & ~stuck
         do_update = inner_done & ~done
-        duals = jax.lax.cond(do_update, lambda: update_duals(cvals, s.duals), lambda: s.duals)
+        duals = select(do_update, update_duals(new.cvals, s.duals), s.duals)
+        new = new._replace(
+            merit=jnp.where(do_update, merit_of(new.cost, new.cvals, duals), new.merit)
+        )
         reg = jnp.where(do_update, jnp.maximum(reg, cfg.reg_init), reg)
         reg = jnp.where(stuck & do_update, cfg.reg_init, reg)
-        return _State(Xn, Un, duals, mn, derivs, accepted | do_update, reg, it,
-                      s.outer + do_update.astype(jnp.int32), done, converged, stuck & done, viol)
+        return _State(
+            new,
+            duals,
+            model,
+            accepted | do_update,
+            reg,
+            it,
+            s.outer + do_update.astype(jnp.int32),
+            done,
+            converged,
+            stuck & done,
+            viol,
+        )
 
-    def solve(params: PyTree, x0: jax.Array, U0: jax.Array, duals0: Duals | None = None,
-              reg0: jax.Array | None = None, max_iter: jax.Array | int | None = None
-              ) -> Solution:
+    def solve(
+        params: PyTree,
+        x0: jax.Array,
+        U0: jax.Array,
+        duals0: Duals | None = None,
+        reg0: jax.Array | None = None,
+        max_iter: jax.Array | int | None = None,
+    ) -> Solution:
         U0 = project(U0, params)
         X = rollout(problem, params, x0, U0)
-        duals = init_duals(problem, params, X, U0, cfg) if duals0 is None else duals0
+        if duals0 is None:
+            cvals = jax.eval_shape(lambda: constraint_values(problem, params, X, U0))
+            duals = _duals_like(jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), cvals), cfg)
+        else:
+            duals = duals0
+        pt = evaluate(X, U0, duals, params)
         reg = jnp.asarray(cfg.reg_init if reg0 is None else reg0, dtype=X.dtype)
-        zero_derivs = jax.tree.map(
+        zero_model = jax.tree.map(
             lambda a: jnp.zeros(a.shape, a.dtype),
-            jax.eval_shape(lambda: derivatives(X, U0, duals, params)))
+            jax.eval_shape(lambda: derivatives(X, U0, duals, params)),
+        )
         f = jnp.array(False)
-        s0 = _State(X, U0, duals, jnp.zeros((), X.dtype), zero_derivs, jnp.array(True), reg,
-                    jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), f, f, f,
-                    jnp.asarray(jnp.inf, X.dtype))
+        s0 = _State(
+            pt,
+            duals,
+            zero_model,
+            jnp.array(True),
+            reg,
+            jnp.zeros((), jnp.int32),
+            jnp.zeros((), jnp.int32),
+            f,
+            f,
+            f,
+            jnp.asarray(jnp.inf, X.dtype),
+        )
         cap = jnp.asarray(cfg.max_iter if max_iter is None else max_iter, jnp.int32)
         s = jax.lax.while_loop(lambda s: ~s.done, lambda s: body(s, params, cap), s0)
         return Solution(
-            X=s.X, U=s.U, cost=objective(problem, params, s.X, s.U), converged=s.converged,
-            iterations=s.it, outer=s.outer, max_violation=s.violation,
-            duals=s.duals, reg=s.reg, failed=s.failed)
+            X=s.pt.X,
+            U=s.pt.U,
+            cost=s.pt.cost,
+            converged=s.converged,
+            iterations=s.it,
+            outer=s.outer,
+            max_violation=s.violation,
+            duals=s.duals,
+            reg=s.reg,
+            failed=s.failed,
+        )
 
     return jax.jit(solve)

@@ -97,8 +97,9 @@ class Collision:
     depth: float
 
 
-def first_collision(states: np.ndarray, radii: np.ndarray, world: World,
-                    tol: float) -> Collision | None:
+def first_collision(
+    states: np.ndarray, radii: np.ndarray, world: World, tol: float
+) -> Collision | None:
     """Scan ``states (K+1, N, 4)`` from index 1 for an overlap deeper than ``tol``."""
     for k in range(1, len(states)):
         c = collision_at(states[k], radii, world, tol)
@@ -107,8 +108,9 @@ def first_collision(states: np.ndarray, radii: np.ndarray, world: World,
     return None
 
 
-def collision_at(state: np.ndarray, radii: np.ndarray, world: World,
-                 tol: float) -> tuple[str, tuple[int, ...], float] | None:
+def collision_at(
+    state: np.ndarray, radii: np.ndarray, world: World, tol: float
+) -> tuple[str, tuple[int, ...], float] | None:
     """``(kind, agents, depth)`` of the deepest overlap beyond ``tol`` in one state, else None."""
     o = overlaps(state, radii, world)
     best = None
@@ -149,8 +151,9 @@ class Outcome:
     time_limit: float
 
 
-def outcome(states: np.ndarray, scenario: Scenario, rules: OutcomeRules,
-            time_limit: float | None = None) -> Outcome:
+def outcome(
+    states: np.ndarray, scenario: Scenario, rules: OutcomeRules, time_limit: float | None = None
+) -> Outcome:
     """Outcome of the recorded states ``(K+1, N, 4)`` under ``time_limit`` (s; default the
     scenario's). States recorded beyond the limit are ignored, so one long run answers for
     every shorter limit."""

@@ -147,7 +147,5 @@ def visibility(
     The diagonal is True (an agent knows its own state). ``states (N, 4)``, ``radii (N,)``.
     """
     n = states.shape[0]
-    pair = jax.vmap(
-        lambda e: jax.vmap(lambda o, r: sees(e, o, r, w, cfg))(states, radii)
-    )(states)
+    pair = jax.vmap(lambda e: jax.vmap(lambda o, r: sees(e, o, r, w, cfg))(states, radii))(states)
     return pair | jnp.eye(n, dtype=bool)

@@ -45,7 +45,7 @@ from ipgsim.scenarios import PLANNER_NAMES, Scenario
 # Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
 # bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
 # switch on).
-CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=8)
+CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=8, penalty_init=100.0)
 
 
 @dataclass(frozen=True)
@@ -157,11 +157,15 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
         fresh_U, fresh = _fresh_start(p, x0, mem.U, cfg)
         shifted_U = jnp.concatenate([mem.U[1:], mem.U[-1:]], axis=0)
         shifted_duals = jax.tree.map(
-            lambda a: jnp.concatenate([a[1:], a[-1:]], axis=0) if a.ndim == 2 and a.shape[0] == T
-            else a, mem.duals)
+            lambda a: (
+                jnp.concatenate([a[1:], a[-1:]], axis=0) if a.ndim == 2 and a.shape[0] == T else a
+            ),
+            mem.duals,
+        )
         U0 = jnp.where(mem.started, shifted_U, fresh_U)
-        duals0 = jax.tree.map(lambda a, b: jnp.where(mem.started & warm_duals, a, b),
-                              shifted_duals, fresh)
+        duals0 = jax.tree.map(
+            lambda a, b: jnp.where(mem.started & warm_duals, a, b), shifted_duals, fresh
+        )
         return U0, duals0, jnp.clip(mem.reg, cfg.reg_min, 1.0)
 
     def solve(p: GameParams, x0, U0, duals0, reg0, max_iter):
@@ -171,15 +175,17 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
     def fresh(p: GameParams, x0, U):
         return _fresh_start(p, x0, U, cfg)
 
-    return (jax.jit(jax.vmap(prepare)), jax.jit(jax.vmap(solve, (0, 0, 0, 0, 0, None))),
-            jax.jit(jax.vmap(fresh)))
+    return (
+        jax.jit(jax.vmap(prepare)),
+        jax.jit(jax.vmap(solve, (0, 0, 0, 0, 0, None))),
+        jax.jit(jax.vmap(fresh)),
+    )
 
 
 def _pick(a, b, take_b: np.ndarray):
     """Row-wise choice between two batched pytrees."""
     m = jnp.asarray(take_b)
-    return jax.tree.map(lambda x, y: jnp.where(m.reshape((-1,) + (1,) * (x.ndim - 1)), y, x),
-                        a, b)
+    return jax.tree.map(lambda x, y: jnp.where(m.reshape((-1,) + (1,) * (x.ndim - 1)), y, x), a, b)
 
 
 def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: PlannerConfig):
@@ -208,8 +214,9 @@ def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: Planne
     return best, vbest, need
 
 
-def _init_memory(params: GameParams, n_solves: int, n_game: int, horizon: int,
-                 cfg: ilqr.SolverConfig) -> Memory:
+def _init_memory(
+    params: GameParams, n_solves: int, n_game: int, horizon: int, cfg: ilqr.SolverConfig
+) -> Memory:
     return _init_memory_jit(params, n_solves, n_game, horizon, cfg)
 
 
@@ -223,8 +230,9 @@ def _init_memory_jit(params, n_solves, n_game, horizon, cfg):
 
     d = jax.vmap(duals)(params, x0, U)
     reg = jnp.full((n_solves,), cfg.reg_init, dtype=U.dtype)
-    return Memory(U, d, reg, U[:, :, :2], jnp.zeros((n_solves,), bool),
-                  jnp.zeros((n_solves,), bool))
+    return Memory(
+        U, d, reg, U[:, :, :2], jnp.zeros((n_solves,), bool), jnp.zeros((n_solves,), bool)
+    )
 
 
 class Planner:
@@ -236,8 +244,9 @@ class Planner:
         self.scenario = scenario
         self.egos = tuple(egos)
         self.config = config
-        self.options = GameOptions(config.terminal, config.terminal_weight, scenario.horizon,
-                                   scenario.ts)
+        self.options = GameOptions(
+            config.terminal, config.terminal_weight, scenario.horizon, scenario.ts
+        )
         self.world_arrays = scenario.world.arrays()
 
     def init_memory(self) -> Memory:
@@ -263,8 +272,13 @@ class GamePlanner(Planner):
         self.n_solves = int(self.params.goal.shape[0])
 
     def init_memory(self) -> Memory:
-        return _init_memory(self.params, self.n_solves, self.scenario.n_agents,
-                            self.scenario.horizon, self.config.solver)
+        return _init_memory(
+            self.params,
+            self.n_solves,
+            self.scenario.n_agents,
+            self.scenario.horizon,
+            self.config.solver,
+        )
 
     def _active(self, ctx: StepContext) -> np.ndarray:
         raise NotImplementedError
@@ -286,11 +300,22 @@ class GamePlanner(Planner):
             seen = self._active(ctx)[r] > 0
             pred[:, ~seen] = np.nan
             pred[:, ego] = np.nan
-            out.append(PlanOutput(U[r, 0, ego].copy(), X[r, :, ego].copy(), pred,
-                                  int(stats[0][r]), bool(stats[1][r]), float(stats[2][r]),
-                                  float(stats[3][r]), False, ms))
-        new = memory._replace(U=sol.U, duals=sol.duals, reg=sol.reg,
-                              started=jnp.ones_like(memory.started))
+            out.append(
+                PlanOutput(
+                    U[r, 0, ego].copy(),
+                    X[r, :, ego].copy(),
+                    pred,
+                    int(stats[0][r]),
+                    bool(stats[1][r]),
+                    float(stats[2][r]),
+                    float(stats[3][r]),
+                    False,
+                    ms,
+                )
+            )
+        new = memory._replace(
+            U=sol.U, duals=sol.duals, reg=sol.reg, started=jnp.ones_like(memory.started)
+        )
         return out, new
 
     def _row_of(self, e: int) -> int:
@@ -308,8 +333,15 @@ class IPGPlanner(GamePlanner):
         out = []
         for ego in self.egos:
             believed = [a if k == ego else est(agents[ego], a) for k, a in enumerate(agents)]
-            out.append(build_game(believed, self.scenario.world, imagined_pairs(believed, ego),
-                                  self.options, world_arrays=self.world_arrays))
+            out.append(
+                build_game(
+                    believed,
+                    self.scenario.world,
+                    imagined_pairs(believed, ego),
+                    self.options,
+                    world_arrays=self.world_arrays,
+                )
+            )
         return out
 
     def _active(self, ctx: StepContext) -> np.ndarray:
@@ -323,8 +355,15 @@ class CentralizedPlanner(GamePlanner):
 
     def _templates(self) -> list[GameParams]:
         agents = self.scenario.params
-        return [build_game(agents, self.scenario.world, centralized_pairs(agents), self.options,
-                           world_arrays=self.world_arrays)]
+        return [
+            build_game(
+                agents,
+                self.scenario.world,
+                centralized_pairs(agents),
+                self.options,
+                world_arrays=self.world_arrays,
+            )
+        ]
 
     def _active(self, ctx: StepContext) -> np.ndarray:
         return np.ones((1, self.scenario.n_agents))
@@ -357,13 +396,22 @@ class SinglePlanner(Planner):
                     ext_D=np.full((1, P), a.D),
                     ext_on=np.ones((1, P)),
                 )
-            templates.append(build_game([a], scenario.world, imagined_pairs([a], 0),
-                                        self.options, world_arrays=self.world_arrays, **kw))
+            templates.append(
+                build_game(
+                    [a],
+                    scenario.world,
+                    imagined_pairs([a], 0),
+                    self.options,
+                    world_arrays=self.world_arrays,
+                    **kw,
+                )
+            )
         self.params = _stack(templates)
 
     def init_memory(self) -> Memory:
-        return _init_memory(self.params, len(self.egos), 1, self.scenario.horizon,
-                            self.config.solver)
+        return _init_memory(
+            self.params, len(self.egos), 1, self.scenario.horizon, self.config.solver
+        )
 
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
         n, T, ts = self.scenario.n_agents, self.scenario.horizon, self.scenario.ts
@@ -372,8 +420,12 @@ class SinglePlanner(Planner):
         preds = np.asarray(constant_velocity(jnp.asarray(ctx.states), T, ts))  # (T+1, N, 4)
         if self.uses_predictions and n > 1:
             ext = np.stack([preds[:, others] for others in self.others])
-            on = np.stack([ctx.visible[ego, others] for ego, others in
-                           zip(self.egos, self.others, strict=True)])[:, None, :]
+            on = np.stack(
+                [
+                    ctx.visible[ego, others]
+                    for ego, others in zip(self.egos, self.others, strict=True)
+                ]
+            )[:, None, :]
             params = params._replace(ext_traj=jnp.asarray(ext), ext_on=jnp.asarray(on, float))
         x0 = jnp.asarray(ctx.states[list(self.egos)])
         t0 = time.perf_counter()
@@ -383,8 +435,14 @@ class SinglePlanner(Planner):
         if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():
             _, solve, fresh = _batched(self.config.solver, self.config.warm_duals)
             Uc, dc = fresh(params, x0, memory.U)
-            cold = solve(params, x0, Uc, dc, jnp.full((E,), self.config.solver.reg_init),
-                         self.config.solver.max_iter)
+            cold = solve(
+                params,
+                x0,
+                Uc,
+                dc,
+                jnp.full((E,), self.config.solver.reg_init),
+                self.config.solver.max_iter,
+            )
         ms = (time.perf_counter() - t0) * 1e3
         X = np.asarray(sol.X)
         U = np.asarray(sol.U)
@@ -393,22 +451,37 @@ class SinglePlanner(Planner):
         out, new_prev = [], []
         for e, ego in enumerate(self.egos):
             x = ctx.states[ego]
-            Ue, fell = self._choose(e, x, U[e], prev_U[e], bool(has_prev[e]), bool(collides[e]),
-                                    cold)
+            Ue, fell = self._choose(
+                e, x, U[e], prev_U[e], bool(has_prev[e]), bool(collides[e]), cold
+            )
             plan = X[e] if not fell else np.asarray(rollout(jnp.asarray(x), jnp.asarray(Ue), ts))
             pred = _nan_predictions(T, n)
             if self.uses_predictions:
                 seen = ctx.visible[ego].copy()
                 seen[ego] = False
                 pred[:, seen] = preds[:, seen]
-            out.append(PlanOutput(Ue[0].copy(), plan, pred, int(sol.iterations[e]),
-                                  bool(sol.converged[e]), float(viol[e]), float(sol.cost[e]),
-                                  fell, ms))
+            out.append(
+                PlanOutput(
+                    Ue[0].copy(),
+                    plan,
+                    pred,
+                    int(sol.iterations[e]),
+                    bool(sol.converged[e]),
+                    float(viol[e]),
+                    float(sol.cost[e]),
+                    fell,
+                    ms,
+                )
+            )
             new_prev.append(np.concatenate([Ue[1:], Ue[-1:]], axis=0))
-        new = memory._replace(U=sol.U, duals=sol.duals, reg=sol.reg,
-                              prev_U=jnp.asarray(np.stack(new_prev)),
-                              has_prev=jnp.ones((E,), bool),
-                              started=jnp.ones((E,), bool))
+        new = memory._replace(
+            U=sol.U,
+            duals=sol.duals,
+            reg=sol.reg,
+            prev_U=jnp.asarray(np.stack(new_prev)),
+            has_prev=jnp.ones((E,), bool),
+            started=jnp.ones((E,), bool),
+        )
         return out, new
 
     def _choose(self, e, x, U, prev_U, has_prev, collides, cold):

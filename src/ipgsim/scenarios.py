@@ -85,7 +85,8 @@ class WorldModel(_Strict):
     def _ordered(cls, b: tuple[float, ...]) -> tuple[float, ...]:
         if not (b[0] < b[2] and b[1] < b[3]):
             raise ValueError(
-                "boundary must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
+                "boundary must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax"
+            )
         return b
 
     @field_validator("rectangles")
@@ -283,8 +284,11 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
 
 def builtin_names() -> list[str]:
     """Names of the scenarios that ship with ipgsim."""
-    return sorted(p.name.removesuffix(".yaml") for p in (DATA / "scenarios").iterdir()
-                  if p.name.endswith(".yaml"))
+    return sorted(
+        p.name.removesuffix(".yaml")
+        for p in (DATA / "scenarios").iterdir()
+        if p.name.endswith(".yaml")
+    )
 
 
 def builtin_path(name: str) -> Path:
@@ -299,12 +303,14 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not text_path.exists():
         raise ScenarioError(
             f"{name_or_path}: no such file or built-in scenario "
-            f"(built-ins: {', '.join(builtin_names())})")
+            f"(built-ins: {', '.join(builtin_names())})"
+        )
     try:
         data = yaml.safe_load(text_path.read_text())
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{text_path}: not valid YAML ({e.__class__.__name__}: "
-                            f"{str(e).splitlines()[0]})") from None
+        raise ScenarioError(
+            f"{text_path}: not valid YAML ({e.__class__.__name__}: {str(e).splitlines()[0]})"
+        ) from None
     if not isinstance(data, dict):
         raise ScenarioError(f"{text_path}: a scenario file must be a YAML mapping")
     return scenario_from_dict(data, str(text_path))
@@ -324,17 +330,33 @@ def narrow_way_world() -> World:
 
 
 def _case_to_scenario(c: dict, planner: str = "ipg") -> Scenario:
-    world = World(tuple(c["boundary"]), tuple(
-        Circle(tuple(o["center"]), o["radius"]) for o in c["circle_obstacles"]))
+    world = World(
+        tuple(c["boundary"]),
+        tuple(Circle(tuple(o["center"]), o["radius"]) for o in c["circle_obstacles"]),
+    )
     agents = []
     for a in c["agents"]:
         params = AgentParams(
-            goal=a["target_state"], radius=a["radius"], safety=a["safety_distance"], Q=a["Q"],
-            R=a["R"], D=a["D"], B=a["B"], v_bounds=a["v_bounds"], u_min=a["u_min"],
-            u_max=a["u_max"])
+            goal=a["target_state"],
+            radius=a["radius"],
+            safety=a["safety_distance"],
+            Q=a["Q"],
+            R=a["R"],
+            D=a["D"],
+            B=a["B"],
+            v_bounds=a["v_bounds"],
+            u_min=a["u_min"],
+            u_max=a["u_max"],
+        )
         agents.append(AgentSpec(params, tuple(a["initial_state"]), planner))
-    return Scenario(name=c["name"], world=world, agents=tuple(agents), ts=c["sampling_time"],
-                    horizon=c["horizon"], description="published narrow-way case")
+    return Scenario(
+        name=c["name"],
+        world=world,
+        agents=tuple(agents),
+        ts=c["sampling_time"],
+        horizon=c["horizon"],
+        description="published narrow-way case",
+    )
 
 
 def paper_cases() -> list[Scenario]:
@@ -376,8 +398,12 @@ class NarrowWaySampler:
             s = round(float(rng.uniform(*self.safety_range)), 1)
             params = AgentParams(goal=(goal[0], goal[1], thg, 0.0), radius=self.radius, safety=s)
             agents.append(AgentSpec(params, (start[0], start[1], th0, 0.0), "ipg"))
-        return Scenario(name=name, world=world, agents=tuple(agents),
-                        description="random narrow-way case (published sampler)")
+        return Scenario(
+            name=name,
+            world=world,
+            agents=tuple(agents),
+            description="random narrow-way case (published sampler)",
+        )
 
     def _point(self, rng, world: World, left: bool, others: Sequence) -> tuple[float, float]:
         xr = self.x_left if left else self.x_right
@@ -396,5 +422,7 @@ def random_narrow_way(count: int, seed: int) -> list[Scenario]:
     ``SeedSequence(seed)``, so a case does not depend on how many are drawn."""
     children = np.random.SeedSequence(seed).spawn(count)
     sampler = NarrowWaySampler()
-    return [sampler.sample(np.random.default_rng(c), name=f"narrow_way_s{seed}_{k:04d}")
-            for k, c in enumerate(children)]
+    return [
+        sampler.sample(np.random.default_rng(c), name=f"narrow_way_s{seed}_{k:04d}")
+        for k, c in enumerate(children)
+    ]

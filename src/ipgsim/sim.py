@@ -106,9 +106,21 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
 
     x = scenario.starts.copy()
     states = [x]
-    rec: dict[str, list] = {k: [] for k in ("controls", "plans", "predictions", "visible",
-                                            "iterations", "converged", "violation", "cost",
-                                            "fallback", "solve_ms")}
+    rec: dict[str, list] = {
+        k: []
+        for k in (
+            "controls",
+            "plans",
+            "predictions",
+            "visible",
+            "iterations",
+            "converged",
+            "violation",
+            "cost",
+            "fallback",
+            "solve_ms",
+        )
+    }
     t_start = time.perf_counter()
     for k in range(n_steps):
         vis = np.asarray(visibility(jnp.asarray(x), jnp.asarray(radii), wa, scenario.perception))
@@ -123,8 +135,14 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
                 u[ego] = o.u
                 plans[ego] = o.plan
                 preds[ego] = o.predictions.transpose(1, 0, 2)
-                stats[:, ego] = (o.iterations, o.converged, o.violation, o.cost, o.fallback,
-                                 o.solve_ms)
+                stats[:, ego] = (
+                    o.iterations,
+                    o.converged,
+                    o.violation,
+                    o.cost,
+                    o.fallback,
+                    o.solve_ms,
+                )
         u = np.clip(u, u_lo, u_hi)
         x = np.asarray(unicycle_step(jnp.asarray(x), jnp.asarray(u), ts))
         states.append(x)
@@ -133,11 +151,15 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
         if config.record_plans:
             rec["plans"].append(plans)
             rec["predictions"].append(preds)
-        for name, row in zip(("iterations", "converged", "violation", "cost", "fallback",
-                              "solve_ms"), stats, strict=True):
+        for name, row in zip(
+            ("iterations", "converged", "violation", "cost", "fallback", "solve_ms"),
+            stats,
+            strict=True,
+        ):
             rec[name].append(row)
-        if config.stop_on_collision and collision_at(x, radii, scenario.world,
-                                                     config.rules.collision_tol):
+        if config.stop_on_collision and collision_at(
+            x, radii, scenario.world, config.rules.collision_tol
+        ):
             log.info("%s: collision at step %d", scenario.name, k + 1)
             break
         if is_success(x[None], goals, config.rules)[0]:
