@@ -62,7 +62,9 @@ class PlannerConfig:
         fallback: vanilla's rule when its plan collides: ``"previous"`` or ``"resolve"``.
         plan_tol: metres of overlap above which a plan counts as colliding.
         warm_duals: carry the augmented-Lagrangian multipliers over between steps.
-        rescue_iter: iteration budget of the rescue solves when a plan collides (0: none).
+        rescue_iter: iteration budget of the rescue solves (0: no rescue).
+        stall_speed, stall_distance: an ego slower than ``stall_speed`` (m/s) and farther
+            than ``stall_distance`` (m) from its goal is *stalled* and gets a rescue too.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -73,6 +75,8 @@ class PlannerConfig:
     plan_tol: float = 0.15
     warm_duals: bool = True
     rescue_iter: int = 100
+    stall_speed: float = 0.05
+    stall_distance: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -188,29 +192,57 @@ def _pick(a, b, take_b: np.ndarray):
     return jax.tree.map(lambda x, y: jnp.where(m.reshape((-1,) + (1,) * (x.ndim - 1)), y, x), a, b)
 
 
-def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: PlannerConfig):
+def _merit(p: GameParams, X, U, duals: ilqr.Duals):
+    """Augmented-Lagrangian merit of a plan under given multipliers, to rank candidates."""
+    c, ct, h = ilqr.constraint_values(GAME, p, X, U)
+
+    def phr(c, lam, mu):
+        return jnp.sum((jnp.maximum(0.0, lam + mu * c) ** 2 - lam**2) / (2.0 * mu))
+
+    eq = jnp.sum(duals.lam_eq * h + 0.5 * duals.mu_eq * h * h)
+    return (ilqr.objective(GAME, p, X, U) + phr(c, duals.lam, duals.mu)
+            + phr(ct, duals.lam_t, duals.mu_t) + eq)
+
+
+_batched_merit = jax.jit(jax.vmap(_merit))
+
+
+def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: PlannerConfig,
+               stalled: np.ndarray | None = None):
     """Solve a batch of games warm-started from ``memory``.
 
-    Rows whose plan collides get a rescue: ``rescue_iter`` more iterations from where they
-    are, and a cold restart from zero controls (the published records restarted cold too);
-    each row keeps the least-violating of its candidates. Returns ``(solution, violation (E,),
-    rescued (E,))``.
+    A row gets a *rescue* when its plan collides, or when its ego is ``stalled`` (standing
+    still far from its goal: at ``v = 0`` a unicycle's linearisation has no sideways control,
+    so a warm-started iLQR cannot leave a standoff on its own). The rescue solves the row
+    again with ``rescue_iter`` more iterations from where it is, and cold from zero controls
+    (the published code restarted cold too). Each rescued row keeps, of its candidates, the
+    collision-free one with the lowest merit under the warm multipliers, or else the least
+    violating. Returns ``(solution, violation (E,), rescued (E,))``.
     """
     prepare, solve, fresh = _batched(config.solver, config.warm_duals)
     U0, duals0, reg0 = prepare(params, x0, memory)
     sol, viol = solve(params, x0, U0, duals0, reg0, config.solver.max_iter)
     viol = np.asarray(viol)
     need = viol > config.plan_tol
+    if stalled is not None:
+        need = need | stalled
     if config.rescue_iter <= 0 or not need.any():
         return sol, viol, np.zeros_like(need)
     more, v_more = solve(params, x0, sol.U, sol.duals, sol.reg, config.rescue_iter)
     Uc, dc = fresh(params, x0, memory.U)
     cold, v_cold = solve(params, x0, Uc, dc, reg0, config.rescue_iter)
+    cands = [(sol, viol), (more, np.asarray(v_more)), (cold, np.asarray(v_cold))]
+    merits = [np.asarray(_batched_merit(params, c.X, c.U, duals0)) for c, _ in cands]
+    ok = np.stack([v <= config.plan_tol for _, v in cands])  # (3, E)
+    score = np.where(ok, np.stack(merits), np.inf)
+    fallback = np.argmin(np.stack([v for _, v in cands]), axis=0)
+    choice = np.where(ok.any(axis=0), np.argmin(score, axis=0), fallback)
+    choice = np.where(need, choice, 0)
     best, vbest = sol, viol
-    for cand, vc in ((more, np.asarray(v_more)), (cold, np.asarray(v_cold))):
-        better = need & (vc < vbest - 1e-9)
-        best = _pick(best, cand, better)
-        vbest = np.where(better, vc, vbest)
+    for j in (1, 2):
+        take = choice == j
+        best = _pick(best, cands[j][0], take)
+        vbest = np.where(take, cands[j][1], vbest)
     return best, vbest, need
 
 
@@ -252,6 +284,23 @@ class Planner:
     def init_memory(self) -> Memory:
         raise NotImplementedError
 
+    def _stalled(self, ctx: StepContext) -> np.ndarray:
+        """Per solve row: its ego(s) stand still (below ``stall_speed``) farther than
+        ``stall_distance`` from the goal, after the first step."""
+        if ctx.step == 0:
+            return np.zeros(self._n_rows(), bool)
+        goals = self.scenario.goals
+        st = ctx.states
+        slow = (np.abs(st[:, 3]) < self.config.stall_speed) & (
+            np.linalg.norm(st[:, :2] - goals[:, :2], axis=1) > self.config.stall_distance)
+        return self._rows_stalled(slow)
+
+    def _n_rows(self) -> int:
+        return len(self.egos)
+
+    def _rows_stalled(self, slow: np.ndarray) -> np.ndarray:
+        return slow[list(self.egos)]
+
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
         raise NotImplementedError
 
@@ -288,7 +337,7 @@ class GamePlanner(Planner):
         params = self.params._replace(active=jnp.asarray(self._active(ctx), float))
         x0 = jnp.broadcast_to(jnp.asarray(ctx.states.reshape(-1)), (self.n_solves, 4 * n))
         t0 = time.perf_counter()
-        sol, viol, _ = solve_rows(params, x0, memory, self.config)
+        sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx))
         X = np.asarray(sol.X).reshape(self.n_solves, T + 1, n, 4)
         U = np.asarray(sol.U).reshape(self.n_solves, T, n, 2)
         ms = (time.perf_counter() - t0) * 1e3
@@ -371,6 +420,12 @@ class CentralizedPlanner(GamePlanner):
     def _row_of(self, e: int) -> int:
         return 0
 
+    def _n_rows(self) -> int:
+        return 1
+
+    def _rows_stalled(self, slow: np.ndarray) -> np.ndarray:
+        return np.array([slow[list(self.egos)].any()])
+
 
 class SinglePlanner(Planner):
     """``vanilla``, ``brake`` and ``ignore``: a single-agent game per ego, the other agents
@@ -429,7 +484,7 @@ class SinglePlanner(Planner):
             params = params._replace(ext_traj=jnp.asarray(ext), ext_on=jnp.asarray(on, float))
         x0 = jnp.asarray(ctx.states[list(self.egos)])
         t0 = time.perf_counter()
-        sol, viol, _ = solve_rows(params, x0, memory, self.config)
+        sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx))
         collides = viol > self.config.plan_tol
         cold = None
         if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():
@@ -505,7 +560,9 @@ class VanillaPlanner(SinglePlanner):
 
 
 class BrakePlanner(SinglePlanner):
-    """Constant-velocity predictions; brakes to a stop when its plan collides."""
+    """Constant-velocity predictions; when its plan collides it brakes at its deceleration
+    limit to a stop, steering as its plan does (the plan keeps clear of obstacles, so braking
+    along it does not drive into a wall)."""
 
     name = "brake"
 
@@ -513,12 +570,13 @@ class BrakePlanner(SinglePlanner):
         if not collides:
             return U, False
         a = self.scenario.params[self.egos[e]]
+        ts = self.scenario.ts
         v = float(x[3])
         steps = []
-        ts = self.scenario.ts
-        for _ in range(U.shape[0]):
-            acc = -np.sign(v) * min(a.u_max[0] if v < 0 else -a.u_min[0], abs(v) / ts)
-            steps.append((acc, 0.0))
+        for k in range(U.shape[0]):
+            limit = a.u_max[0] if v < 0 else -a.u_min[0]
+            acc = -np.sign(v) * min(limit, abs(v) / ts)
+            steps.append((acc, float(U[k, 1])))
             v += ts * acc
         return np.asarray(steps, float), True
 

@@ -1,0 +1,521 @@
+"""Trajectory data: write a closed-loop run to a folder and read it back exactly.
+
+A run folder (:func:`write_run`) holds
+
+``trajectories.parquet``
+    One row per agent per recorded state, ``(K+1) * N`` rows ordered by ``step`` then
+    ``agent``. Columns and their Arrow types (:data:`TRAJECTORY_SCHEMA`):
+
+    ============ ========= ==========================================================
+    ``scenario`` string    scenario name
+    ``method``   string    method label of the run (e.g. ``ipg``, ``ipg+vanilla``)
+    ``seed``     int64     seed recorded with the run; null when none was given
+    ``step``     int32     step index ``k`` (0 = start state)
+    ``t``        float64   time ``k * Ts`` (s)
+    ``agent``    int32     agent index ``i``
+    ``planner``  string    the planner that drove this agent
+    ``x, y``     float64   position (m)
+    ``theta``    float64   heading (rad)
+    ``v``        float64   speed (m/s)
+    ``accel``    float64   acceleration applied from this state (m/s^2), after clipping
+    ``yaw_rate`` float64   yaw rate applied from this state (rad/s), after clipping
+    ============ ========= ==========================================================
+
+    The controls of row ``k`` are the ones applied *at* state ``k`` (taking it to ``k+1``);
+    the last state (``k = K``) has no control, so its ``accel`` and ``yaw_rate`` are NaN.
+
+``plans.npz``
+    Planner records (``K`` steps, ``N`` agents, horizon ``T``); uncompressed numpy arrays,
+    loadable with ``allow_pickle=False``:
+
+    =============== ===================== ======= =============================================
+    ``plans``       ``(K, N, T+1, 4)``    float64 agent i's own plan at step k
+    ``predictions`` ``(K, N, N, T+1, 4)`` float64 ``[k, i, j]``: i's prediction of j (NaN: none)
+    ``visible``     ``(K, N, N)``         bool    ``[k, i, j]``: i saw j at step k
+    ``iterations``  ``(K, N)``            int32   solver iterations
+    ``converged``   ``(K, N)``            bool    solver converged
+    ``violation``   ``(K, N)``            float64 largest constraint violation of the plan
+    ``cost``        ``(K, N)``            float64 cost of the plan
+    ``fallback``    ``(K, N)``            bool    a fallback plan was used
+    ``solve_ms``    ``(K, N)``            float64 solve wall time (ms)
+    =============== ===================== ======= =============================================
+
+    ``plans`` and ``predictions`` are absent when the run did not record plans.
+
+``eth_ucy.txt``
+    The ETH/UCY raw format: tab separated ``frame_id track_id pos_x pos_y``, no header, one
+    line per agent per state ordered by frame then track. ``frame_id`` is the step index
+    ``k`` (time ``k * Ts``; the original data sets count frames in steps of 10 at 2.5 Hz, so
+    divide by ``Ts`` rather than assuming their rate); ``track_id`` is the agent index;
+    positions in metres written with 17 significant digits (they read back exactly).
+
+``scenario.yaml``
+    The scenario in the scenario-file format (``ipgsim run DIR/scenario.yaml`` reruns it).
+
+``summary.json``
+    :func:`summary`: outcome, per-agent arrival time, clearances and path length, solver
+    statistics, and under ``"run"`` what :func:`load_run` needs besides the arrays.
+
+Every file is written atomically: to a temporary file in the same folder, then ``os.replace``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterator
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import yaml
+
+from ipgsim.agents import AgentParams
+from ipgsim.metrics import OutcomeRules, min_clearance, obstacle_distances_np, path_length
+from ipgsim.perception import PerceptionConfig
+from ipgsim.scenarios import AgentSpec, Scenario
+from ipgsim.sim import Episode
+from ipgsim.world import Circle, Polygon, World
+
+FORMAT_VERSION = 1
+
+TRAJECTORIES = "trajectories.parquet"
+PLANS = "plans.npz"
+ETH_UCY = "eth_ucy.txt"
+SCENARIO = "scenario.yaml"
+SUMMARY = "summary.json"
+
+TRAJECTORY_SCHEMA = pa.schema(
+    [
+        ("scenario", pa.string()),
+        ("method", pa.string()),
+        ("seed", pa.int64()),
+        ("step", pa.int32()),
+        ("t", pa.float64()),
+        ("agent", pa.int32()),
+        ("planner", pa.string()),
+        ("x", pa.float64()),
+        ("y", pa.float64()),
+        ("theta", pa.float64()),
+        ("v", pa.float64()),
+        ("accel", pa.float64()),
+        ("yaw_rate", pa.float64()),
+    ]
+)
+
+STAT_ARRAYS = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
+
+
+# ---------------------------------------------------------------------------------------------
+# Atomic writes
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path next to ``path`` (same suffix); on success it replaces ``path``,
+    on an exception it is removed and ``path`` is left as it was."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def write_json(path: str | Path, data: Any) -> Path:
+    """Write strict JSON (NaN and infinities become null) atomically."""
+    return write_text(path, json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return _jsonable(x.item())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if x is None or isinstance(x, bool | int | float | str):
+        return x
+    return str(x)
+
+
+# ---------------------------------------------------------------------------------------------
+# Method labels
+
+
+def method_label(scenario: Scenario) -> str:
+    """``ipg`` when every agent uses one planner, else the planners in order of first use
+    joined with ``+`` (``ipg+vanilla``)."""
+    return "+".join(dict.fromkeys(scenario.planners))
+
+
+def _meta(ep: Episode, key: str, default: Any = None) -> Any:
+    return ep.info.get(key, default) if ep.info else default
+
+
+# ---------------------------------------------------------------------------------------------
+# Trajectories
+
+
+def trajectory_table(
+    ep: Episode, method: str | None = None, seed: int | None = None
+) -> pa.Table:
+    """The run as an Arrow table with :data:`TRAJECTORY_SCHEMA` (see the module docstring)."""
+    sc = ep.scenario
+    method = method or _meta(ep, "method") or method_label(sc)
+    seed = seed if seed is not None else _meta(ep, "seed")
+    states = np.asarray(ep.states, float)
+    k1, n = states.shape[:2]
+    controls = np.full((k1, n, 2), np.nan)
+    controls[: len(ep.controls)] = ep.controls
+    step = np.repeat(np.arange(k1, dtype=np.int32), n)
+    agent = np.tile(np.arange(n, dtype=np.int32), k1)
+    flat = states.reshape(-1, 4)
+    u = controls.reshape(-1, 2)
+    rows = k1 * n
+    cols = {
+        "scenario": pa.array([sc.name] * rows, pa.string()),
+        "method": pa.array([method] * rows, pa.string()),
+        "seed": pa.array([seed] * rows, pa.int64()),
+        "step": pa.array(step, pa.int32()),
+        "t": pa.array(step * sc.ts, pa.float64()),
+        "agent": pa.array(agent, pa.int32()),
+        "planner": pa.array([sc.planners[i] for i in agent], pa.string()),
+        "x": pa.array(flat[:, 0]),
+        "y": pa.array(flat[:, 1]),
+        "theta": pa.array(flat[:, 2]),
+        "v": pa.array(flat[:, 3]),
+        "accel": pa.array(u[:, 0]),
+        "yaw_rate": pa.array(u[:, 1]),
+    }
+    return pa.table(cols, schema=TRAJECTORY_SCHEMA)
+
+
+def write_trajectories(
+    ep: Episode, path: str | Path, method: str | None = None, seed: int | None = None
+) -> Path:
+    """Write :func:`trajectory_table` to a Parquet file atomically."""
+    table = trajectory_table(ep, method, seed)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+    return Path(path)
+
+
+def read_trajectories(path: str | Path) -> tuple[np.ndarray, np.ndarray, pa.Table]:
+    """States ``(K+1, N, 4)`` and controls ``(K, N, 2)`` from a trajectories file, and the
+    table itself."""
+    table = pq.read_table(path)
+    step = table.column("step").to_numpy()
+    agent = table.column("agent").to_numpy()
+    k1, n = int(step.max()) + 1, int(agent.max()) + 1
+    states = np.full((k1, n, 4), np.nan)
+    controls = np.full((k1, n, 2), np.nan)
+    for c, name in enumerate(("x", "y", "theta", "v")):
+        states[step, agent, c] = table.column(name).to_numpy()
+    for c, name in enumerate(("accel", "yaw_rate")):
+        controls[step, agent, c] = table.column(name).to_numpy()
+    return states, controls[:-1], table
+
+
+def write_eth_ucy(ep: Episode, path: str | Path) -> Path:
+    """ETH/UCY raw format (``frame_id track_id pos_x pos_y``, tab separated, no header)."""
+    states = np.asarray(ep.states, float)
+    lines = [
+        f"{k}\t{i}\t{states[k, i, 0]!r}\t{states[k, i, 1]!r}"
+        for k in range(len(states))
+        for i in range(states.shape[1])
+    ]
+    return write_text(path, "\n".join(lines) + "\n")
+
+
+def read_eth_ucy(path: str | Path) -> np.ndarray:
+    """Positions ``(K+1, N, 2)`` from an ETH/UCY file written by :func:`write_eth_ucy`."""
+    a = np.loadtxt(path, delimiter="\t", ndmin=2)
+    frame, track = a[:, 0].astype(int), a[:, 1].astype(int)
+    out = np.full((frame.max() + 1, track.max() + 1, 2), np.nan)
+    out[frame, track] = a[:, 2:4]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Plans
+
+
+def write_plans(ep: Episode, path: str | Path) -> Path:
+    """Write the planner records (see the module docstring) as an ``.npz`` atomically."""
+    arrays: dict[str, np.ndarray] = {}
+    if ep.plans is not None:
+        arrays["plans"] = np.asarray(ep.plans)
+    if ep.predictions is not None:
+        arrays["predictions"] = np.asarray(ep.predictions)
+    arrays["visible"] = np.asarray(ep.visible)
+    for name in STAT_ARRAYS:
+        arrays[name] = np.asarray(getattr(ep, name))
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+    return Path(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenario files
+
+
+def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
+    """The scenario as scenario-file data (every agent parameter spelled out, every polygon as
+    vertices), readable by :func:`ipgsim.scenarios.scenario_from_dict`."""
+    w = sc.world
+    return {
+        "name": sc.name,
+        "description": sc.description,
+        "ts": sc.ts,
+        "horizon": sc.horizon,
+        "time_limit": sc.time_limit,
+        "world": {
+            "boundary": list(w.boundary),
+            "circles": [{"center": list(c.center), "radius": c.radius} for c in w.circles],
+            "polygons": [{"vertices": [list(v) for v in p.vertices]} for p in w.polygons],
+        },
+        "perception": asdict(sc.perception),
+        "agents": [
+            {
+                "start": list(a.start),
+                **{
+                    k: (list(v) if isinstance(v, tuple) else v)
+                    for k, v in asdict(a.params).items()
+                },
+                "planner": a.planner,
+            }
+            for a in sc.agents
+        ],
+    }
+
+
+def scenario_from_data(d: dict[str, Any]) -> Scenario:
+    """Inverse of :func:`scenario_to_dict`, without re-validation (a recorded run is read back
+    as it was, even if today's validation rules would reject it)."""
+    w = d["world"]
+    world = World(
+        boundary=tuple(float(v) for v in w["boundary"]),
+        circles=tuple(Circle(tuple(c["center"]), float(c["radius"])) for c in w["circles"]),
+        polygons=tuple(Polygon(tuple(map(tuple, p["vertices"]))) for p in w["polygons"]),
+    )
+    names = {f.name for f in fields(AgentParams)}
+    agents = tuple(
+        AgentSpec(
+            AgentParams(**{k: v for k, v in a.items() if k in names}),
+            tuple(float(v) for v in a["start"]),
+            a["planner"],
+        )
+        for a in d["agents"]
+    )
+    return Scenario(
+        name=d["name"],
+        world=world,
+        agents=agents,
+        ts=float(d["ts"]),
+        horizon=int(d["horizon"]),
+        time_limit=float(d["time_limit"]),
+        perception=PerceptionConfig(**d["perception"]),
+        description=d.get("description", ""),
+    )
+
+
+def write_scenario(sc: Scenario, path: str | Path) -> Path:
+    return write_text(path, yaml.safe_dump(scenario_to_dict(sc), sort_keys=False))
+
+
+# ---------------------------------------------------------------------------------------------
+# Summary
+
+
+def _none_if_nan(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _obstacle_clearance(ep: Episode) -> np.ndarray:
+    """Smallest body-to-obstacle and body-to-boundary gap of each agent over the run (m)."""
+    sc = ep.scenario
+    radii = np.array([a.radius for a in sc.params])
+    b = sc.world.boundary
+    p = np.asarray(ep.states)[..., :2]
+    margin = np.minimum.reduce(
+        [p[..., 0] - b[0], p[..., 1] - b[1], b[2] - p[..., 0], b[3] - p[..., 1]]
+    ).min(0)
+    out = margin - radii
+    if sc.world.circles or sc.world.polygons:
+        for i in range(p.shape[1]):
+            d = min(obstacle_distances_np(sc.world, q).min() for q in p[:, i])
+            out[i] = min(out[i], d - radii[i])
+    return out
+
+
+def _stats(x: np.ndarray) -> dict[str, float | None]:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"mean": None, "p50": None, "p95": None, "max": None}
+    return {
+        "mean": _none_if_nan(x.mean()),
+        "p50": _none_if_nan(np.percentile(x, 50)),
+        "p95": _none_if_nan(np.percentile(x, 95)),
+        "max": _none_if_nan(x.max()),
+    }
+
+
+def summary(
+    ep: Episode,
+    method: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+) -> dict[str, Any]:
+    """What happened in a run, as JSON-ready data.
+
+    Keys: ``outcome`` (status, completion/end time, time limit, first collision), ``agents``
+    (per agent: planner, safety ``s``, arrival time, minimum clearance to other bodies and to
+    obstacles/boundary, path length, solver statistics), ``solver`` (over all agents and
+    steps), and ``run`` (scenario, method, seed, Ts, horizon, sizes, outcome rules, wall time,
+    format version).
+    """
+    sc = ep.scenario
+    method = method or _meta(ep, "method") or method_label(sc)
+    seed = seed if seed is not None else _meta(ep, "seed")
+    o = ep.outcome(time_limit)
+    radii = np.array([a.radius for a in sc.params])
+    clear = min_clearance(np.asarray(ep.states), radii)
+    obs = _obstacle_clearance(ep)
+    length = path_length(np.asarray(ep.states))
+
+    def solver(sl) -> dict[str, Any]:
+        it = np.asarray(ep.iterations)[:, sl]
+        return {
+            "iterations": _stats(it),
+            "converged_fraction": _none_if_nan(np.mean(ep.converged[:, sl]))
+            if it.size
+            else None,
+            "fallback_steps": int(np.sum(ep.fallback[:, sl])),
+            "violation_max": _none_if_nan(np.max(ep.violation[:, sl])) if it.size else None,
+            "solve_ms": _stats(np.asarray(ep.solve_ms)[:, sl]),
+        }
+
+    col = None
+    if o.collision is not None:
+        c = o.collision
+        col = {
+            "step": c.step,
+            "time": round(c.step * sc.ts, 10),
+            "kind": c.kind,
+            "agents": list(c.agents),
+            "depth": c.depth,
+        }
+    return {
+        "outcome": {
+            "status": o.status,
+            "completion_time": o.completion_time,
+            "end_time": o.end_time,
+            "time_limit": o.time_limit,
+            "collision": col,
+        },
+        "agents": [
+            {
+                "agent": i,
+                "planner": a.planner,
+                "safety": a.params.safety,
+                "radius": a.params.radius,
+                "arrival_time": o.arrival_times[i],
+                "min_clearance_agents": _none_if_nan(clear[i]),
+                "min_clearance_obstacles": _none_if_nan(obs[i]),
+                "path_length": float(length[i]),
+                "solver": solver(slice(i, i + 1)),
+            }
+            for i, a in enumerate(sc.agents)
+        ],
+        "solver": solver(slice(None)),
+        "run": {
+            "format_version": FORMAT_VERSION,
+            "scenario": sc.name,
+            "method": method,
+            "seed": seed,
+            "ts": sc.ts,
+            "horizon": sc.horizon,
+            "n_agents": sc.n_agents,
+            "n_steps": ep.n_steps,
+            "rules": asdict(ep.rules),
+            "wall_s": ep.wall_s,
+            "info": ep.info or {},
+        },
+    }
+
+
+def write_summary(ep: Episode, path: str | Path, **kw: Any) -> Path:
+    return write_json(path, summary(ep, **kw))
+
+
+# ---------------------------------------------------------------------------------------------
+# Whole runs
+
+
+def write_run(
+    ep: Episode, out: str | Path, method: str | None = None, seed: int | None = None
+) -> dict[str, Path]:
+    """Write every data file of a run into folder ``out`` (created if needed). Returns the
+    paths by kind: ``trajectories``, ``plans``, ``eth_ucy``, ``scenario``, ``summary``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return {
+        "trajectories": write_trajectories(ep, out / TRAJECTORIES, method, seed),
+        "plans": write_plans(ep, out / PLANS),
+        "eth_ucy": write_eth_ucy(ep, out / ETH_UCY),
+        "scenario": write_scenario(ep.scenario, out / SCENARIO),
+        "summary": write_summary(ep, out / SUMMARY, method=method, seed=seed),
+    }
+
+
+def load_run(path: str | Path) -> Episode:
+    """Read a run folder written by :func:`write_run` back into an :class:`Episode`.
+
+    Arrays come back bit-for-bit; ``info`` holds the recorded ``method`` and ``seed`` (and
+    whatever JSON-able ``info`` the run had)."""
+    path = Path(path)
+    meta = json.loads((path / SUMMARY).read_text())["run"]
+    sc = scenario_from_data(yaml.safe_load((path / SCENARIO).read_text()))
+    states, controls, _ = read_trajectories(path / TRAJECTORIES)
+    with np.load(path / PLANS, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    info = dict(meta.get("info") or {})
+    info["method"] = meta["method"]
+    info["seed"] = meta["seed"]
+    return Episode(
+        scenario=sc,
+        states=states,
+        controls=controls,
+        plans=arrays.get("plans"),
+        predictions=arrays.get("predictions"),
+        visible=arrays["visible"],
+        rules=OutcomeRules(**meta["rules"]),
+        wall_s=float(meta["wall_s"]),
+        info=info,
+        **{k: arrays[k] for k in STAT_ARRAYS},
+    )

@@ -1,0 +1,589 @@
+"""Figures and animations of closed-loop runs, in the paper's style.
+
+What a panel draws at state index ``k`` (time ``k * Ts``):
+
+* the world: boundary (black outline), circle and polygon obstacles (grey);
+* per agent, in its colour (Okabe-Ito palette, safe for colour-blind readers): the start
+  (hollow square), the goal (star), the past path ``states[:k+1]`` (solid), the body (filled
+  circle of the agent's radius) with a heading arrow, and the **safety circle** (dashed) of
+  radius ``s/2``: agent i keeps every other agent j at centre distance ``s_i/2 + r_j``, i.e.
+  it keeps the other *bodies* out of this dashed circle;
+* the planners' view at step ``k``: each agent's own plan ``plans[k, i]`` as a **dark dotted**
+  line, and its predictions of the others ``predictions[k, i, j]`` as **light dotted** lines.
+  As in the paper ("the light blue line is the predicted green agent behaviour by the blue
+  agent"), a prediction takes the colour of the agent whose planner made it
+  (``prediction_colors="predictor"``); ``prediction_colors="predicted"`` colours it by the
+  predicted agent instead. Agents an ego did not see have no prediction (NaN) and no line.
+  The final state (``k = K``) has no plan: nothing was planned from it.
+
+``ego=i`` shows agent i's planner view only: its own plan and its predictions, with the agents
+it did not see at that step drawn faded.
+
+Everything renders with the Agg canvas (no display needed). :func:`snapshot`,
+:func:`animate`, :func:`animate_compare` and :func:`sweep_figure` share one panel-drawing
+class, :class:`Panel`, so a figure and an animation frame of the same step are identical.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+
+import numpy as np  # noqa: E402
+from matplotlib import colors as mcolors  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Circle as CirclePatch  # noqa: E402
+from matplotlib.patches import Patch, Rectangle  # noqa: E402
+from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
+
+from ipgsim.io import atomic_path  # noqa: E402
+from ipgsim.sim import Episode  # noqa: E402
+
+#: Okabe-Ito colours (blue, vermillion, bluish green, reddish purple, orange, sky blue,
+#: yellow), then black; agent i gets ``PALETTE[i % len(PALETTE)]``.
+PALETTE = (
+    "#0072B2",
+    "#D55E00",
+    "#009E73",
+    "#CC79A7",
+    "#E69F00",
+    "#56B4E9",
+    "#F0E442",
+    "#000000",
+)
+OBSTACLE_FACE = "#BDBDBD"
+OBSTACLE_EDGE = "#616161"
+DEFAULT_FRACTIONS = (0.0, 1 / 3, 2 / 3, 1.0)
+
+Progress = Callable[[int, int], None]
+
+
+def agent_color(i: int) -> str:
+    return PALETTE[i % len(PALETTE)]
+
+
+def shade(color: str, amount: float) -> tuple[float, float, float]:
+    """``amount > 0`` mixes the colour with white (lighter), ``< 0`` with black (darker)."""
+    c = np.asarray(mcolors.to_rgb(color))
+    target = np.ones(3) if amount > 0 else np.zeros(3)
+    return tuple(float(v) for v in c + abs(amount) * (target - c))
+
+
+def dark(color: str) -> tuple[float, float, float]:
+    """The dark shade used for an agent's own plan."""
+    return shade(color, -0.35)
+
+
+def light(color: str) -> tuple[float, float, float]:
+    """The light shade used for predictions."""
+    return shade(color, 0.55)
+
+
+# ---------------------------------------------------------------------------------------------
+# One panel
+
+
+def draw_world(ax: Axes, world, margin: float = 0.25) -> None:
+    """Boundary, obstacles, equal aspect and limits."""
+    b = world.boundary
+    ax.add_patch(
+        Rectangle(
+            (b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="black", lw=1.2, zorder=1
+        )
+    )
+    for c in world.circles:
+        ax.add_patch(
+            CirclePatch(c.center, c.radius, fc=OBSTACLE_FACE, ec=OBSTACLE_EDGE, lw=0.8, zorder=1)
+        )
+    for p in world.polygons:
+        ax.add_patch(
+            PolygonPatch(
+                np.asarray(p.vertices), closed=True, fc=OBSTACLE_FACE, ec=OBSTACLE_EDGE, lw=0.8,
+                zorder=1,
+            )
+        )
+    ax.set_xlim(b[0] - margin, b[2] + margin)
+    ax.set_ylim(b[1] - margin, b[3] + margin)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7, length=2)
+
+
+class Panel:
+    """Every artist of one episode in one axes; :meth:`update` moves them to step ``k``.
+
+    Artists carry a ``gid`` naming what they are: ``path:i``, ``body:i``, ``safety:i``,
+    ``heading``, ``start:i``, ``goal:i``, ``plan:i`` and ``pred:i->j``.
+    """
+
+    def __init__(
+        self,
+        ax: Axes,
+        ep: Episode,
+        ego: int | None = None,
+        prediction_colors: str = "predictor",
+        title: str | None = None,
+    ) -> None:
+        if prediction_colors not in ("predictor", "predicted"):
+            raise ValueError("prediction_colors must be 'predictor' or 'predicted'")
+        sc = ep.scenario
+        n = sc.n_agents
+        if ego is not None and not 0 <= ego < n:
+            raise ValueError(f"ego must be an agent index in [0, {n}), not {ego}")
+        self.ax, self.ep, self.ego, self.title = ax, ep, ego, title
+        self.n = n
+        draw_world(ax, sc.world)
+        states = np.asarray(ep.states)
+        self.paths: list[Line2D] = []
+        self.bodies: list[CirclePatch] = []
+        self.safety: list[CirclePatch] = []
+        self.plans: dict[int, Line2D] = {}
+        self.preds: dict[tuple[int, int], Line2D] = {}
+        planners = [i for i in range(n) if ego is None or i == ego]
+        for i, a in enumerate(sc.agents):
+            c = agent_color(i)
+            s0 = states[0, i]
+            ax.plot(
+                *sc.starts[i, :2], marker="s", ms=5, mfc="white", mec=c, mew=1.3, ls="none",
+                zorder=9, gid=f"start:{i}",
+            )
+            ax.plot(
+                *sc.goals[i, :2], marker="*", ms=11, mfc=c, mec="black", mew=0.6, ls="none",
+                zorder=9, gid=f"goal:{i}",
+            )
+            (line,) = ax.plot([], [], color=c, lw=1.6, solid_capstyle="round", zorder=3)
+            line.set_gid(f"path:{i}")
+            self.paths.append(line)
+            body = CirclePatch(
+                s0[:2], a.params.radius, fc=mcolors.to_rgba(c, 0.55), ec=c, lw=1.2, zorder=7
+            )
+            body.set_gid(f"body:{i}")
+            self.bodies.append(ax.add_patch(body))
+            ring = CirclePatch(
+                s0[:2], a.params.safety / 2, fill=False, ec=c, lw=0.9, ls=(0, (4, 3)), zorder=6
+            )
+            ring.set_gid(f"safety:{i}")
+            self.safety.append(ax.add_patch(ring))
+        for i in planners:
+            c = agent_color(i)
+            (pl,) = ax.plot([], [], color=dark(c), lw=1.8, ls=(0, (1, 1.6)), zorder=5)
+            pl.set_gid(f"plan:{i}")
+            self.plans[i] = pl
+            for j in range(n):
+                if j == i:
+                    continue
+                pc = light(c if prediction_colors == "predictor" else agent_color(j))
+                (pr,) = ax.plot([], [], color=pc, lw=1.8, ls=(0, (1, 1.6)), zorder=4)
+                pr.set_gid(f"pred:{i}->{j}")
+                self.preds[(i, j)] = pr
+        r = np.array([p.radius for p in sc.params])
+        self._radius = r
+        self.heading = ax.quiver(
+            states[0, :, 0], states[0, :, 1], r * np.cos(states[0, :, 2]),
+            r * np.sin(states[0, :, 2]), angles="xy", scale_units="xy", scale=1,
+            color="black", width=0.006, headwidth=3.5, headlength=3.5, headaxislength=3.2,
+            zorder=8,
+        )
+        self.heading.set_gid("heading")
+        self.title_artist = ax.set_title("", fontsize=9)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.ep.states)
+
+    def update(self, k: int) -> None:
+        """Show state index ``k`` (clamped to the episode's last state)."""
+        ep = self.ep
+        states = np.asarray(ep.states)
+        last = len(states) - 1
+        k = int(min(max(k, 0), last))
+        x = states[k]
+        for i in range(self.n):
+            self.paths[i].set_data(states[: k + 1, i, 0], states[: k + 1, i, 1])
+            self.bodies[i].center = (x[i, 0], x[i, 1])
+            self.safety[i].center = (x[i, 0], x[i, 1])
+        self.heading.set_offsets(x[:, :2])
+        self.heading.set_UVC(self._radius * np.cos(x[:, 2]), self._radius * np.sin(x[:, 2]))
+        has_plan = k < ep.n_steps
+        for i, line in self.plans.items():
+            p = ep.plans[k, i] if has_plan and ep.plans is not None else None
+            _set_path(line, p)
+        for (i, j), line in self.preds.items():
+            p = ep.predictions[k, i, j] if has_plan and ep.predictions is not None else None
+            _set_path(line, p)
+        if self.ego is not None and ep.n_steps:
+            seen = np.asarray(ep.visible)[min(k, ep.n_steps - 1), self.ego]
+            for j in range(self.n):
+                a = 1.0 if (j == self.ego or seen[j]) else 0.3
+                self.bodies[j].set_alpha(a)
+                self.safety[j].set_alpha(a)
+        t = f"t = {k * ep.scenario.ts:.1f} s"
+        if k == last and last > 0:
+            t += f" (end: {ep.outcome().status})"
+        self.title_artist.set_text(f"{self.title}: {t}" if self.title else t)
+
+    def artists(self) -> dict[str, object]:
+        """Every updatable artist by its gid."""
+        out: dict[str, object] = {a.get_gid(): a for a in self.paths + self.bodies + self.safety}
+        out.update({a.get_gid(): a for a in [*self.plans.values(), *self.preds.values()]})
+        out["heading"] = self.heading
+        return out
+
+
+def _set_path(line: Line2D, p: np.ndarray | None) -> None:
+    if p is None:
+        line.set_data([], [])
+        return
+    xy = np.asarray(p)[:, :2]
+    ok = np.all(np.isfinite(xy), axis=1)
+    if not ok.any():
+        line.set_data([], [])
+    else:
+        line.set_data(xy[ok, 0], xy[ok, 1])
+
+
+# ---------------------------------------------------------------------------------------------
+# Figure layout and legend
+
+
+def _panel_size(ep: Episode, width: float) -> tuple[float, float]:
+    b = ep.scenario.world.boundary
+    aspect = (b[3] - b[1] + 0.5) / (b[2] - b[0] + 0.5)
+    return width, max(1.2, min(width * aspect, 2.2 * width))
+
+
+def legend_handles(ep: Episode, with_planner: bool = True) -> list:
+    """Legend entries: one per agent (its colour), then the line styles in grey."""
+    hs: list = []
+    for i, a in enumerate(ep.scenario.agents):
+        label = f"agent {i}"
+        if with_planner:
+            label += f" ({a.planner}, s = {a.params.safety:g} m)"
+        else:
+            label += f" (s = {a.params.safety:g} m)"
+        hs.append(Patch(fc=mcolors.to_rgba(agent_color(i), 0.55), ec=agent_color(i), label=label))
+    g = "#555555"
+    hs += [
+        Line2D([], [], color=g, lw=1.6, label="past path"),
+        Line2D([], [], color=dark(g), lw=1.8, ls=(0, (1, 1.6)), label="own plan (dark dotted)"),
+        Line2D(
+            [], [], color=light(g), lw=1.8, ls=(0, (1, 1.6)),
+            label="prediction of another agent (light dotted)",
+        ),
+        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle, radius s/2"),
+        Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
+        Line2D([], [], marker="*", ms=10, mfc=g, mec="black", mew=0.6, ls="none", label="goal"),
+    ]
+    return hs
+
+
+def _figure(
+    episodes: Sequence[Episode],
+    n_panels: int,
+    panel_width: float,
+    ncols: int,
+    dpi: float,
+    with_planner: bool,
+) -> tuple[Figure, list[Axes]]:
+    w, h = _panel_size(episodes[0], panel_width)
+    nrows = math.ceil(n_panels / ncols)
+    n_entries = episodes[0].scenario.n_agents + 6
+    legend_cols = max(1, min(n_entries, int(ncols * w / 2.6)))
+    legend_h = 0.22 * math.ceil(n_entries / legend_cols) + 0.2
+    fig = Figure(figsize=(ncols * w, nrows * (h + 0.35) + legend_h), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
+    for ax in axes[n_panels:]:
+        ax.set_visible(False)
+    fig.legend(
+        handles=legend_handles(episodes[0], with_planner),
+        loc="outside lower center",
+        ncol=legend_cols,
+        fontsize=7.5,
+        frameon=False,
+        handlelength=2.4,
+        columnspacing=1.4,
+    )
+    return fig, axes[:n_panels]
+
+
+def _time_indices(ep: Episode, times: Sequence[float] | None) -> list[int]:
+    last = len(ep.states) - 1
+    if times is None:
+        return [int(round(f * last)) for f in DEFAULT_FRACTIONS]
+    out = []
+    for t in times:
+        if not math.isfinite(t) or t < 0:
+            raise ValueError(f"times must be finite and non-negative, not {t}")
+        out.append(min(last, int(round(t / ep.scenario.ts))))
+    return out
+
+
+def snapshot(
+    episode: Episode,
+    times: Sequence[float] | None = None,
+    ego: int | None = None,
+    path: str | Path | None = None,
+    *,
+    prediction_colors: str = "predictor",
+    panel_width: float = 3.4,
+    ncols: int | None = None,
+    dpi: float = 150,
+) -> Figure:
+    """Panels at ``times`` (s; default start, 1/3, 2/3 and end of the run), each titled with
+    its time; one legend below them. Saved to ``path`` (PNG, PDF, SVG by suffix) atomically
+    when given. See the module docstring for what is drawn."""
+    idx = _time_indices(episode, times)
+    ncols = ncols or min(len(idx), 4)
+    fig, axes = _figure([episode], len(idx), panel_width, ncols, dpi, True)
+    for ax, k in zip(axes, idx, strict=True):
+        Panel(ax, episode, ego, prediction_colors).update(k)
+    if ego is not None:
+        fig.suptitle(f"{episode.scenario.name}: agent {ego}'s planner view", fontsize=10)
+    else:
+        fig.suptitle(episode.scenario.name, fontsize=10)
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def save(fig: Figure, path: str | Path, **kw) -> Path:
+    """Save a figure atomically (format from the suffix)."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kw)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Animations
+
+
+class _GifWriter:
+    def __init__(self, path: Path, fps: float) -> None:
+        self.path, self.fps, self.frames = path, fps, []
+
+    def append(self, frame: np.ndarray) -> None:
+        from PIL import Image
+
+        self.frames.append(Image.fromarray(frame).quantize(256, method=Image.Quantize.FASTOCTREE))
+
+    def close(self) -> None:
+        self.frames[0].save(
+            self.path,
+            format="GIF",
+            save_all=True,
+            append_images=self.frames[1:],
+            duration=round(1000 / self.fps),
+            loop=0,
+            optimize=False,
+            disposal=1,
+        )
+
+
+class _Mp4Writer:
+    def __init__(self, path: Path, fps: float, size: tuple[int, int]) -> None:
+        import imageio_ffmpeg
+
+        self.gen = imageio_ffmpeg.write_frames(
+            str(path),
+            size,
+            fps=fps,
+            codec="libx264",
+            pix_fmt_in="rgb24",
+            pix_fmt_out="yuv420p",
+            macro_block_size=2,
+            quality=7,
+            ffmpeg_log_level="error",
+        )
+        self.gen.send(None)
+
+    def append(self, frame: np.ndarray) -> None:
+        self.gen.send(np.ascontiguousarray(frame))
+
+    def close(self) -> None:
+        self.gen.close()
+
+
+def _render(
+    fig: Figure,
+    panels: Sequence[Panel],
+    n_frames: int,
+    paths: Sequence[Path],
+    fps: float,
+    progress: Progress | None,
+) -> list[Path]:
+    for p in paths:
+        if p.suffix.lower() not in (".gif", ".mp4"):
+            raise ValueError(f"animation path must end in .gif or .mp4, not {p.name!r}")
+    canvas = fig.canvas
+    for panel in panels:
+        panel.update(0)
+    canvas.draw()
+    fig.set_layout_engine("none")  # freeze the layout of the first frame: every frame alike
+    with contextlib.ExitStack() as stack:
+        writers = []
+        for p in paths:
+            tmp = stack.enter_context(atomic_path(p))
+            writers.append((p.suffix.lower(), tmp))
+        opened = []
+        for k in range(n_frames):
+            for panel in panels:
+                panel.update(k)
+            canvas.draw()
+            frame = np.asarray(canvas.buffer_rgba())[..., :3]
+            h, w = frame.shape[:2]
+            frame = frame[: h - h % 2, : w - w % 2]
+            if not opened:
+                for kind, tmp in writers:
+                    size = (frame.shape[1], frame.shape[0])
+                    opened.append(_GifWriter(tmp, fps) if kind == ".gif" else _Mp4Writer(tmp, fps, size))
+            for wr in opened:
+                wr.append(frame)
+            if progress is not None:
+                progress(k + 1, n_frames)
+        for wr in opened:
+            wr.close()
+    return list(paths)
+
+
+def _paths(path: str | Path | Sequence[str | Path]) -> list[Path]:
+    if isinstance(path, str | Path):
+        return [Path(path)]
+    return [Path(p) for p in path]
+
+
+def animate(
+    episode: Episode,
+    path: str | Path | Sequence[str | Path],
+    fps: float | None = None,
+    ego: int | None = None,
+    *,
+    progress: Progress | None = None,
+    prediction_colors: str = "predictor",
+    panel_width: float = 6.0,
+    dpi: float = 80,
+) -> list[Path]:
+    """Animate the run: one frame per recorded state (``K+1`` frames) at ``fps`` (default
+    ``1/Ts``, real time), drawn by the same :class:`Panel` as :func:`snapshot`. ``path`` is a
+    ``.gif`` or ``.mp4`` file, or several: the frames are rendered once and written to each.
+    ``progress(done, total)`` is called after each frame."""
+    fps = fps or 1.0 / episode.scenario.ts
+    fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True)
+    panel = Panel(ax, episode, ego, prediction_colors)
+    if ego is not None:
+        fig.suptitle(f"{episode.scenario.name}: agent {ego}'s planner view", fontsize=10)
+    else:
+        fig.suptitle(episode.scenario.name, fontsize=10)
+    return _render(fig, [panel], panel.n_frames, _paths(path), fps, progress)
+
+
+def animate_compare(
+    episodes: Sequence[Episode],
+    path: str | Path | Sequence[str | Path],
+    titles: Sequence[str] | None = None,
+    fps: float | None = None,
+    ego: int | None = None,
+    *,
+    progress: Progress | None = None,
+    prediction_colors: str = "predictor",
+    panel_width: float = 4.5,
+    dpi: float = 80,
+) -> list[Path]:
+    """Several runs of one case side by side (e.g. one per method), one frame per step of the
+    longest run; a run that ended holds its last state. ``titles`` default to each run's
+    method label."""
+    from ipgsim.io import method_label
+
+    if not episodes:
+        raise ValueError("animate_compare needs at least one episode")
+    ts = {ep.scenario.ts for ep in episodes}
+    if len(ts) != 1:
+        raise ValueError("episodes to compare must share one sampling time Ts")
+    if titles is None:
+        titles = [(ep.info or {}).get("method") or method_label(ep.scenario) for ep in episodes]
+    if len(titles) != len(episodes):
+        raise ValueError("need one title per episode")
+    fps = fps or 1.0 / ts.pop()
+    fig, axes = _figure(episodes, len(episodes), panel_width, len(episodes), dpi, False)
+    panels = [
+        Panel(ax, ep, ego, prediction_colors, title=t)
+        for ax, ep, t in zip(axes, episodes, titles, strict=True)
+    ]
+    fig.suptitle(episodes[0].scenario.name, fontsize=10)
+    n_frames = max(p.n_frames for p in panels)
+    return _render(fig, panels, n_frames, _paths(path), fps, progress)
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameter sweeps
+
+
+def sweep_colors(n: int) -> list[tuple[float, float, float]]:
+    """``n`` colours of a perceptually uniform, colour-blind-safe sequential map (viridis)."""
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap(v)[:3] for v in np.linspace(0.05, 0.85, max(n, 1))][:n]
+
+
+def sweep_figure(
+    episodes: Sequence[Episode],
+    values: Sequence[float],
+    param: str,
+    agent: int,
+    path: str | Path | None = None,
+    *,
+    width: float = 6.0,
+    dpi: float = 150,
+) -> Figure:
+    """The paper's parameter-effect figure: the paths of every run of a sweep overlaid, one
+    colour per value of ``param`` (of agent ``agent``); the swept agent's path solid, the other
+    agents' dashed; each run's final bodies as outlines; starts and goals in the agents'
+    colours."""
+    if len(episodes) != len(values):
+        raise ValueError("need one value per episode")
+    ep0 = episodes[0]
+    sc = ep0.scenario
+    w, h = _panel_size(ep0, width)
+    fig = Figure(figsize=(w, h + 1.2), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    draw_world(ax, sc.world)
+    for i in range(sc.n_agents):
+        c = agent_color(i)
+        ax.plot(*sc.starts[i, :2], marker="s", ms=5, mfc="white", mec=c, mew=1.3, zorder=9)
+        ax.plot(*sc.goals[i, :2], marker="*", ms=11, mfc=c, mec="black", mew=0.6, zorder=9)
+    handles = []
+    for ep, v, c in zip(episodes, values, sweep_colors(len(values)), strict=True):
+        st = np.asarray(ep.states)
+        for i in range(sc.n_agents):
+            ax.plot(
+                st[:, i, 0], st[:, i, 1], color=c, lw=1.8 if i == agent else 1.1,
+                ls="-" if i == agent else (0, (4, 2)), zorder=4 if i == agent else 3,
+                gid=f"sweep:{v:g}:{i}",
+            )
+            ax.add_patch(
+                CirclePatch(st[-1, i, :2], ep.scenario.params[i].radius, fill=False, ec=c, lw=0.8)
+            )
+        o = ep.outcome()
+        what = o.status + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
+        handles.append(Line2D([], [], color=c, lw=1.8, label=f"{param} = {v:g}: {what}"))
+    handles += [
+        Line2D([], [], color="#555555", lw=1.8, label=f"agent {agent} (swept)"),
+        Line2D([], [], color="#555555", lw=1.1, ls=(0, (4, 2)), label="other agents"),
+    ]
+    fig.legend(
+        handles=handles, loc="outside lower center", ncol=2, fontsize=7.5, frameon=False
+    )
+    label = {"Q": "Q scale", "D": "D", "s": "s"}.get(param, param)
+    ax.set_title(f"{sc.name}: agent {agent}'s {label} varied", fontsize=9)
+    if path is not None:
+        save(fig, path)
+    return fig
