@@ -135,12 +135,13 @@ class Outcome:
     """Outcome of a run under one time limit.
 
     Attributes:
-        status: ``success``, ``collision`` or ``deadlock``.
+        status: ``success``, ``collision``, ``deadlock`` or ``solver_failure``.
         completion_time: s, when success was reached (None otherwise).
         end_time: s, when the run ended (success, collision, or the time limit).
         arrival_times: per agent, s, first time within ``arrive_tol`` of its goal (None: never).
         collision: the first collision, if any.
         time_limit: s.
+        reason: why a ``solver_failure`` run ended.
     """
 
     status: str
@@ -149,6 +150,7 @@ class Outcome:
     arrival_times: tuple[float | None, ...]
     collision: Collision | None
     time_limit: float
+    reason: str | None = None
 
 
 def outcome(

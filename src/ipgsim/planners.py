@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ipgsim import ilqr
-from ipgsim.agents import ESTIMATORS, centralized_pairs, imagined_pairs
+from ipgsim.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_pairs
 from ipgsim.dynamics import constant_velocity, rollout
 from ipgsim.game import GAME, GameOptions, GameParams, TerminalMode, build_game
 from ipgsim.scenarios import PLANNER_NAMES, Scenario
@@ -95,6 +95,7 @@ class PlanOutput(NamedTuple):
     Attributes:
         u: control to apply ``[accel, yaw_rate]``.
         plan: the ego's own planned states ``(T+1, 4)``.
+        controls: the ego's own planned controls ``(T, 2)`` (``u`` is the first).
         predictions: predicted states of every agent ``(T+1, N, 4)``; NaN for the ego itself
             and for agents it does not predict (unseen, or the ``ignore`` method).
         iterations, converged, violation, cost: statistics of the solve behind the plan.
@@ -105,6 +106,7 @@ class PlanOutput(NamedTuple):
 
     u: np.ndarray
     plan: np.ndarray
+    controls: np.ndarray
     predictions: np.ndarray
     iterations: int
     converged: bool
@@ -200,15 +202,24 @@ def _merit(p: GameParams, X, U, duals: ilqr.Duals):
         return jnp.sum((jnp.maximum(0.0, lam + mu * c) ** 2 - lam**2) / (2.0 * mu))
 
     eq = jnp.sum(duals.lam_eq * h + 0.5 * duals.mu_eq * h * h)
-    return (ilqr.objective(GAME, p, X, U) + phr(c, duals.lam, duals.mu)
-            + phr(ct, duals.lam_t, duals.mu_t) + eq)
+    return (
+        ilqr.objective(GAME, p, X, U)
+        + phr(c, duals.lam, duals.mu)
+        + phr(ct, duals.lam_t, duals.mu_t)
+        + eq
+    )
 
 
 _batched_merit = jax.jit(jax.vmap(_merit))
 
 
-def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: PlannerConfig,
-               stalled: np.ndarray | None = None):
+def solve_rows(
+    params: GameParams,
+    x0: jax.Array,
+    memory: Memory,
+    config: PlannerConfig,
+    stalled: np.ndarray | None = None,
+):
     """Solve a batch of games warm-started from ``memory``.
 
     A row gets a *rescue* when its plan collides, or when its ego is ``stalled`` (standing
@@ -223,6 +234,11 @@ def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: Planne
     U0, duals0, reg0 = prepare(params, x0, memory)
     sol, viol = solve(params, x0, U0, duals0, reg0, config.solver.max_iter)
     viol = np.asarray(viol)
+    bad = ~_finite_rows(sol)
+    if bad.any():  # never keep a non-finite solution: fall back to the warm start itself
+        X0 = jax.vmap(lambda p, x, u: ilqr.rollout(GAME, p, x, u))(params, x0, U0)
+        sol = _pick(sol, sol._replace(X=X0, U=U0, duals=duals0, reg=reg0), bad)
+        viol = np.where(bad, np.inf, viol)
     need = viol > config.plan_tol
     if stalled is not None:
         need = need | stalled
@@ -244,6 +260,11 @@ def solve_rows(params: GameParams, x0: jax.Array, memory: Memory, config: Planne
         best = _pick(best, cands[j][0], take)
         vbest = np.where(take, cands[j][1], vbest)
     return best, vbest, need
+
+
+def _finite_rows(sol: ilqr.Solution) -> np.ndarray:
+    X, U = np.asarray(sol.X), np.asarray(sol.U)
+    return np.isfinite(X).all(axis=(1, 2)) & np.isfinite(U).all(axis=(1, 2))
 
 
 def _init_memory(
@@ -292,7 +313,8 @@ class Planner:
         goals = self.scenario.goals
         st = ctx.states
         slow = (np.abs(st[:, 3]) < self.config.stall_speed) & (
-            np.linalg.norm(st[:, :2] - goals[:, :2], axis=1) > self.config.stall_distance)
+            np.linalg.norm(st[:, :2] - goals[:, :2], axis=1) > self.config.stall_distance
+        )
         return self._rows_stalled(slow)
 
     def _n_rows(self) -> int:
@@ -353,6 +375,7 @@ class GamePlanner(Planner):
                 PlanOutput(
                     U[r, 0, ego].copy(),
                     X[r, :, ego].copy(),
+                    U[r, :, ego].copy(),
                     pred,
                     int(stats[0][r]),
                     bool(stats[1][r]),
@@ -519,6 +542,7 @@ class SinglePlanner(Planner):
                 PlanOutput(
                     Ue[0].copy(),
                     plan,
+                    Ue.copy(),
                     pred,
                     int(sol.iterations[e]),
                     bool(sol.converged[e]),
@@ -559,6 +583,13 @@ class VanillaPlanner(SinglePlanner):
         return U, False  # nothing to fall back on at the first step
 
 
+def brake_accel(v: float, a: AgentParams, ts: float) -> float:
+    """Acceleration (m/s^2) that brakes at the agent's limit towards standstill without
+    overshooting it within one step of ``ts`` seconds."""
+    limit = a.u_max[0] if v < 0 else -a.u_min[0]
+    return float(-np.sign(v) * min(limit, abs(v) / ts))
+
+
 class BrakePlanner(SinglePlanner):
     """Constant-velocity predictions; when its plan collides it brakes at its deceleration
     limit to a stop, steering as its plan does (the plan keeps clear of obstacles, so braking
@@ -574,8 +605,7 @@ class BrakePlanner(SinglePlanner):
         v = float(x[3])
         steps = []
         for k in range(U.shape[0]):
-            limit = a.u_max[0] if v < 0 else -a.u_min[0]
-            acc = -np.sign(v) * min(limit, abs(v) / ts)
+            acc = brake_accel(v, a, ts)
             steps.append((acc, float(U[k, 1])))
             v += ts * acc
         return np.asarray(steps, float), True

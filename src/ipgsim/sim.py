@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import jax.numpy as jnp
@@ -19,7 +19,7 @@ import numpy as np
 from ipgsim.dynamics import unicycle_step
 from ipgsim.metrics import Outcome, OutcomeRules, collision_at, is_success, outcome
 from ipgsim.perception import visibility
-from ipgsim.planners import Memory, PlannerConfig, StepContext, make_planners
+from ipgsim.planners import Memory, PlannerConfig, StepContext, brake_accel, make_planners
 from ipgsim.scenarios import Scenario
 
 log = logging.getLogger(__name__)
@@ -36,6 +36,8 @@ class SimConfig:
             lets :meth:`Episode.outcome` answer for several time limits.
         stop_on_collision: end the run at the first collision.
         record_plans: keep every step's plans and predictions (the largest arrays).
+        max_consecutive_faults: a run whose planner gives a non-finite control or plan for
+            this many consecutive steps of one agent ends with outcome ``solver_failure``.
     """
 
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -43,6 +45,7 @@ class SimConfig:
     max_time: float | None = None
     stop_on_collision: bool = True
     record_plans: bool = True
+    max_consecutive_faults: int = 10
 
 
 @dataclass
@@ -57,6 +60,9 @@ class Episode:
             (NaN where it made none).
         visible: ``(K, N, N)`` who saw whom.
         iterations, converged, violation, cost, fallback, solve_ms: ``(K, N)`` planner stats.
+        faults: ``(K, N)`` the planner's output was non-finite and was replaced by the
+            agent's previous plan (shifted) or, lacking one, by braking.
+        failure: why the run ended as ``solver_failure`` (None otherwise).
         wall_s: wall time of the run, seconds.
     """
 
@@ -73,6 +79,8 @@ class Episode:
     fallback: np.ndarray
     solve_ms: np.ndarray
     rules: OutcomeRules
+    faults: np.ndarray | None = None
+    failure: str | None = None
     wall_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -86,8 +94,13 @@ class Episode:
         return np.arange(len(self.states)) * self.scenario.ts
 
     def outcome(self, time_limit: float | None = None) -> Outcome:
-        """Outcome under ``time_limit`` (s; default the scenario's)."""
-        return outcome(self.states, self.scenario, self.rules, time_limit)
+        """Outcome under ``time_limit`` (s; default the scenario's). A run that ended in a
+        solver failure within the limit reports ``solver_failure`` and the reason."""
+        o = outcome(self.states, self.scenario, self.rules, time_limit)
+        end = self.n_steps * self.scenario.ts
+        if self.failure and o.status == "deadlock" and end <= o.time_limit + 1e-9:
+            return replace(o, status="solver_failure", end_time=round(end, 10), reason=self.failure)
+        return o
 
 
 def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
@@ -106,20 +119,13 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
 
     x = scenario.starts.copy()
     states = [x]
+    last_plan = np.zeros((n, T, 2))  # each agent's last good planned controls, shifted
+    has_plan = np.zeros(n, bool)
+    streak = np.zeros(n, int)
+    failure = None
+    names = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
     rec: dict[str, list] = {
-        k: []
-        for k in (
-            "controls",
-            "plans",
-            "predictions",
-            "visible",
-            "iterations",
-            "converged",
-            "violation",
-            "cost",
-            "fallback",
-            "solve_ms",
-        )
+        k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *names)
     }
     t_start = time.perf_counter()
     for k in range(n_steps):
@@ -128,13 +134,11 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
         u = np.zeros((n, 2))
         plans = np.full((n, T + 1, 4), np.nan)
         preds = np.full((n, n, T + 1, 4), np.nan)
-        stats = np.zeros((6, n))
+        stats = np.zeros((len(names), n))
+        fault = np.zeros(n, bool)
         for pi, planner in enumerate(planners):
             outs, memories[pi] = planner.plan(ctx, memories[pi])
             for ego, o in zip(planner.egos, outs, strict=True):
-                u[ego] = o.u
-                plans[ego] = o.plan
-                preds[ego] = o.predictions.transpose(1, 0, 2)
                 stats[:, ego] = (
                     o.iterations,
                     o.converged,
@@ -143,20 +147,44 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
                     o.fallback,
                     o.solve_ms,
                 )
+                finite = (
+                    np.isfinite(o.u).all()
+                    and np.isfinite(o.plan).all()
+                    and np.isfinite(o.controls).all()
+                )
+                if finite:
+                    u[ego] = o.u
+                    plans[ego] = o.plan
+                    preds[ego] = o.predictions.transpose(1, 0, 2)
+                    last_plan[ego], has_plan[ego] = o.controls, True
+                else:  # a faulty plan never reaches the simulated state
+                    fault[ego] = True
+                    u[ego] = (
+                        last_plan[ego, 0]
+                        if has_plan[ego]
+                        else (brake_accel(x[ego, 3], scenario.params[ego], ts), 0.0)
+                    )
+        streak = np.where(fault, streak + 1, 0)
+        last_plan = np.concatenate([last_plan[:, 1:], last_plan[:, -1:]], axis=1)
         u = np.clip(u, u_lo, u_hi)
         x = np.asarray(unicycle_step(jnp.asarray(x), jnp.asarray(u), ts))
         states.append(x)
         rec["controls"].append(u)
         rec["visible"].append(vis)
+        rec["faults"].append(fault)
         if config.record_plans:
             rec["plans"].append(plans)
             rec["predictions"].append(preds)
-        for name, row in zip(
-            ("iterations", "converged", "violation", "cost", "fallback", "solve_ms"),
-            stats,
-            strict=True,
-        ):
+        for name, row in zip(names, stats, strict=True):
             rec[name].append(row)
+        if (streak >= config.max_consecutive_faults).any():
+            i = int(np.argmax(streak))
+            failure = (
+                f"agent {i} ({scenario.planners[i]}): non-finite plan for "
+                f"{int(streak[i])} consecutive steps"
+            )
+            log.warning("%s: %s", scenario.name, failure)
+            break
         if config.stop_on_collision and collision_at(
             x, radii, scenario.world, config.rules.collision_tol
         ):
@@ -185,5 +213,7 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
         fallback=arr("fallback", bool),
         solve_ms=arr("solve_ms"),
         rules=config.rules,
+        faults=arr("faults", bool),
+        failure=failure,
         wall_s=wall,
     )

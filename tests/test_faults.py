@@ -1,0 +1,52 @@
+"""Fault injection: planners that return NaN must never corrupt the simulated state."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ipgsim import planners
+from ipgsim.scenarios import paper_cases
+from ipgsim.sim import SimConfig, run
+
+
+@pytest.fixture(scope="module")
+def case():
+    return replace(paper_cases()[1], time_limit=2.0).with_method("ipg")
+
+
+def _inject(monkeypatch, bad_steps, agent=0):
+    original = planners.IPGPlanner.plan
+
+    def faulty(self, ctx, memory):
+        outs, mem = original(self, ctx, memory)
+        if ctx.step in bad_steps:
+            i = self.egos.index(agent)
+            o = outs[i]
+            outs[i] = o._replace(u=np.array([np.nan, np.inf]), controls=o.controls * np.nan)
+        return outs, mem
+
+    monkeypatch.setattr(planners.IPGPlanner, "plan", faulty)
+
+
+def test_nan_steps_are_replaced_and_counted(monkeypatch, case):
+    clean = run(case)
+    _inject(monkeypatch, bad_steps={3, 4, 9})
+    ep = run(case)
+    assert np.isfinite(ep.states).all() and np.isfinite(ep.controls).all()
+    assert ep.faults[:, 0].nonzero()[0].tolist() == [3, 4, 9]
+    assert not ep.faults[:, 1].any()
+    # faulty steps 3 and 4 replay the plan agent 0 made at step 2, so its states follow it
+    np.testing.assert_allclose(ep.states[3:6, 0], ep.plans[2, 0, 1:4], atol=1e-12)
+    assert np.isnan(ep.plans[3, 0]).all()  # the faulty plan is not recorded as a plan
+    assert ep.failure is None and ep.outcome().status != "solver_failure"
+    # before the first fault the runs are identical
+    np.testing.assert_array_equal(ep.states[:4], clean.states[:4])
+
+
+def test_persistent_faults_end_in_solver_failure(monkeypatch, case):
+    _inject(monkeypatch, bad_steps=set(range(5, 100)))
+    ep = run(case, SimConfig(max_consecutive_faults=4))
+    o = ep.outcome()
+    assert o.status == "solver_failure" and "agent 0" in o.reason
+    assert ep.n_steps == 5 + 4 and np.isfinite(ep.states).all()
