@@ -65,6 +65,9 @@ class PlannerConfig:
         rescue_iter: iteration budget of the rescue solves (0: no rescue).
         stall_speed, stall_distance: an ego slower than ``stall_speed`` (m/s) and farther
             than ``stall_distance`` (m) from its goal is *stalled* and gets a rescue too.
+        max_neighbors: an IPG ego's imagined game holds itself and at most this many other
+            agents, the nearest it sees, so its solve cost stays bounded as crowds grow
+            (``None``: everyone). Default 4: a 5-agent game.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -77,6 +80,7 @@ class PlannerConfig:
     rescue_iter: int = 100
     stall_speed: float = 0.05
     stall_distance: float = 1.0
+    max_neighbors: int | None = 4
 
 
 @dataclass(frozen=True)
@@ -125,6 +129,8 @@ class Memory(NamedTuple):
     prev_U: jax.Array  # controls of the plan last executed (vanilla's fallback)
     has_prev: jax.Array
     started: jax.Array
+    dual_ok: jax.Array  # the stored multipliers still match the game's layout
+    slots: np.ndarray  # (rows, S): which agent each game slot held at the last solve
 
 
 def _stack(trees: Sequence[Any]) -> Any:
@@ -170,7 +176,9 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
         )
         U0 = jnp.where(mem.started, shifted_U, fresh_U)
         duals0 = jax.tree.map(
-            lambda a, b: jnp.where(mem.started & warm_duals, a, b), shifted_duals, fresh
+            lambda a, b: jnp.where(mem.started & mem.dual_ok & warm_duals, a, b),
+            shifted_duals,
+            fresh,
         )
         return U0, duals0, jnp.clip(mem.reg, cfg.reg_min, 1.0)
 
@@ -268,9 +276,11 @@ def _finite_rows(sol: ilqr.Solution) -> np.ndarray:
 
 
 def _init_memory(
-    params: GameParams, n_solves: int, n_game: int, horizon: int, cfg: ilqr.SolverConfig
+    params: GameParams, n_solves: int, n_game: int, horizon: int, cfg: ilqr.SolverConfig,
+    slots: np.ndarray | None = None,
 ) -> Memory:
-    return _init_memory_jit(params, n_solves, n_game, horizon, cfg)
+    mem = _init_memory_jit(params, n_solves, n_game, horizon, cfg)
+    return mem._replace(slots=np.zeros((n_solves, n_game), int) if slots is None else slots)
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
@@ -283,9 +293,8 @@ def _init_memory_jit(params, n_solves, n_game, horizon, cfg):
 
     d = jax.vmap(duals)(params, x0, U)
     reg = jnp.full((n_solves,), cfg.reg_init, dtype=U.dtype)
-    return Memory(
-        U, d, reg, U[:, :, :2], jnp.zeros((n_solves,), bool), jnp.zeros((n_solves,), bool)
-    )
+    f = jnp.zeros((n_solves,), bool)
+    return Memory(U, d, reg, U[:, :, :2], f, f, f, None)
 
 
 class Planner:
@@ -332,66 +341,124 @@ def _nan_predictions(T: int, n: int) -> np.ndarray:
 
 
 class GamePlanner(Planner):
-    """``ipg`` and ``centralized``: plans are joint games over all agents of the scenario."""
+    """``ipg`` and ``centralized``: plans are joint games.
+
+    A game has ``S`` *slots*; each step every solve row decides which agent sits in which slot
+    (:meth:`_slots`). The parameters of all ``N`` agents as the row believes them are kept in
+    full and gathered into the slots, and the warm start follows each agent to its new slot
+    (a newly seen agent starts from zero controls; multipliers restart when the layout
+    changes). With ``S = N`` the slots are simply the agents in index order.
+    """
 
     def _templates(self) -> list[GameParams]:
         raise NotImplementedError
 
     def __init__(self, scenario: Scenario, egos: Sequence[int], config: PlannerConfig):
         super().__init__(scenario, egos, config)
-        self.params = _stack(self._templates())
-        self.n_solves = int(self.params.goal.shape[0])
+        n = scenario.n_agents
+        self.full = _stack(self._templates())  # every agent, pairs in triu order
+        self.n_solves = int(self.full.goal.shape[0])
+        self.n_slots = self._n_slots()
+        i, j = np.triu_indices(n, 1)
+        d = np.zeros((self.n_solves, n, n))
+        w = np.zeros((self.n_solves, n, n))
+        d[:, i, j], w[:, i, j] = np.asarray(self.full.d_safe), np.asarray(self.full.D)
+        self.pair_d = jnp.asarray(d + d.transpose(0, 2, 1))
+        self.pair_w = jnp.asarray(w + w.transpose(0, 2, 1))
+
+    def _n_slots(self) -> int:
+        return self.scenario.n_agents
+
+    def _slots(self, ctx: StepContext) -> np.ndarray:
+        """``(rows, S)`` agent index of each slot."""
+        return np.tile(np.arange(self.scenario.n_agents), (self.n_solves, 1))
 
     def init_memory(self) -> Memory:
-        return _init_memory(
-            self.params,
-            self.n_solves,
-            self.scenario.n_agents,
-            self.scenario.horizon,
-            self.config.solver,
-        )
+        params = _gather_slots(self.full, self.pair_d, self.pair_w,
+                               jnp.asarray(self._initial_slots()))
+        return _init_memory(params, self.n_solves, self.n_slots, self.scenario.horizon,
+                            self.config.solver, self._initial_slots())
 
-    def _active(self, ctx: StepContext) -> np.ndarray:
+    def _initial_slots(self) -> np.ndarray:
+        return np.tile(np.arange(self.n_slots), (self.n_solves, 1))
+
+    def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
-        n, T = self.scenario.n_agents, self.scenario.horizon
-        params = self.params._replace(active=jnp.asarray(self._active(ctx), float))
-        x0 = jnp.broadcast_to(jnp.asarray(ctx.states.reshape(-1)), (self.n_solves, 4 * n))
+        n, T, S = self.scenario.n_agents, self.scenario.horizon, self.n_slots
+        slots = self._slots(ctx)
+        active = self._active(ctx, slots)
+        memory = _follow_slots(memory, slots)
+        params = _gather_slots(self.full, self.pair_d, self.pair_w, jnp.asarray(slots))
+        params = params._replace(active=jnp.asarray(active, float))
+        x0 = jnp.asarray(ctx.states[slots].reshape(self.n_solves, 4 * S))
         t0 = time.perf_counter()
         sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx))
-        X = np.asarray(sol.X).reshape(self.n_solves, T + 1, n, 4)
-        U = np.asarray(sol.U).reshape(self.n_solves, T, n, 2)
+        X = np.asarray(sol.X).reshape(self.n_solves, T + 1, S, 4)
+        U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
         ms = (time.perf_counter() - t0) * 1e3
         stats = jax.tree.map(np.asarray, (sol.iterations, sol.converged, viol, sol.cost))
         out = []
         for e, ego in enumerate(self.egos):
             r = self._row_of(e)
-            pred = X[r].copy()
-            seen = self._active(ctx)[r] > 0
-            pred[:, ~seen] = np.nan
-            pred[:, ego] = np.nan
+            me = int(np.flatnonzero(slots[r] == ego)[0])
+            pred = np.full((T + 1, n, 4), np.nan)
+            for s_, agent in enumerate(slots[r]):
+                if active[r, s_] > 0 and agent != ego:
+                    pred[:, agent] = X[r, :, s_]
             out.append(
-                PlanOutput(
-                    U[r, 0, ego].copy(),
-                    X[r, :, ego].copy(),
-                    U[r, :, ego].copy(),
-                    pred,
-                    int(stats[0][r]),
-                    bool(stats[1][r]),
-                    float(stats[2][r]),
-                    float(stats[3][r]),
-                    False,
-                    ms,
-                )
+                PlanOutput(U[r, 0, me].copy(), X[r, :, me].copy(), U[r, :, me].copy(), pred,
+                           int(stats[0][r]), bool(stats[1][r]), float(stats[2][r]),
+                           float(stats[3][r]), False, ms)
             )
-        new = memory._replace(
-            U=sol.U, duals=sol.duals, reg=sol.reg, started=jnp.ones_like(memory.started)
-        )
+        new = memory._replace(U=sol.U, duals=sol.duals, reg=sol.reg,
+                              started=jnp.ones_like(memory.started),
+                              dual_ok=jnp.ones_like(memory.started))
         return out, new
 
     def _row_of(self, e: int) -> int:
         return e
+
+
+_PER_AGENT = ("goal", "Q", "R", "B", "Qf", "eq_on", "radius", "v_min", "v_max", "u_min",
+              "u_max", "active")
+
+
+@jax.jit
+def _gather_slots(full: GameParams, pair_d: jax.Array, pair_w: jax.Array,
+                  slots: jax.Array) -> GameParams:
+    """Game parameters of each row's slots: per-agent arrays gathered, pairs re-indexed."""
+    S = slots.shape[1]
+    a, b = np.triu_indices(S, 1)
+
+    def row(p, d, w, idx):
+        fields = {f: getattr(p, f)[idx] for f in _PER_AGENT}
+        return p._replace(d_safe=d[idx[a], idx[b]], D=w[idx[a], idx[b]], **fields)
+
+    return jax.vmap(row)(full, pair_d, pair_w, slots)
+
+
+def _follow_slots(memory: Memory, slots: np.ndarray) -> Memory:
+    """Move each agent's warm-start controls to its new slot; zeros for newcomers."""
+    if memory.slots is not None and np.array_equal(memory.slots, slots):
+        return memory
+    old = memory.slots
+    U = np.asarray(memory.U)
+    rows, T, _ = U.shape
+    S = slots.shape[1]
+    Uo = U.reshape(rows, T, S, 2)
+    Un = np.zeros_like(Uo)
+    same = np.ones(rows, bool)
+    for r in range(rows):
+        for s_, agent in enumerate(slots[r]):
+            hit = np.flatnonzero(old[r] == agent)
+            if len(hit):
+                Un[r, :, s_] = Uo[r, :, hit[0]]
+        same[r] = np.array_equal(old[r], slots[r])
+    return memory._replace(U=jnp.asarray(Un.reshape(rows, T, 2 * S)),
+                           dual_ok=jnp.asarray(np.asarray(memory.dual_ok) & same),
+                           slots=slots.copy())
 
 
 class IPGPlanner(GamePlanner):
@@ -416,8 +483,34 @@ class IPGPlanner(GamePlanner):
             )
         return out
 
-    def _active(self, ctx: StepContext) -> np.ndarray:
-        return ctx.visible[list(self.egos)]
+    def _n_slots(self) -> int:
+        k = self.config.max_neighbors
+        n = self.scenario.n_agents
+        return n if k is None else min(n, k + 1)
+
+    def _initial_slots(self) -> np.ndarray:
+        if self.n_slots == self.scenario.n_agents:
+            return super()._initial_slots()
+        return np.array([[ego] + [j for j in range(self.scenario.n_agents) if j != ego]
+                         [: self.n_slots - 1] for ego in self.egos])
+
+    def _slots(self, ctx: StepContext) -> np.ndarray:
+        """All agents in index order when they fit; otherwise the ego and its
+        ``max_neighbors`` nearest *seen* agents (then the nearest unseen, switched off)."""
+        n = self.scenario.n_agents
+        if self.n_slots == n:
+            return super()._slots(ctx)
+        p = ctx.states[:, :2]
+        rows = []
+        for ego in self.egos:
+            d = np.linalg.norm(p - p[ego], axis=1)
+            others = [j for j in np.lexsort((d, ~ctx.visible[ego])) if j != ego]
+            rows.append([ego] + others[: self.n_slots - 1])
+        return np.asarray(rows)
+
+    def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
+        vis = np.stack([ctx.visible[ego] for ego in self.egos])
+        return np.take_along_axis(vis, slots, axis=1)
 
 
 class CentralizedPlanner(GamePlanner):
@@ -437,7 +530,7 @@ class CentralizedPlanner(GamePlanner):
             )
         ]
 
-    def _active(self, ctx: StepContext) -> np.ndarray:
+    def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
         return np.ones((1, self.scenario.n_agents))
 
     def _row_of(self, e: int) -> int:
@@ -560,6 +653,7 @@ class SinglePlanner(Planner):
             prev_U=jnp.asarray(np.stack(new_prev)),
             has_prev=jnp.ones((E,), bool),
             started=jnp.ones((E,), bool),
+            dual_ok=jnp.ones((E,), bool),
         )
         return out, new
 
