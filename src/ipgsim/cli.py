@@ -185,7 +185,9 @@ def _atomic_write(path: Path, text: str) -> None:
 def demo(
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("ipgsim-demo"),
 ) -> None:
-    """Run the narrow-way interaction with IPG agents and report what happened."""
+    """Run the narrow-way interaction with IPG agents; write a figure, an animation and the
+    trajectory data into OUT."""
+    t0 = time.perf_counter()
     _setup()
     from ipgsim import scenarios
     from ipgsim.sim import run
@@ -193,12 +195,220 @@ def demo(
     sc = scenarios.load_scenario("narrow_way")
     with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
         ep = run(sc)
+    ep.info.update(method="ipg", seed=None)
+    files = _write_outputs(ep, out, "ipg", None, animation=True, mp4=False)
     o = ep.outcome()
     console.print(
         f"[bold]{sc.name}[/]: {o.status}"
         + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
+        + f" ({ep.n_steps} steps, simulation {ep.wall_s:.1f} s, total "
+        f"{time.perf_counter() - t0:.1f} s)"
+    )
+    _print_files(out, files)
+
+
+# ---------------------------------------------------------------------------------------------
+# run / sweep: one scenario to a folder of figures, animations and data (see docs/VIZ.md)
+
+SWEEP_PARAMS = ("Q", "D", "s")
+
+
+def _load_for_cli(name: str, method: str | None, time_limit: float | None):
+    """Scenario ``name`` (built-in or YAML), driven by ``method`` if given, with
+    ``time_limit`` if given; every problem is a one-line :class:`UsageError`."""
+    import dataclasses
+    import math
+
+    from ipgsim import scenarios
+
+    if method is not None and method not in scenarios.PLANNER_NAMES:
+        raise UsageError(f"unknown method {method!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+        raise UsageError(f"--time-limit must be a positive number of seconds, not {time_limit}")
+    try:
+        sc = scenarios.load_scenario(name)
+    except scenarios.ScenarioError as e:
+        raise UsageError(str(e).replace("\n", "; ")) from None
+    if method is not None:
+        sc = sc.with_method(method)
+    if time_limit is not None:
+        sc = dataclasses.replace(sc, time_limit=time_limit)
+    return sc
+
+
+def _write_outputs(
+    ep, out: Path, method: str, seed: int | None, animation: bool, mp4: bool = True
+) -> dict[str, Path]:
+    """Data files, the snapshot figure and (optionally) the animation of one run."""
+    from ipgsim import io, viz
+
+    files = io.write_run(ep, out, method=method, seed=seed)
+    files["figure"] = out / "snapshot.png"
+    fig = viz.snapshot(ep, path=files["figure"])
+    fig.clear()
+    if animation:
+        paths = [out / "animation.gif"] + ([out / "animation.mp4"] if mp4 else [])
+        with _progress() as prog:
+            task = prog.add_task("animation", total=len(ep.states))
+            viz.animate(ep, paths, progress=lambda done, total: prog.update(task, completed=done))
+        files["animation"] = paths[0]
+        if mp4:
+            files["video"] = paths[1]
+    return files
+
+
+def _print_files(out: Path, files: dict[str, Path]) -> None:
+    names = ", ".join(p.name for p in files.values())
+    console.print(f"files in {out}/: {names}", highlight=False, soft_wrap=True)
+
+
+@app.command("run")
+def run_cmd(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or YAML file.")],
+    method: Annotated[
+        str | None,
+        typer.Option(help="Planner for every agent (default: each agent's own planner)."),
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed recorded with the run (the simulation is exact).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output folder (default ./ipgsim-run/<scenario>-<method>/)."),
+    ] = None,
+    animation: Annotated[
+        bool, typer.Option("--animation/--no-animation", help="Write animation.gif and .mp4.")
+    ] = True,
+    time_limit: Annotated[
+        float | None, typer.Option(help="Run this long (s); default the scenario's limit.")
+    ] = None,
+) -> None:
+    """Simulate one scenario and write a figure, an animation, summary.json and the
+    trajectory data into a folder."""
+    _setup()
+    from ipgsim import io
+    from ipgsim.sim import run
+
+    sc = _load_for_cli(scenario, method, time_limit)
+    label = method or io.method_label(sc)
+    out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    with console.status(f"simulating {sc.name} ({label}; the first run compiles)..."):
+        ep = run(sc)
+    ep.info.update(method=label, seed=seed)
+    files = _write_outputs(ep, out, label, seed, animation)
+    o = ep.outcome()
+    console.print(
+        f"[bold]{sc.name}[/] ({label}): {o.status}"
+        + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
         + f" ({ep.n_steps} steps, wall {ep.wall_s:.1f} s)"
     )
+    _print_files(out, files)
+
+
+def _parse_values(text: str) -> list[float]:
+    import math
+
+    vals = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            v = float(part)
+        except ValueError:
+            raise UsageError(f"--values must be comma-separated numbers, not {part!r}") from None
+        if not math.isfinite(v) or v < 0:
+            raise UsageError(f"--values must be finite and non-negative, not {part!r}")
+        vals.append(v)
+    if not 1 <= len(vals) <= 10:
+        raise UsageError("--values takes 1 to 10 numbers")
+    return vals
+
+
+@app.command()
+def sweep(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or YAML file.")],
+    param: Annotated[
+        str, typer.Option(help="Q (a factor on the agent's Q), D (safety weight) or s (safety).")
+    ] = "D",
+    values: Annotated[str, typer.Option(help="Comma-separated values, e.g. 10,40,160.")] = (
+        "10,40,160"
+    ),
+    agent: Annotated[int, typer.Option(help="The agent whose parameter varies.")] = 0,
+    method: Annotated[
+        str | None, typer.Option(help="Planner for every agent (default: the scenario's).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output folder (default ./ipgsim-sweep/<scenario>-<param>/)."),
+    ] = None,
+    time_limit: Annotated[
+        float | None, typer.Option(help="Run this long (s); default the scenario's limit.")
+    ] = None,
+    data: Annotated[
+        bool, typer.Option("--data/--no-data", help="Also write each run's data to a sub-folder.")
+    ] = True,
+) -> None:
+    """Vary one parameter of one agent and overlay the resulting paths (the paper's
+    parameter-effect figure): sweep.png, sweep.json and, per value, the run's data."""
+    import dataclasses
+
+    if param not in SWEEP_PARAMS:
+        raise UsageError(f"--param must be one of {', '.join(SWEEP_PARAMS)}, not {param!r}")
+    vals = _parse_values(values)
+    _setup()
+    from ipgsim import io, viz
+    from ipgsim.sim import run
+
+    sc = _load_for_cli(scenario, method, time_limit)
+    if not 0 <= agent < sc.n_agents:
+        raise UsageError(f"--agent must be in 0..{sc.n_agents - 1}, not {agent}")
+    label = method or io.method_label(sc)
+    out = out or Path("ipgsim-sweep") / f"{sc.name}-{param}"
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+
+    def with_value(v: float):
+        p = sc.agents[agent].params
+        if param == "Q":
+            p = dataclasses.replace(p, Q=tuple(q * v for q in p.Q))
+        elif param == "D":
+            p = dataclasses.replace(p, D=v)
+        else:
+            p = dataclasses.replace(p, safety=v)
+        agents = list(sc.agents)
+        agents[agent] = dataclasses.replace(agents[agent], params=p)
+        return dataclasses.replace(sc, agents=tuple(agents))
+
+    episodes = []
+    with _progress() as prog:
+        task = prog.add_task("sweep", total=len(vals))
+        for v in vals:
+            prog.update(task, description=f"{param} = {v:g}")
+            ep = run(with_value(v))
+            ep.info.update(method=label, seed=None, sweep={"param": param, "value": v})
+            episodes.append(ep)
+            prog.advance(task)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for v, ep in zip(vals, episodes, strict=True):
+        s = io.summary(ep, method=label)
+        rows.append({"value": v, "outcome": s["outcome"], "agents": s["agents"]})
+        if data:
+            io.write_run(ep, out / f"{param}={v:g}", method=label)
+    io.write_json(
+        out / "sweep.json",
+        {"scenario": sc.name, "method": label, "param": param, "agent": agent, "runs": rows},
+    )
+    fig = viz.sweep_figure(episodes, vals, param, agent, path=out / "sweep.png")
+    fig.clear()
+    for v, ep in zip(vals, episodes, strict=True):
+        o = ep.outcome()
+        console.print(
+            f"{param} = {v:g}: {o.status}"
+            + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
+        )
+    console.print(f"files in {out}/: sweep.png, sweep.json", highlight=False, soft_wrap=True)
 
 
 @app.command("scenarios")

@@ -40,14 +40,17 @@ A run folder (:func:`write_run`) holds
     ``solve_ms``    ``(K, N)``            float64 solve wall time (ms)
     =============== ===================== ======= =============================================
 
-    ``plans`` and ``predictions`` are absent when the run did not record plans.
+    ``plans`` and ``predictions`` are absent when the run did not record plans. Any further
+    array field of :class:`~ipgsim.sim.Episode` is stored under its own name too (e.g.
+    ``faults (K, N) bool``: the planner output was non-finite and was replaced).
 
 ``eth_ucy.txt``
     The ETH/UCY raw format: tab separated ``frame_id track_id pos_x pos_y``, no header, one
     line per agent per state ordered by frame then track. ``frame_id`` is the step index
     ``k`` (time ``k * Ts``; the original data sets count frames in steps of 10 at 2.5 Hz, so
     divide by ``Ts`` rather than assuming their rate); ``track_id`` is the agent index;
-    positions in metres written with 17 significant digits (they read back exactly).
+    positions in metres written as Python's shortest round-trip ``repr`` (they read back
+    exactly).
 
 ``scenario.yaml``
     The scenario in the scenario-file format (``ipgsim run DIR/scenario.yaml`` reruns it).
@@ -109,6 +112,9 @@ TRAJECTORY_SCHEMA = pa.schema(
     ]
 )
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 STAT_ARRAYS = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
 
 
@@ -122,9 +128,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     on an exception it is removed and ``path`` is left as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent
+    )
     os.close(fd)
     tmp_path = Path(tmp)
+    os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
     try:
         yield tmp_path
         os.replace(tmp_path, path)
@@ -180,9 +189,7 @@ def _meta(ep: Episode, key: str, default: Any = None) -> Any:
 # Trajectories
 
 
-def trajectory_table(
-    ep: Episode, method: str | None = None, seed: int | None = None
-) -> pa.Table:
+def trajectory_table(ep: Episode, method: str | None = None, seed: int | None = None) -> pa.Table:
     """The run as an Arrow table with :data:`TRAJECTORY_SCHEMA` (see the module docstring)."""
     sc = ep.scenario
     method = method or _meta(ep, "method") or method_label(sc)
@@ -211,7 +218,7 @@ def trajectory_table(
         "accel": pa.array(u[:, 0]),
         "yaw_rate": pa.array(u[:, 1]),
     }
-    return pa.table(cols, schema=TRAJECTORY_SCHEMA)
+    return pa.Table.from_arrays([cols[f.name] for f in TRAJECTORY_SCHEMA], schema=TRAJECTORY_SCHEMA)
 
 
 def write_trajectories(
@@ -244,7 +251,7 @@ def write_eth_ucy(ep: Episode, path: str | Path) -> Path:
     """ETH/UCY raw format (``frame_id track_id pos_x pos_y``, tab separated, no header)."""
     states = np.asarray(ep.states, float)
     lines = [
-        f"{k}\t{i}\t{states[k, i, 0]!r}\t{states[k, i, 1]!r}"
+        f"{k}\t{i}\t{float(states[k, i, 0])!r}\t{float(states[k, i, 1])!r}"
         for k in range(len(states))
         for i in range(states.shape[1])
     ]
@@ -264,16 +271,34 @@ def read_eth_ucy(path: str | Path) -> np.ndarray:
 # Plans
 
 
+def _episode_arrays(ep: Episode) -> dict[str, np.ndarray]:
+    """Every array field of the episode except ``states`` and ``controls`` (those live in the
+    trajectories file): the documented planner records plus any that later versions of
+    :class:`Episode` add (such as ``faults``)."""
+    out = {}
+    for f in fields(Episode):
+        v = getattr(ep, f.name)
+        if f.name not in ("states", "controls") and isinstance(v, np.ndarray):
+            out[f.name] = v
+    return out
+
+
+def _episode_scalars(ep: Episode) -> dict[str, Any]:
+    """The JSON-able scalar fields of the episode (``wall_s``, ``failure``, ...)."""
+    out = {}
+    for f in fields(Episode):
+        v = getattr(ep, f.name)
+        if isinstance(v, bool | int | float | str) or (v is None and f.name not in _ARRAYISH):
+            out[f.name] = v
+    return out
+
+
+_ARRAYISH = ("plans", "predictions", "faults")
+
+
 def write_plans(ep: Episode, path: str | Path) -> Path:
     """Write the planner records (see the module docstring) as an ``.npz`` atomically."""
-    arrays: dict[str, np.ndarray] = {}
-    if ep.plans is not None:
-        arrays["plans"] = np.asarray(ep.plans)
-    if ep.predictions is not None:
-        arrays["predictions"] = np.asarray(ep.predictions)
-    arrays["visible"] = np.asarray(ep.visible)
-    for name in STAT_ARRAYS:
-        arrays[name] = np.asarray(getattr(ep, name))
+    arrays = _episode_arrays(ep)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **arrays)
     return Path(path)
@@ -303,8 +328,7 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
             {
                 "start": list(a.start),
                 **{
-                    k: (list(v) if isinstance(v, tuple) else v)
-                    for k, v in asdict(a.params).items()
+                    k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(a.params).items()
                 },
                 "planner": a.planner,
             }
@@ -344,7 +368,9 @@ def scenario_from_data(d: dict[str, Any]) -> Scenario:
 
 
 def write_scenario(sc: Scenario, path: str | Path) -> Path:
-    return write_text(path, yaml.safe_dump(scenario_to_dict(sc), sort_keys=False))
+    return write_text(
+        path, yaml.safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -412,9 +438,7 @@ def summary(
         it = np.asarray(ep.iterations)[:, sl]
         return {
             "iterations": _stats(it),
-            "converged_fraction": _none_if_nan(np.mean(ep.converged[:, sl]))
-            if it.size
-            else None,
+            "converged_fraction": _none_if_nan(np.mean(ep.converged[:, sl])) if it.size else None,
             "fallback_steps": int(np.sum(ep.fallback[:, sl])),
             "violation_max": _none_if_nan(np.max(ep.violation[:, sl])) if it.size else None,
             "solve_ms": _stats(np.asarray(ep.solve_ms)[:, sl]),
@@ -437,6 +461,7 @@ def summary(
             "end_time": o.end_time,
             "time_limit": o.time_limit,
             "collision": col,
+            "reason": getattr(o, "reason", None),
         },
         "agents": [
             {
@@ -464,6 +489,7 @@ def summary(
             "n_steps": ep.n_steps,
             "rules": asdict(ep.rules),
             "wall_s": ep.wall_s,
+            "episode": _episode_scalars(ep),
             "info": ep.info or {},
         },
     }
@@ -507,15 +533,17 @@ def load_run(path: str | Path) -> Episode:
     info = dict(meta.get("info") or {})
     info["method"] = meta["method"]
     info["seed"] = meta["seed"]
+    names = {f.name for f in fields(Episode)}
+    kw: dict[str, Any] = {k: v for k, v in (meta.get("episode") or {}).items() if k in names}
+    kw.update({k: v for k, v in arrays.items() if k in names})
+    kw.setdefault("plans", None)
+    kw.setdefault("predictions", None)
+    kw["wall_s"] = float(meta.get("wall_s", kw.get("wall_s", 0.0)))
     return Episode(
         scenario=sc,
         states=states,
         controls=controls,
-        plans=arrays.get("plans"),
-        predictions=arrays.get("predictions"),
-        visible=arrays["visible"],
         rules=OutcomeRules(**meta["rules"]),
-        wall_s=float(meta["wall_s"]),
         info=info,
-        **{k: arrays[k] for k in STAT_ARRAYS},
+        **kw,
     )

@@ -27,6 +27,7 @@ more than ``plan_tol`` metres, or breaks a velocity bound by as much.
 from __future__ import annotations
 
 import functools
+import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -41,6 +42,8 @@ from ipgsim.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_p
 from ipgsim.dynamics import constant_velocity, rollout
 from ipgsim.game import GAME, GameOptions, GameParams, TerminalMode, build_game
 from ipgsim.scenarios import PLANNER_NAMES, Scenario
+
+log = logging.getLogger(__name__)
 
 # Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
 # bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
@@ -227,16 +230,19 @@ def solve_rows(
     memory: Memory,
     config: PlannerConfig,
     stalled: np.ndarray | None = None,
+    ego_slot: np.ndarray | None = None,
 ):
     """Solve a batch of games warm-started from ``memory``.
 
     A row gets a *rescue* when its plan collides, or when its ego is ``stalled`` (standing
     still far from its goal: at ``v = 0`` a unicycle's linearisation has no sideways control,
     so a warm-started iLQR cannot leave a standoff on its own). The rescue solves the row
-    again with ``rescue_iter`` more iterations from where it is, and cold from zero controls
-    (the published code restarted cold too). Each rescued row keeps, of its candidates, the
-    collision-free one with the lowest merit under the warm multipliers, or else the least
-    violating. Returns ``(solution, violation (E,), rescued (E,))``.
+    again with ``rescue_iter`` more iterations from where it is, cold from zero controls (the
+    published code restarted cold too) and, for a stalled ego (slot ``ego_slot``), from two
+    detours that start it creeping forward while turning left or right. Each rescued row
+    keeps, of its candidates, the collision-free one with the lowest merit under the warm
+    multipliers, or else the least violating. Returns ``(solution, violation (E,),
+    rescued (E,))``.
     """
     prepare, solve, fresh = _batched(config.solver, config.warm_duals)
     U0, duals0, reg0 = prepare(params, x0, memory)
@@ -256,18 +262,41 @@ def solve_rows(
     Uc, dc = fresh(params, x0, memory.U)
     cold, v_cold = solve(params, x0, Uc, dc, reg0, config.rescue_iter)
     cands = [(sol, viol), (more, np.asarray(v_more)), (cold, np.asarray(v_cold))]
+    if stalled is not None and stalled.any():
+        slot = np.zeros(len(stalled), int) if ego_slot is None else ego_slot
+        ts = float(np.asarray(params.ts).reshape(-1)[0])
+        for turn in (1.0, -1.0):
+            Ud = _detour(np.asarray(Uc), slot, turn, ts)
+            det, v_det = solve(params, x0, jnp.asarray(Ud), dc, reg0, config.rescue_iter)
+            v_det = np.where(stalled, np.asarray(v_det), np.inf)
+            cands.append((det, v_det))
     merits = [np.asarray(_batched_merit(params, c.X, c.U, duals0)) for c, _ in cands]
     ok = np.stack([v <= config.plan_tol for _, v in cands])  # (3, E)
     score = np.where(ok, np.stack(merits), np.inf)
     fallback = np.argmin(np.stack([v for _, v in cands]), axis=0)
     choice = np.where(ok.any(axis=0), np.argmin(score, axis=0), fallback)
     choice = np.where(need, choice, 0)
+    if log.isEnabledFor(logging.DEBUG):
+        log.debug("rescue rows %s: merits %s viol %s choice %s", np.flatnonzero(need),
+                  np.round(np.stack(merits), 2).tolist(),
+                  np.round(np.stack([v for _, v in cands]), 3).tolist(), choice.tolist())
     best, vbest = sol, viol
-    for j in (1, 2):
+    for j in range(1, len(cands)):
         take = choice == j
         best = _pick(best, cands[j][0], take)
         vbest = np.where(take, cands[j][1], vbest)
     return best, vbest, need
+
+
+def _detour(U: np.ndarray, slot: np.ndarray, turn: float, ts: float) -> np.ndarray:
+    """Initial guesses ``(E, T, 2S)``: the ego creeps forward (0.5 m/s^2 for 1 s) while
+    turning at 0.6 rad/s to the left (``turn = 1``) or right; everyone else at rest."""
+    U = np.zeros_like(U)
+    steps = max(1, int(round(1.0 / ts)))
+    for r, s_ in enumerate(slot):
+        U[r, :steps, 2 * s_] = 0.5
+        U[r, :steps, 2 * s_ + 1] = 0.6 * turn
+    return U
 
 
 def _finite_rows(sol: ilqr.Solution) -> np.ndarray:
@@ -394,7 +423,9 @@ class GamePlanner(Planner):
         params = params._replace(active=jnp.asarray(active, float))
         x0 = jnp.asarray(ctx.states[slots].reshape(self.n_solves, 4 * S))
         t0 = time.perf_counter()
-        sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx))
+        ego_slot = np.array([int(np.flatnonzero(slots[self._row_of(e)] == ego)[0])
+                             for e, ego in enumerate(self.egos)])[: self.n_solves]
+        sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx), ego_slot)
         X = np.asarray(sol.X).reshape(self.n_solves, T + 1, S, 4)
         U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
         ms = (time.perf_counter() - t0) * 1e3

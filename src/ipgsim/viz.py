@@ -10,10 +10,11 @@ What a panel draws at state index ``k`` (time ``k * Ts``):
   it keeps the other *bodies* out of this dashed circle;
 * the planners' view at step ``k``: each agent's own plan ``plans[k, i]`` as a **dark dotted**
   line, and its predictions of the others ``predictions[k, i, j]`` as **light dotted** lines.
-  As in the paper ("the light blue line is the predicted green agent behaviour by the blue
-  agent"), a prediction takes the colour of the agent whose planner made it
-  (``prediction_colors="predictor"``); ``prediction_colors="predicted"`` colours it by the
-  predicted agent instead. Agents an ego did not see have no prediction (NaN) and no line.
+  By default a prediction takes the (light) colour of the agent it predicts
+  (``prediction_colors="predicted"``), so each agent's colour shows where others expect it
+  to go; ``prediction_colors="predictor"`` follows the paper's figures instead ("the light
+  blue line is the predicted green agent behaviour by the blue agent"): the colour of the
+  agent whose planner made it. Agents an ego did not see have no prediction (NaN) and no line.
   The final state (``k = K``) has no plan: nothing was planned from it.
 
 ``ego=i`` shows agent i's planner view only: its own plan and its predictions, with the agents
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -96,9 +98,7 @@ def draw_world(ax: Axes, world, margin: float = 0.25) -> None:
     """Boundary, obstacles, equal aspect and limits."""
     b = world.boundary
     ax.add_patch(
-        Rectangle(
-            (b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="black", lw=1.2, zorder=1
-        )
+        Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="black", lw=1.2, zorder=1)
     )
     for c in world.circles:
         ax.add_patch(
@@ -107,7 +107,11 @@ def draw_world(ax: Axes, world, margin: float = 0.25) -> None:
     for p in world.polygons:
         ax.add_patch(
             PolygonPatch(
-                np.asarray(p.vertices), closed=True, fc=OBSTACLE_FACE, ec=OBSTACLE_EDGE, lw=0.8,
+                np.asarray(p.vertices),
+                closed=True,
+                fc=OBSTACLE_FACE,
+                ec=OBSTACLE_EDGE,
+                lw=0.8,
                 zorder=1,
             )
         )
@@ -129,7 +133,7 @@ class Panel:
         ax: Axes,
         ep: Episode,
         ego: int | None = None,
-        prediction_colors: str = "predictor",
+        prediction_colors: str = "predicted",
         title: str | None = None,
     ) -> None:
         if prediction_colors not in ("predictor", "predicted"):
@@ -148,16 +152,31 @@ class Panel:
         self.plans: dict[int, Line2D] = {}
         self.preds: dict[tuple[int, int], Line2D] = {}
         planners = [i for i in range(n) if ego is None or i == ego]
+        self._dynamic: list = []
         for i, a in enumerate(sc.agents):
             c = agent_color(i)
             s0 = states[0, i]
-            ax.plot(
-                *sc.starts[i, :2], marker="s", ms=5, mfc="white", mec=c, mew=1.3, ls="none",
-                zorder=9, gid=f"start:{i}",
+            self._dynamic += ax.plot(
+                *sc.starts[i, :2],
+                marker="s",
+                ms=5,
+                mfc="white",
+                mec=c,
+                mew=1.3,
+                ls="none",
+                zorder=2,
+                gid=f"start:{i}",
             )
-            ax.plot(
-                *sc.goals[i, :2], marker="*", ms=11, mfc=c, mec="black", mew=0.6, ls="none",
-                zorder=9, gid=f"goal:{i}",
+            self._dynamic += ax.plot(
+                *sc.goals[i, :2],
+                marker="*",
+                ms=11,
+                mfc=c,
+                mec="black",
+                mew=0.6,
+                ls="none",
+                zorder=9,
+                gid=f"goal:{i}",
             )
             (line,) = ax.plot([], [], color=c, lw=1.6, solid_capstyle="round", zorder=3)
             line.set_gid(f"path:{i}")
@@ -187,13 +206,42 @@ class Panel:
         r = np.array([p.radius for p in sc.params])
         self._radius = r
         self.heading = ax.quiver(
-            states[0, :, 0], states[0, :, 1], r * np.cos(states[0, :, 2]),
-            r * np.sin(states[0, :, 2]), angles="xy", scale_units="xy", scale=1,
-            color="black", width=0.006, headwidth=3.5, headlength=3.5, headaxislength=3.2,
+            states[0, :, 0],
+            states[0, :, 1],
+            r * np.cos(states[0, :, 2]),
+            r * np.sin(states[0, :, 2]),
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            color="black",
+            width=0.006,
+            headwidth=3.5,
+            headlength=3.5,
+            headaxislength=3.2,
             zorder=8,
         )
         self.heading.set_gid("heading")
         self.title_artist = ax.set_title("", fontsize=9)
+        self._dynamic += [
+            *self.paths,
+            *self.bodies,
+            *self.safety,
+            *self.plans.values(),
+            *self.preds.values(),
+            self.heading,
+            self.title_artist,
+        ]
+        self._dynamic.sort(key=lambda a: a.get_zorder())
+
+    def set_animated(self, flag: bool) -> None:
+        """Mark the moving artists animated: a full draw then leaves them out (blitting)."""
+        for a in self._dynamic:
+            a.set_animated(flag)
+
+    def draw_dynamic(self) -> None:
+        """Draw the moving artists over a restored background, in z-order."""
+        for a in self._dynamic:
+            self.ax.draw_artist(a)
 
     @property
     def n_frames(self) -> int:
@@ -223,8 +271,10 @@ class Panel:
             seen = np.asarray(ep.visible)[min(k, ep.n_steps - 1), self.ego]
             for j in range(self.n):
                 a = 1.0 if (j == self.ego or seen[j]) else 0.3
-                self.bodies[j].set_alpha(a)
-                self.safety[j].set_alpha(a)
+                c = agent_color(j)
+                self.bodies[j].set_facecolor(mcolors.to_rgba(c, 0.55 * a))
+                self.bodies[j].set_edgecolor(mcolors.to_rgba(c, a))
+                self.safety[j].set_edgecolor(mcolors.to_rgba(c, a))
         t = f"t = {k * ep.scenario.ts:.1f} s"
         if k == last and last > 0:
             t += f" (end: {ep.outcome().status})"
@@ -260,7 +310,7 @@ def _panel_size(ep: Episode, width: float) -> tuple[float, float]:
     return width, max(1.2, min(width * aspect, 2.2 * width))
 
 
-def legend_handles(ep: Episode, with_planner: bool = True) -> list:
+def legend_handles(ep: Episode, with_planner: bool = True, ego: int | None = None) -> list:
     """Legend entries: one per agent (its colour), then the line styles in grey."""
     hs: list = []
     for i, a in enumerate(ep.scenario.agents):
@@ -275,13 +325,20 @@ def legend_handles(ep: Episode, with_planner: bool = True) -> list:
         Line2D([], [], color=g, lw=1.6, label="past path"),
         Line2D([], [], color=dark(g), lw=1.8, ls=(0, (1, 1.6)), label="own plan (dark dotted)"),
         Line2D(
-            [], [], color=light(g), lw=1.8, ls=(0, (1, 1.6)),
-            label="prediction of another agent (light dotted)",
+            [], [], color=light(g), lw=1.8, ls=(0, (1, 1.6)), label="predictions (light dotted)"
         ),
-        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle, radius s/2"),
+        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle (radius s/2)"),
         Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
         Line2D([], [], marker="*", ms=10, mfc=g, mec="black", mew=0.6, ls="none", label="goal"),
     ]
+    if ego is not None:
+        hs.append(
+            Patch(
+                fc=mcolors.to_rgba(g, 0.15),
+                ec=mcolors.to_rgba(g, 0.3),
+                label=f"faded: not seen by agent {ego}",
+            )
+        )
     return hs
 
 
@@ -292,19 +349,23 @@ def _figure(
     ncols: int,
     dpi: float,
     with_planner: bool,
+    ego: int | None = None,
 ) -> tuple[Figure, list[Axes]]:
     w, h = _panel_size(episodes[0], panel_width)
     nrows = math.ceil(n_panels / ncols)
-    n_entries = episodes[0].scenario.n_agents + 6
-    legend_cols = max(1, min(n_entries, int(ncols * w / 2.6)))
-    legend_h = 0.22 * math.ceil(n_entries / legend_cols) + 0.2
+    handles = legend_handles(episodes[0], with_planner, ego)
+    n_entries = len(handles)
+    # Columns as wide as the longest label (7.5 pt text is about 0.052 in a character).
+    col_w = 0.45 + 0.052 * max(len(h.get_label()) for h in handles)
+    legend_cols = max(1, min(n_entries, int(ncols * w / col_w)))
+    legend_h = 0.2 * math.ceil(n_entries / legend_cols) + 0.15
     fig = Figure(figsize=(ncols * w, nrows * (h + 0.35) + legend_h), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
     for ax in axes[n_panels:]:
         ax.set_visible(False)
     fig.legend(
-        handles=legend_handles(episodes[0], with_planner),
+        handles=handles,
         loc="outside lower center",
         ncol=legend_cols,
         fontsize=7.5,
@@ -333,7 +394,7 @@ def snapshot(
     ego: int | None = None,
     path: str | Path | None = None,
     *,
-    prediction_colors: str = "predictor",
+    prediction_colors: str = "predicted",
     panel_width: float = 3.4,
     ncols: int | None = None,
     dpi: float = 150,
@@ -343,7 +404,7 @@ def snapshot(
     when given. See the module docstring for what is drawn."""
     idx = _time_indices(episode, times)
     ncols = ncols or min(len(idx), 4)
-    fig, axes = _figure([episode], len(idx), panel_width, ncols, dpi, True)
+    fig, axes = _figure([episode], len(idx), panel_width, ncols, dpi, True, ego)
     for ax, k in zip(axes, idx, strict=True):
         Panel(ax, episode, ego, prediction_colors).update(k)
     if ego is not None:
@@ -404,7 +465,10 @@ class _Mp4Writer:
             quality=7,
             ffmpeg_log_level="error",
         )
-        self.gen.send(None)
+        with warnings.catch_warnings():
+            # the ffmpeg child is fork+exec'd at once, which is safe next to JAX's threads
+            warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+            self.gen.send(None)
 
     def append(self, frame: np.ndarray) -> None:
         self.gen.send(np.ascontiguousarray(frame))
@@ -429,6 +493,12 @@ def _render(
         panel.update(0)
     canvas.draw()
     fig.set_layout_engine("none")  # freeze the layout of the first frame: every frame alike
+    # Blitting: draw the static parts (world, axes, legend) once, then per frame only the
+    # moving artists of each panel over that background.
+    for panel in panels:
+        panel.set_animated(True)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
     with contextlib.ExitStack() as stack:
         writers = []
         for p in paths:
@@ -436,22 +506,26 @@ def _render(
             writers.append((p.suffix.lower(), tmp))
         opened = []
         for k in range(n_frames):
+            canvas.restore_region(background)
             for panel in panels:
                 panel.update(k)
-            canvas.draw()
+                panel.draw_dynamic()
             frame = np.asarray(canvas.buffer_rgba())[..., :3]
             h, w = frame.shape[:2]
             frame = frame[: h - h % 2, : w - w % 2]
             if not opened:
+                size = (frame.shape[1], frame.shape[0])
                 for kind, tmp in writers:
-                    size = (frame.shape[1], frame.shape[0])
-                    opened.append(_GifWriter(tmp, fps) if kind == ".gif" else _Mp4Writer(tmp, fps, size))
+                    gif = kind == ".gif"
+                    opened.append(_GifWriter(tmp, fps) if gif else _Mp4Writer(tmp, fps, size))
             for wr in opened:
                 wr.append(frame)
             if progress is not None:
                 progress(k + 1, n_frames)
         for wr in opened:
             wr.close()
+    for panel in panels:
+        panel.set_animated(False)
     return list(paths)
 
 
@@ -468,7 +542,7 @@ def animate(
     ego: int | None = None,
     *,
     progress: Progress | None = None,
-    prediction_colors: str = "predictor",
+    prediction_colors: str = "predicted",
     panel_width: float = 6.0,
     dpi: float = 80,
 ) -> list[Path]:
@@ -477,12 +551,11 @@ def animate(
     ``.gif`` or ``.mp4`` file, or several: the frames are rendered once and written to each.
     ``progress(done, total)`` is called after each frame."""
     fps = fps or 1.0 / episode.scenario.ts
-    fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True)
-    panel = Panel(ax, episode, ego, prediction_colors)
+    fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True, ego)
+    title = episode.scenario.name
     if ego is not None:
-        fig.suptitle(f"{episode.scenario.name}: agent {ego}'s planner view", fontsize=10)
-    else:
-        fig.suptitle(episode.scenario.name, fontsize=10)
+        title += f", agent {ego}'s planner view"
+    panel = Panel(ax, episode, ego, prediction_colors, title=title)
     return _render(fig, [panel], panel.n_frames, _paths(path), fps, progress)
 
 
@@ -494,7 +567,7 @@ def animate_compare(
     ego: int | None = None,
     *,
     progress: Progress | None = None,
-    prediction_colors: str = "predictor",
+    prediction_colors: str = "predicted",
     panel_width: float = 4.5,
     dpi: float = 80,
 ) -> list[Path]:
@@ -513,7 +586,7 @@ def animate_compare(
     if len(titles) != len(episodes):
         raise ValueError("need one title per episode")
     fps = fps or 1.0 / ts.pop()
-    fig, axes = _figure(episodes, len(episodes), panel_width, len(episodes), dpi, False)
+    fig, axes = _figure(episodes, len(episodes), panel_width, len(episodes), dpi, False, ego)
     panels = [
         Panel(ax, ep, ego, prediction_colors, title=t)
         for ax, ep, t in zip(axes, episodes, titles, strict=True)
@@ -565,8 +638,12 @@ def sweep_figure(
         st = np.asarray(ep.states)
         for i in range(sc.n_agents):
             ax.plot(
-                st[:, i, 0], st[:, i, 1], color=c, lw=1.8 if i == agent else 1.1,
-                ls="-" if i == agent else (0, (4, 2)), zorder=4 if i == agent else 3,
+                st[:, i, 0],
+                st[:, i, 1],
+                color=c,
+                lw=1.8 if i == agent else 1.1,
+                ls="-" if i == agent else (0, (4, 2)),
+                zorder=4 if i == agent else 3,
                 gid=f"sweep:{v:g}:{i}",
             )
             ax.add_patch(
@@ -579,9 +656,7 @@ def sweep_figure(
         Line2D([], [], color="#555555", lw=1.8, label=f"agent {agent} (swept)"),
         Line2D([], [], color="#555555", lw=1.1, ls=(0, (4, 2)), label="other agents"),
     ]
-    fig.legend(
-        handles=handles, loc="outside lower center", ncol=2, fontsize=7.5, frameon=False
-    )
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=7.5, frameon=False)
     label = {"Q": "Q scale", "D": "D", "s": "s"}.get(param, param)
     ax.set_title(f"{sc.name}: agent {agent}'s {label} varied", fontsize=9)
     if path is not None:

@@ -1,0 +1,288 @@
+"""Trajectory data (ipgsim.io): file formats, exact round trips, atomic writes, and a short
+smoke test of ``ipgsim run``.
+
+Everything but the last test works on a small synthetic :class:`Episode` built by hand (no
+simulator, no JAX compilation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from ipgsim import io
+from ipgsim.metrics import OutcomeRules
+from ipgsim.scenarios import scenario_from_dict
+from ipgsim.sim import Episode
+
+N_STEPS, HORIZON = 12, 5
+
+
+def synthetic_scenario(horizon: int = HORIZON, name: str = "synthetic"):
+    return scenario_from_dict(
+        {
+            "name": name,
+            "ts": 0.1,
+            "horizon": horizon,
+            "time_limit": 1.2,
+            "world": {
+                "boundary": [-1.0, -2.0, 5.0, 2.0],
+                "circles": [{"center": [2.0, 1.6], "radius": 0.3}],
+                "rectangles": [[2.0, -2.0, 2.5, -1.4]],
+                "polygons": [{"vertices": [[3.5, 1.2], [4.2, 1.2], [3.8, 1.8]]}],
+            },
+            "agents": [
+                {"start": [0.0, 0.0, 0.0, 0.0], "goal": [4.0, 0.5, 0.0, 0.0], "safety": 1.2},
+                {
+                    "start": [4.0, -0.5, math.pi, 0.0],
+                    "goal": [0.0, -0.5, math.pi, 0.0],
+                    "safety": 1.6,
+                    "planner": "vanilla",
+                },
+            ],
+        }
+    )
+
+
+def synthetic_episode(
+    n_steps: int = N_STEPS, record_plans: bool = True, seed: int = 0, name: str = "synthetic"
+) -> Episode:
+    """Two agents moving towards each other for ``n_steps`` steps with made-up plans and
+    predictions; agent 1 does not see agent 0 at steps 3..5 (NaN predictions there)."""
+    sc = synthetic_scenario(name=name)
+    rng = np.random.default_rng(seed)
+    n, T, K = sc.n_agents, sc.horizon, n_steps
+    t = np.arange(K + 1)[:, None]
+    states = np.zeros((K + 1, n, 4))
+    states[:, 0] = np.hstack([0.2 * t, 0.02 * t, 0.05 + 0 * t, 0.2 + 0 * t])
+    states[:, 1] = np.hstack([4.0 - 0.2 * t, -0.5 + 0 * t, math.pi + 0 * t, 0.2 + 0 * t])
+    states += rng.normal(0, 1e-3, states.shape)
+    controls = rng.normal(0, 0.3, (K, n, 2))
+    steps = np.arange(T + 1)[:, None]
+    plans = np.zeros((K, n, T + 1, 4))
+    preds = np.full((K, n, n, T + 1, 4), np.nan)
+    for k in range(K):
+        for i in range(n):
+            d = 1.0 if i == 0 else -1.0
+            plans[k, i] = states[k, i] + steps * np.array([0.2 * d, 0.03, 0.0, 0.0])
+            j = 1 - i
+            preds[k, i, j] = states[k, j] + steps * np.array([-0.15 * d, -0.02, 0.0, 0.0])
+    visible = np.ones((K, n, n), bool)
+    visible[:, np.arange(n), np.arange(n)] = False
+    visible[3:6, 1, 0] = False
+    preds[3:6, 1, 0] = np.nan
+    return Episode(
+        scenario=sc,
+        states=states,
+        controls=controls,
+        plans=plans if record_plans else None,
+        predictions=preds if record_plans else None,
+        visible=visible,
+        iterations=rng.integers(1, 30, (K, n)).astype(np.int32),
+        converged=rng.random((K, n)) > 0.3,
+        violation=rng.random((K, n)) * 1e-3,
+        cost=rng.random((K, n)),
+        fallback=rng.random((K, n)) > 0.9,
+        solve_ms=rng.random((K, n)) * 20,
+        rules=OutcomeRules(),
+        wall_s=1.2345678901234567,
+    )
+
+
+def _bits_equal(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def test_trajectory_columns_and_dtypes(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    p = io.write_trajectories(ep, tmp_path / "t.parquet", method="mix", seed=7)
+    table = pq.read_table(p)
+    assert table.schema.equals(io.TRAJECTORY_SCHEMA)
+    assert table.column_names == [
+        "scenario", "method", "seed", "step", "t", "agent", "planner",
+        "x", "y", "theta", "v", "accel", "yaw_rate",
+    ]  # fmt: skip
+    assert table.schema.field("seed").type == pa.int64()
+    assert table.schema.field("step").type == pa.int32()
+    assert table.schema.field("agent").type == pa.int32()
+    assert table.schema.field("x").type == pa.float64()
+    assert table.num_rows == (N_STEPS + 1) * 2
+    d = table.to_pydict()
+    assert set(d["scenario"]) == {"synthetic"} and set(d["method"]) == {"mix"}
+    assert set(d["seed"]) == {7}
+    assert d["planner"][:2] == ["ipg", "vanilla"]
+    step = np.array(d["step"])
+    assert np.allclose(np.array(d["t"]), step * 0.1)
+    last = step == N_STEPS
+    assert np.isnan(np.array(d["accel"])[last]).all()
+    assert np.isnan(np.array(d["yaw_rate"])[last]).all()
+    assert np.isfinite(np.array(d["accel"])[~last]).all()
+    # rows ordered by step then agent; values are the states and the applied controls
+    k, i = 4, 1
+    row = k * 2 + i
+    assert d["step"][row] == k and d["agent"][row] == i
+    assert d["x"][row] == ep.states[k, i, 0] and d["v"][row] == ep.states[k, i, 3]
+    assert d["accel"][row] == ep.controls[k, i, 0]
+
+
+def test_seed_is_null_when_not_given(tmp_path: Path) -> None:
+    p = io.write_trajectories(synthetic_episode(), tmp_path / "t.parquet")
+    table = pq.read_table(p)
+    assert table.column("seed").null_count == table.num_rows
+    assert set(table.column("method").to_pylist()) == {"ipg+vanilla"}
+
+
+def test_load_run_round_trips_exactly(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    ep.info["note"] = "hello"
+    files = io.write_run(ep, tmp_path / "run", method="ipg+vanilla", seed=3)
+    assert {p.name for p in files.values()} == {
+        "trajectories.parquet", "plans.npz", "eth_ucy.txt", "scenario.yaml", "summary.json",
+    }  # fmt: skip
+    back = io.load_run(tmp_path / "run")
+    for f in dataclasses.fields(Episode):
+        a, b = getattr(ep, f.name), getattr(back, f.name)
+        if isinstance(a, np.ndarray):
+            assert _bits_equal(a, b), f.name
+    assert back.scenario == ep.scenario
+    assert back.rules == ep.rules
+    assert back.wall_s == ep.wall_s
+    assert back.info["method"] == "ipg+vanilla" and back.info["seed"] == 3
+    assert back.info["note"] == "hello"
+    assert back.outcome() == ep.outcome()
+    # a second write of the loaded run gives the same bytes
+    io.write_run(back, tmp_path / "again")
+    for name in ("trajectories.parquet", "eth_ucy.txt", "scenario.yaml"):
+        assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
+
+
+def test_plans_npz_documented_arrays(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    io.write_plans(ep, tmp_path / "plans.npz")
+    with np.load(tmp_path / "plans.npz", allow_pickle=False) as z:
+        assert z["plans"].shape == (N_STEPS, 2, HORIZON + 1, 4)
+        assert z["predictions"].shape == (N_STEPS, 2, 2, HORIZON + 1, 4)
+        assert z["visible"].dtype == bool and z["visible"].shape == (N_STEPS, 2, 2)
+        assert z["iterations"].dtype == np.int32
+        for name in io.STAT_ARRAYS:
+            assert z[name].shape == (N_STEPS, 2)
+        assert np.isnan(z["predictions"][4, 1, 0]).all()
+
+
+def test_round_trip_without_plans(tmp_path: Path) -> None:
+    ep = synthetic_episode(record_plans=False)
+    io.write_run(ep, tmp_path)
+    back = io.load_run(tmp_path)
+    assert back.plans is None and back.predictions is None
+    assert _bits_equal(back.states, ep.states)
+
+
+def test_eth_ucy_parses_back_to_states(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    p = io.write_eth_ucy(ep, tmp_path / "eth.txt")
+    lines = p.read_text().splitlines()
+    assert len(lines) == (N_STEPS + 1) * 2
+    assert all(len(line.split("\t")) == 4 for line in lines)
+    a = np.loadtxt(p)
+    assert a.shape == ((N_STEPS + 1) * 2, 4)
+    frame, track = a[:, 0].astype(int), a[:, 1].astype(int)
+    assert (frame == np.repeat(np.arange(N_STEPS + 1), 2)).all()
+    assert (track == np.tile([0, 1], N_STEPS + 1)).all()
+    assert np.array_equal(a[:, 2:].reshape(N_STEPS + 1, 2, 2), ep.states[..., :2])
+    assert np.array_equal(io.read_eth_ucy(p), ep.states[..., :2])
+
+
+def test_summary_contents(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    p = io.write_summary(ep, tmp_path / "summary.json", seed=5)
+    text = p.read_text()
+    s = json.loads(text)
+    assert "NaN" not in text and "Infinity" not in text  # strict JSON
+    o = ep.outcome()
+    assert s["outcome"]["status"] == o.status
+    assert s["outcome"]["time_limit"] == 1.2
+    assert [a["arrival_time"] for a in s["agents"]] == list(o.arrival_times)
+    for a in s["agents"]:
+        assert a["path_length"] > 0
+        assert a["min_clearance_agents"] is not None
+        assert a["solver"]["iterations"]["max"] <= 30
+    assert s["solver"]["fallback_steps"] == int(ep.fallback.sum())
+    assert s["run"]["seed"] == 5 and s["run"]["n_steps"] == N_STEPS
+    assert s["run"]["rules"]["success_tol"] == 1.0
+
+
+def test_atomic_writes_leave_nothing_behind_on_failure(tmp_path: Path) -> None:
+    target = tmp_path / "x.json"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), io.atomic_path(target) as tmp:
+        tmp.write_text("partial")
+        raise RuntimeError("boom")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
+    io.write_run(synthetic_episode(), tmp_path / "run")
+    assert not [p for p in (tmp_path / "run").iterdir() if p.name.startswith(".")]
+
+
+def test_cli_bad_input_is_one_line_exit_2(tmp_path, monkeypatch, capsys) -> None:
+    from ipgsim import cli
+
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.chdir(tmp_path)
+    cases = [
+        ["run", "no_such_scenario"],
+        ["run", "narrow_way", "--method", "nope"],
+        ["run", "narrow_way", "--time-limit", "0"],
+        ["sweep", "narrow_way", "--values", "10,abc"],
+        ["sweep", "narrow_way", "--param", "R"],
+        ["sweep", "narrow_way", "--agent", "7"],
+    ]
+    for args in cases:
+        monkeypatch.setattr(sys, "argv", ["ipgsim", *args, "--out", str(tmp_path / "out")])
+        with pytest.raises(SystemExit) as e:
+            cli.main()
+        assert e.value.code == 2, args
+        errtext = capsys.readouterr().err
+        assert errtext.startswith("error: "), errtext
+        assert "Traceback" not in errtext
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
+    """``ipgsim run`` on a YAML file (the narrow way cut to 0.5 s: the shapes of the published
+    cases, which the closed-loop tests compile already): every file is written and reads
+    back."""
+    import dataclasses
+
+    import imageio.v3 as iio
+    import yaml
+
+    from ipgsim import cli
+    from ipgsim.scenarios import load_scenario
+
+    sc = dataclasses.replace(load_scenario("narrow_way"), name="tiny", time_limit=0.5)
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(io.scenario_to_dict(sc)))
+    out = tmp_path / "out"
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(sys, "argv", ["ipgsim", "run", str(path), "--seed", "4", "--out", str(out)])
+    cli.main()
+    names = {p.name for p in out.iterdir()}
+    assert names == {
+        "trajectories.parquet", "plans.npz", "eth_ucy.txt", "scenario.yaml", "summary.json",
+        "snapshot.png", "animation.gif", "animation.mp4",
+    }  # fmt: skip
+    ep = io.load_run(out)
+    assert ep.info["seed"] == 4 and ep.info["method"] == "ipg"
+    assert ep.n_steps == 5
+    assert ep.scenario == sc
+    assert iio.imread(out / "animation.gif", index=None).shape[0] == ep.n_steps + 1
+    assert "tiny" in capsys.readouterr().out

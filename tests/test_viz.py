@@ -1,0 +1,191 @@
+"""Figures and animations (ipgsim.viz) on a synthetic episode: panels, artists, legend
+placement, colours, and frame counts of GIF and MP4 files. No simulator runs here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import imageio.v3 as iio
+import imageio_ffmpeg
+import numpy as np
+import pytest
+from matplotlib import colors as mcolors
+
+from ipgsim import viz
+from test_io import HORIZON, N_STEPS, synthetic_episode
+
+
+def _lines(ax) -> dict[str, object]:
+    return {ln.get_gid(): ln for ln in ax.get_lines() if ln.get_gid()}
+
+
+def _has_data(line) -> bool:
+    return len(line.get_xdata()) > 0
+
+
+def _visible_axes(fig):
+    return [ax for ax in fig.axes if ax.get_visible()]
+
+
+def test_snapshot_default_panels_and_titles() -> None:
+    ep = synthetic_episode()
+    fig = viz.snapshot(ep)
+    axes = _visible_axes(fig)
+    assert len(axes) == 4
+    assert [ax.get_title() for ax in axes[:3]] == ["t = 0.0 s", "t = 0.4 s", "t = 0.8 s"]
+    assert axes[3].get_title().startswith("t = 1.2 s (end: ")
+    assert len(fig.legends) == 1
+
+
+def test_snapshot_artists_plans_and_predictions() -> None:
+    ep = synthetic_episode()
+    fig = viz.snapshot(ep, times=[0.2, 0.4, 1.2])
+    a, b, end = _visible_axes(fig)
+    la = _lines(a)
+    for i in (0, 1):
+        for kind in ("path", "plan", "start", "goal"):
+            assert f"{kind}:{i}" in la
+        assert _has_data(la[f"plan:{i}"])
+        # the plan drawn is the recorded one
+        assert np.array_equal(la[f"plan:{i}"].get_xdata(), ep.plans[2, i, :, 0])
+    assert _has_data(la["pred:0->1"]) and _has_data(la["pred:1->0"])
+    assert len(la["pred:0->1"].get_xdata()) == HORIZON + 1
+    assert np.array_equal(la["path:0"].get_xdata(), ep.states[:3, 0, 0])
+    # at step 4 agent 1 did not see agent 0: no prediction line
+    lb = _lines(b)
+    assert _has_data(lb["pred:0->1"]) and not _has_data(lb["pred:1->0"])
+    # the final state has no plan
+    le = _lines(end)
+    assert not any(_has_data(le[g]) for g in ("plan:0", "plan:1", "pred:0->1", "pred:1->0"))
+    assert len(le["path:1"].get_xdata()) == N_STEPS + 1
+    gids = {p.get_gid() for p in a.patches}
+    assert {"body:0", "body:1", "safety:0", "safety:1"} <= gids
+    safety = next(p for p in a.patches if p.get_gid() == "safety:1")
+    assert safety.get_radius() == pytest.approx(ep.scenario.params[1].safety / 2)
+    assert safety.get_linestyle() != "-"
+    # obstacles: one circle and two polygons (rectangle + triangle), plus the boundary
+    unnamed = [p for p in a.patches if not p.get_gid()]
+    assert len(unnamed) == 1 + 2 + 1
+
+
+def test_prediction_colours() -> None:
+    ep = synthetic_episode()
+    ax = _visible_axes(viz.snapshot(ep, times=[0.1]))[0]
+    ln = _lines(ax)
+    c0, c1 = viz.agent_color(0), viz.agent_color(1)
+    # default: the predicted agent's colour, lighter; own plan darker
+    assert mcolors.to_rgb(ln["pred:0->1"].get_color()) == pytest.approx(viz.light(c1))
+    assert mcolors.to_rgb(ln["plan:0"].get_color()) == pytest.approx(viz.dark(c0))
+    assert ln["pred:0->1"].get_linestyle() == ln["plan:0"].get_linestyle()
+    # the paper's figures: the predicting agent's colour
+    ax = _visible_axes(viz.snapshot(ep, times=[0.1], prediction_colors="predictor"))[0]
+    assert mcolors.to_rgb(_lines(ax)["pred:0->1"].get_color()) == pytest.approx(viz.light(c0))
+    # lighter and darker really differ from each other and from the base colour
+    assert np.mean(viz.light(c0)) > np.mean(mcolors.to_rgb(c0)) > np.mean(viz.dark(c0))
+
+
+def test_palette_is_okabe_ito() -> None:
+    assert viz.PALETTE[:3] == ("#0072B2", "#D55E00", "#009E73")
+    assert viz.agent_color(len(viz.PALETTE)) == viz.PALETTE[0]
+
+
+def test_ego_view_shows_only_that_planner() -> None:
+    ep = synthetic_episode()
+    fig = viz.snapshot(ep, times=[0.4], ego=1)
+    ln = _lines(_visible_axes(fig)[0])
+    assert "plan:1" in ln and "pred:1->0" in ln
+    assert "plan:0" not in ln and "pred:0->1" not in ln
+    # agent 1 did not see agent 0 at step 4: agent 0 drawn faded
+    ax = _visible_axes(fig)[0]
+    body0 = next(p for p in ax.patches if p.get_gid() == "body:0")
+    body1 = next(p for p in ax.patches if p.get_gid() == "body:1")
+    assert body0.get_facecolor()[3] < body1.get_facecolor()[3]
+    assert "agent 1's planner view" in fig.get_suptitle()
+    with pytest.raises(ValueError):
+        viz.snapshot(ep, ego=2)
+
+
+def test_legend_does_not_overlap_the_panels() -> None:
+    for times in (None, [0.0, 0.5], [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]):
+        fig = viz.snapshot(synthetic_episode(), times=times)
+        fig.canvas.draw()
+        r = fig.canvas.get_renderer()
+        leg = fig.legends[0].get_window_extent(r)
+        fig_box = fig.bbox
+        assert leg.x0 >= fig_box.x0 - 1 and leg.x1 <= fig_box.x1 + 1 and leg.y0 >= -1
+        for ax in _visible_axes(fig):
+            box = ax.get_tightbbox(r)
+            assert not leg.overlaps(box), times
+        labels = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert any("plan" in t for t in labels) and any("prediction" in t for t in labels)
+
+
+def test_snapshot_saves_png(tmp_path: Path) -> None:
+    p = tmp_path / "fig.png"
+    viz.snapshot(synthetic_episode(), path=p, dpi=60)
+    assert iio.imread(p).ndim == 3
+    assert [q.name for q in tmp_path.iterdir()] == ["fig.png"]
+
+
+def test_animate_gif_and_mp4_frame_counts(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    calls = []
+    gif, mp4 = tmp_path / "a.gif", tmp_path / "a.mp4"
+    viz.animate(ep, [gif, mp4], progress=lambda d, t: calls.append((d, t)), dpi=40)
+    frames = iio.imread(gif, index=None)
+    assert frames.shape[0] == N_STEPS + 1
+    assert not np.array_equal(frames[0], frames[-1])
+    n, secs = imageio_ffmpeg.count_frames_and_secs(str(mp4))
+    assert n == N_STEPS + 1
+    assert secs == pytest.approx((N_STEPS + 1) * ep.scenario.ts, abs=0.11)  # 1/Ts fps
+    assert calls[-1] == (N_STEPS + 1, N_STEPS + 1) and len(calls) == N_STEPS + 1
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["a.gif", "a.mp4"]
+
+
+def test_animation_frame_matches_snapshot_drawing(tmp_path: Path) -> None:
+    """One drawing class: the animation's artists are the snapshot's."""
+    ep = synthetic_episode()
+    fig = viz.snapshot(ep, times=[0.3])
+    snap = set(_lines(_visible_axes(fig)[0]))
+    seen: list[set[str]] = []
+    orig = viz.Panel.update
+
+    def spy(self, k):
+        orig(self, k)
+        seen.append(set(self.artists()))
+
+    viz.Panel.update = spy
+    try:
+        viz.animate(ep, tmp_path / "a.gif", dpi=30)
+    finally:
+        viz.Panel.update = orig
+    lines = {g for g in snap if g.split(":")[0] in ("path", "plan", "pred")}
+    assert lines <= seen[-1]
+
+
+def test_animate_compare_side_by_side(tmp_path: Path) -> None:
+    short = synthetic_episode(n_steps=6, seed=1)
+    long = synthetic_episode()
+    p = tmp_path / "cmp.gif"
+    viz.animate_compare([short, long], p, titles=["A", "B"], dpi=40)
+    frames = iio.imread(p, index=None)
+    assert frames.shape[0] == N_STEPS + 1
+    single = iio.imread(viz.animate(long, tmp_path / "one.gif", dpi=40)[0], index=None)
+    assert frames.shape[2] > single.shape[2]  # two panels side by side are wider
+    with pytest.raises(ValueError):
+        viz.animate_compare([short, long], p, titles=["only one"])
+
+
+def test_animate_rejects_unknown_format(tmp_path: Path) -> None:
+    with pytest.raises(ValueError):
+        viz.animate(synthetic_episode(), tmp_path / "a.avi")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sweep_figure_overlays_runs() -> None:
+    eps = [synthetic_episode(seed=s) for s in range(3)]
+    fig = viz.sweep_figure(eps, [10, 40, 160], "D", 0)
+    gids = {ln.get_gid() for ln in fig.axes[0].get_lines() if ln.get_gid()}
+    assert {f"sweep:{v}:{i}" for v in (10, 40, 160) for i in (0, 1)} <= gids
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert sum(t.startswith("D = ") for t in labels) == 3
