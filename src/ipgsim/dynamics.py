@@ -8,6 +8,8 @@ inside the solver), joint controls ``(N, 2)`` / ``(2N,)``.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -40,6 +42,7 @@ def joint_step(x: jax.Array, u: jax.Array, ts: float) -> jax.Array:
     return nxt.reshape(-1)
 
 
+@jax.jit
 def rollout(x0: jax.Array, us: jax.Array, ts: float) -> jax.Array:
     """Open-loop trajectory of agents from ``x0 (..., 4)`` under controls ``us (T, ..., 2)``.
 
@@ -54,6 +57,7 @@ def rollout(x0: jax.Array, us: jax.Array, ts: float) -> jax.Array:
     return jnp.concatenate([x0[None], xs], axis=0)
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def constant_velocity(x0: jax.Array, horizon: int, ts: float) -> jax.Array:
     """Constant-velocity prediction (zero acceleration and yaw rate) of states ``x0 (..., 4)``.
 

@@ -17,6 +17,7 @@ batched with the rest of a step.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -139,6 +140,7 @@ def sees(
     return in_range & ~blocked
 
 
+@functools.partial(jax.jit, static_argnums=3)
 def visibility(
     states: jax.Array, radii: jax.Array, w: WorldArrays, cfg: PerceptionConfig
 ) -> jax.Array:

@@ -199,10 +199,11 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
     )
 
 
-def _pick(a, b, take_b: np.ndarray):
+@jax.jit
+def _pick(a, b, take_b: jax.Array):
     """Row-wise choice between two batched pytrees."""
-    m = jnp.asarray(take_b)
-    return jax.tree.map(lambda x, y: jnp.where(m.reshape((-1,) + (1,) * (x.ndim - 1)), y, x), a, b)
+    return jax.tree.map(
+        lambda x, y: jnp.where(take_b.reshape((-1,) + (1,) * (x.ndim - 1)), y, x), a, b)
 
 
 def _merit(p: GameParams, X, U, duals: ilqr.Duals):
@@ -631,7 +632,9 @@ class SinglePlanner(Planner):
             params = params._replace(ext_traj=jnp.asarray(ext), ext_on=jnp.asarray(on, float))
         x0 = jnp.asarray(ctx.states[list(self.egos)])
         t0 = time.perf_counter()
-        sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx))
+        # single-agent baselines get the collision rescue but not the standoff one: standing
+        # still is how their deadlocks look, and their definition says what they do then
+        sol, viol, _ = solve_rows(params, x0, memory, self.config)
         collides = viol > self.config.plan_tol
         cold = None
         if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():

@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -23,6 +24,7 @@ from ipgsim.planners import Memory, PlannerConfig, StepContext, brake_accel, mak
 from ipgsim.scenarios import Scenario
 
 log = logging.getLogger(__name__)
+_step = jax.jit(unicycle_step)
 
 
 @dataclass(frozen=True)
@@ -167,7 +169,7 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
         streak = np.where(fault, streak + 1, 0)
         last_plan = np.concatenate([last_plan[:, 1:], last_plan[:, -1:]], axis=1)
         u = np.clip(u, u_lo, u_hi)
-        x = np.asarray(unicycle_step(jnp.asarray(x), jnp.asarray(u), ts))
+        x = np.asarray(_step(jnp.asarray(x), jnp.asarray(u), ts))
         states.append(x)
         rec["controls"].append(u)
         rec["visible"].append(vis)
