@@ -13,29 +13,33 @@ Scenarios (all centralized games, ``GameOptions(terminal="cost")``, T = 40, Ts =
   circle of radius 4 m, each heading to the antipodal point (a side swap), in a 12 m x 12 m
   boundary with two small circle obstacles placed off-centre (which also breaks the symmetry).
 
-Measurements (all with :class:`ipgsim.ilqr.SolverConfig` defaults, float64, wall clock around
-``jax.block_until_ready``):
+Measurements (float64, wall clock around ``jax.block_until_ready``):
 
-* ``cold``: solve from zero controls to convergence (``solve_game(params, x0)``), median over
-  repeats. Compilation is excluded and reported separately (first call minus a steady call,
-  per call signature: the cold call with ``duals0=None`` and the warm call with duals and
-  regulariser compile separately).
-* ``warm``: a receding-horizon run of ``WARM_STEPS`` steps starting from the cold solution:
-  apply the first control to the true state with :func:`ipgsim.dynamics.unicycle_step`, shift
-  the previous solution with :func:`ipgsim.ilqr.shift_warm_start` (controls and multipliers),
-  carry the regulariser over, re-solve. The whole run is repeated; each step's time is the
-  median over repeats; ``warm_ms_median`` / ``warm_ms_worst`` are the median / maximum over
-  the steps.
+* ``cold``: solve from zero controls to convergence with the :class:`ipgsim.ilqr.SolverConfig`
+  defaults (``solve_game(params, x0)``), median over repeats. Compilation is excluded and
+  reported separately (first call minus a steady call, per call signature: the cold call with
+  ``duals0=None`` and the warm call with duals and regulariser compile separately).
+* ``warm`` (n2, n8): a receding-horizon run of ``WARM_STEPS`` steps with the closed loop's
+  solver settings, :data:`ipgsim.planners.CLOSED_LOOP_SOLVER` (30 iterations at most per step,
+  ``rel_tol`` 1e-4, ``penalty_init`` 100), warm-started as the planners do it: apply the first
+  control to the true state with :func:`ipgsim.dynamics.unicycle_step`, shift the previous
+  solution with :func:`ipgsim.ilqr.shift_warm_start` (controls and multipliers), carry the
+  regulariser over clipped to ``[reg_min, 1]``, re-solve. The run starts from a cold solve with
+  these settings. The whole run is repeated; each step's time is the median over repeats;
+  ``warm_ms_median`` / ``warm_ms_worst`` are the median / maximum over the steps. n4 is
+  measured cold only (``WARM_NS``), which keeps the whole benchmark within about 3 minutes.
 * ``ipopt``: the same joint problem written by hand in CasADi (multiple shooting, SX, exact
   Hessian), solved by IPOPT (mumps) from the same initial guess (zero controls, states rolled
   out from ``x0``, i.e. held at ``x0``). Both optima are evaluated with
   :func:`ipgsim.ilqr.objective` on states re-simulated from the controls with ipgsim's dynamics,
   and their constraint violations with :func:`ipgsim.ilqr.max_violation` (plus the input box).
   Done at each scenario's initial state (``nK.ipopt``; the top-level ``ipopt_ratio`` and
-  ``cost_gap_rel`` are those of ``n2``) and, for n2/n4, at a harder mid-run state
+  ``cost_gap_rel`` are those of ``n2``) and, for n2, at a harder mid-run state
   (``nK.ipopt_mid``). IPOPT is capped at ``IPOPT_MAX_ITER`` iterations: where the optimum sits
   on the kink of the reverse cost ``B max(-v, 0)`` (an agent stopping with v = 0) it cannot
   certify optimality and runs to the cap (``ipopt_success: false``).
+* ``compile_s``: compile time of the n2 solver, cold call + warm call (first call minus steady
+  call, so tracing and lowering included); per-N figures in ``nK.compile_s_*``.
 * Diagnostics: ``cold_at_warm_states`` (cold solves at the true states of the warm run: does
   warm starting save iterations, and does it end at the same cost?), ``warm_augmented_lagrangian``
   (multiplier updates and the penalties they left behind), ``warm_fit`` (time = fixed +
@@ -62,7 +66,14 @@ import ipgsim  # noqa: F401  (switches JAX to float64)
 from ipgsim.agents import AgentParams, centralized_pairs
 from ipgsim.dynamics import unicycle_step
 from ipgsim.game import GAME, GameOptions, GameParams, centralized_game, solve_game
-from ipgsim.ilqr import SolverConfig, max_violation, objective, rollout, shift_warm_start
+from ipgsim.ilqr import (
+    SolverConfig,
+    init_duals,
+    max_violation,
+    objective,
+    rollout,
+    shift_warm_start,
+)
 from ipgsim.world import Circle, World
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,13 +83,21 @@ N2_CASE = "2_agent_0903131308"
 HORIZON = 40
 TS = 0.1
 WARM_STEPS = 30
+WARM_NS = (2, 8)  # scenarios with a receding-horizon (warm) run
 COLD_REPEATS = {2: 15, 4: 7, 8: 3}
 WARM_REPEATS = {2: 5, 4: 3, 8: 2}
 IPOPT_REPEATS = {2: 5, 4: 3, 8: 2}
-IPOPT_MID = {2: 20, 4: 15}  # also compare at the true state after this many warm steps
+IPOPT_MID = {2: 20}  # also compare at the true state after this many warm steps
 IPOPT_MAX_ITER = 1000
 COLD_AT_STRIDE = {2: 1, 4: 1, 8: 10}  # cold re-solves at every k-th state of the warm run
-CONFIG = SolverConfig()
+CONFIG = SolverConfig()  # cold solves
+try:  # warm solves: the closed loop's per-step settings
+    from ipgsim.planners import CLOSED_LOOP_SOLVER as WARM_CONFIG
+
+    WARM_CONFIG_SOURCE = "ipgsim.planners.CLOSED_LOOP_SOLVER"
+except ImportError:  # pragma: no cover (planners unavailable): the same settings, by value
+    WARM_CONFIG = SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=8, penalty_init=100.0)
+    WARM_CONFIG_SOURCE = "copy of ipgsim.planners.CLOSED_LOOP_SOLVER (import failed)"
 OPTIONS = GameOptions(terminal="cost", horizon=HORIZON, ts=TS)
 IPOPT_TOL = 1e-6  # IPOPT's scaled NLP error; ipgsim's inner rel_tol is 1e-6
 IPOPT_CONSTR_TOL = CONFIG.constraint_tol  # 1e-4, as ipgsim's constraint_tol
@@ -157,7 +176,17 @@ def solve_cold(params: GameParams, x0):
 
 
 def solve_warm(params: GameParams, x, U, duals, reg):
-    return solve_game(params, x, U, config=CONFIG, duals0=duals, reg0=reg)
+    return solve_game(params, x, U, config=WARM_CONFIG, duals0=duals, reg0=reg)
+
+
+def solve_warm_first(params: GameParams, x0):
+    """Cold solve with the warm-run settings: where a receding-horizon run starts."""
+    return solve_game(params, x0, config=WARM_CONFIG)
+
+
+def warm_reg(sol):
+    """The regulariser carried over, clipped as the planners do (``planners._batched``)."""
+    return jnp.clip(sol.reg, WARM_CONFIG.reg_min, 1.0)
 
 
 def _sol_summary(sol) -> dict:
@@ -171,7 +200,7 @@ def _sol_summary(sol) -> dict:
 
 
 def warm_run(params: GameParams, x0: np.ndarray, sol0, steps: int):
-    """One receding-horizon run from the cold solution ``sol0`` at ``x0``.
+    """One receding-horizon run from the solution ``sol0`` at ``x0`` (closed-loop settings).
 
     Returns per-step solve times (s), the solutions and the true states each solve started from.
     """
@@ -183,7 +212,8 @@ def warm_run(params: GameParams, x0: np.ndarray, sol0, steps: int):
         u0 = sol.U[0].reshape(n, 2)
         x = jax.block_until_ready(unicycle_step(x.reshape(n, 4), u0, TS).reshape(-1))
         U, duals = jax.block_until_ready(shift_warm_start(sol))
-        sol, dt = _timed(lambda x=x, U=U, d=duals, r=sol.reg: solve_warm(params, x, U, d, r))
+        reg = warm_reg(sol)
+        sol, dt = _timed(lambda x=x, U=U, d=duals, r=reg: solve_warm(params, x, U, d, r))
         times.append(dt)
         sols.append(sol)
         states.append(np.asarray(x))
@@ -215,17 +245,36 @@ def bench_ipgsim(n: int, params: GameParams, x0: np.ndarray) -> tuple[dict, obje
         f"converged {bool(sol.converged)}, cost {float(sol.cost):.4f}; compile {compile_cold:.2f} s"
     )
 
-    # the warm call signature (duals and regulariser given) compiles separately
+    cold_res = {
+        "cold_ms_median": 1e3 * cold,
+        "cold_ms_min": 1e3 * min(cold_times),
+        "iters_cold": int(sol.iterations),
+        "outer_cold": int(sol.outer),
+        "cold_converged": bool(sol.converged),
+        "cold_cost": float(sol.cost),
+        "cold_max_violation": float(sol.max_violation),
+        "cold_ms_per_iter": 1e3 * cold / max(int(sol.iterations), 1),
+        "cold_repeats": COLD_REPEATS[n],
+        "compile_s_cold_call": compile_cold,
+    }
+    if n not in WARM_NS:
+        return cold_res, sol, []
+
+    # the warm call signature (closed-loop settings, duals and regulariser given) compiles
+    # separately; its first solve starts as the planners' first step: zero controls, fresh
+    # multipliers
     log(f"[n{n}] compiling warm solver ...")
-    U, duals = shift_warm_start(sol)
     xf = jnp.asarray(x0, float).reshape(-1)
-    _, t_first_w = _timed(lambda: solve_warm(params, xf, U, duals, sol.reg))
-    _, t_second_w = _timed(lambda: solve_warm(params, xf, U, duals, sol.reg))
+    U0 = jnp.zeros_like(sol.U)
+    d0 = init_duals(GAME, params, rollout(GAME, params, xf, U0), U0, WARM_CONFIG)
+    r0 = jnp.asarray(WARM_CONFIG.reg_init)
+    sol_w0, t_first_w = _timed(lambda: solve_warm(params, xf, U0, d0, r0))
+    _, t_second_w = _timed(lambda: solve_warm(params, xf, U0, d0, r0))
     compile_warm = max(t_first_w - t_second_w, 0.0)
 
     runs = []
     for r in range(WARM_REPEATS[n]):
-        times, sols, states = warm_run(params, x0, sol, WARM_STEPS)
+        times, sols, states = warm_run(params, x0, sol_w0, WARM_STEPS)
         runs.append((times, [int(s.iterations) for s in sols]))
         log(
             f"[n{n}] warm run {r}: median {statistics.median(times) * 1e3:.2f} ms, "
@@ -273,18 +322,11 @@ def bench_ipgsim(n: int, params: GameParams, x0: np.ndarray) -> tuple[dict, obje
     }
     x_end = states[-1].reshape(n, 4)
     goal_err = float(np.linalg.norm(x_end[:, :2] - np.asarray(params.goal)[:, :2], axis=1).sum())
-    res = {
+    res = cold_res | {
         "warm_ms_median": 1e3 * float(np.median(per_step)),
         "warm_ms_worst": 1e3 * float(per_step.max()),
         "warm_ms_p90": 1e3 * float(np.percentile(per_step, 90)),
         "warm_ms_median_of_min": 1e3 * float(np.median(per_step_min)),
-        "cold_ms_median": 1e3 * cold,
-        "cold_ms_min": 1e3 * min(cold_times),
-        "iters_cold": int(sol.iterations),
-        "outer_cold": int(sol.outer),
-        "cold_converged": bool(sol.converged),
-        "cold_cost": float(sol.cost),
-        "cold_max_violation": float(sol.max_violation),
         "iters_warm_median": float(np.median(iters)),
         "iters_warm_max": int(max(iters)),
         "iters_warm": iters,
@@ -295,7 +337,7 @@ def bench_ipgsim(n: int, params: GameParams, x0: np.ndarray) -> tuple[dict, obje
         "warm_ms_per_iter_median": float(
             np.median([1e3 * t / max(i, 1) for t, i in zip(per_step, iters, strict=True)])
         ),
-        "cold_ms_per_iter": 1e3 * cold / max(int(sol.iterations), 1),
+        "warm_start_iterations": int(sol_w0.iterations),
         "warm_not_converged_steps": int(sum(not c for c in conv)),
         "warm_max_violation": float(max(float(s.max_violation) for s in sols)),
         "warm_steps": WARM_STEPS,
@@ -318,8 +360,6 @@ def bench_ipgsim(n: int, params: GameParams, x0: np.ndarray) -> tuple[dict, obje
             ),
             "after_warm_run": goal_err,
         },
-        "cold_repeats": COLD_REPEATS[n],
-        "compile_s_cold_call": compile_cold,
         "compile_s_warm_call": compile_warm,
     }
     return res, sol, states
@@ -548,8 +588,8 @@ def main() -> None:
     n2 = out["n2"]
     out["compile_s"] = n2["compile_s_cold_call"] + n2["compile_s_warm_call"]
     out["compile_s_note"] = (
-        "n2 cold-call + warm-call compile (first call minus steady call); per-N figures in "
-        "nK.compile_s_*"
+        "n2 cold-call (SolverConfig defaults) + warm-call (closed-loop settings) compile, first "
+        "call minus steady call, tracing included; per-N figures in nK.compile_s_*"
     )
     ip = n2.get("ipopt")
     out["ipopt_ratio"] = ip["ipopt_ratio"] if ip else None
@@ -591,6 +631,14 @@ def main() -> None:
         "platform": platform.platform(),
         "x64": bool(jax.config.jax_enable_x64),
         "solver_config": asdict(CONFIG),
+        "solver_config_use": "cold solves and the IPOPT comparison",
+        "warm_solver_config": asdict(WARM_CONFIG),
+        "warm_solver_config_source": WARM_CONFIG_SOURCE,
+        "warm_start_rule": (
+            "previous solution shifted by one step (controls and stage multipliers), "
+            "regulariser carried over clipped to [reg_min, 1], as ipgsim.planners does; the "
+            "run starts from zero controls and fresh multipliers"
+        ),
         "game_options": asdict(OPTIONS),
         "horizon": HORIZON,
         "warm_steps": WARM_STEPS,

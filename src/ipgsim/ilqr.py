@@ -28,6 +28,7 @@ Shapes: ``x0 (n,)``, ``U (T, m)``, ``X (T+1, n)``; stage constraints ``(T, nc)``
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -169,6 +170,23 @@ def _mm(a: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
 
 
+def _gram(Jt: jax.Array, w: jax.Array) -> jax.Array:
+    """``Jt diag(w) Jt^T`` for ``Jt (..., p, c)``, ``w (..., c)``.
+
+    A ``dot`` at every size: XLA on CPU hands a broadcast multiply-and-sum of this shape
+    (outside a loop) to a library reduction that was 2x slower than the ``dot`` at 2 agents.
+    """
+    return jnp.einsum("...zc,...yc->...zy", Jt * w[..., None, :], Jt)
+
+
+def _jacobians_t(f: Callable, z: jax.Array):
+    """``(f(z), Jacobians of f at z)``, the Jacobians tangent-major: ``(len(z), *out.shape)``
+    for each output leaf, i.e. transposed. (What ``jax.jacfwd`` computes, without moving the
+    tangent axis last: the backward pass consumes the transposes.)"""
+    basis = jnp.eye(z.shape[0], dtype=z.dtype)
+    return jax.vmap(lambda v: jax.jvp(f, (z,), (v,)), out_axes=(None, 0))(basis)
+
+
 def _spd_solve(A: jax.Array, rhs: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Solve ``A X = rhs`` for a small symmetric ``A``; ``ok`` is false unless ``A`` is
     positive definite (and the result finite).
@@ -296,7 +314,7 @@ class _Model(NamedTuple):
 
     gz: jax.Array  # (T, n+m) stage gradients
     Hz: jax.Array  # (T, n+m, n+m) stage Hessians
-    F: jax.Array  # (T, n, n+m) dynamics Jacobians [A B]
+    Ft: jax.Array  # (T, n+m, n) transposed dynamics Jacobians [A B]^T
     vx: jax.Array  # (n,) terminal gradient
     vxx: jax.Array  # (n, n) terminal Hessian
 
@@ -359,8 +377,8 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
     cfg = config
     alphas = 0.5 ** jnp.arange(cfg.n_alphas, dtype=jnp.float64)
 
-    def evaluate(X, U, duals, params) -> _Point:
-        """Objective, constraint values and merit of a trajectory (one pass over the stages)."""
+    def values(X, U, params):
+        """Objective and constraint values ``(c, ct, h)`` of a trajectory (one pass)."""
         ks = jnp.arange(U.shape[0])
 
         def stage(x, u, k):
@@ -369,7 +387,11 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         l, c = jax.vmap(stage)(X[:-1], U, ks)
         xT = X[-1]
         cost = jnp.sum(l) + problem.terminal_cost(xT, params)
-        cvals = (c, fns.terminal_ineq(xT, params), fns.terminal_eq(xT, params))
+        return cost, (c, fns.terminal_ineq(xT, params), fns.terminal_eq(xT, params))
+
+    def evaluate(X, U, duals, params) -> _Point:
+        """Objective, constraint values and merit of a trajectory."""
+        cost, cvals = values(X, U, params)
         return _Point(X, U, cost, cvals, merit_of(cost, cvals, duals))
 
     def merit_of(cost, cvals, duals: Duals):
@@ -390,7 +412,7 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         that curvature is negative and, multiplied by a large multiplier, wrecks the model.
 
         One forward-mode Jacobian per stage of ``z -> (grad l(z), c(z), f(z))`` gives the cost
-        Hessian, the constraint Jacobian and the dynamics Jacobian together.
+        Hessian, the constraint Jacobian and the dynamics Jacobian together, transposed.
         """
         n = X.shape[1]
         ks = jnp.arange(U.shape[0])
@@ -398,32 +420,33 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         def stage_z(z, k):
             x, u = z[:n], z[n:]
             g = jax.grad(lambda z: problem.stage_cost(z[:n], z[n:], k, params))(z)
-            out = (g, fns.stage_ineq(x, u, k, params), problem.dynamics(x, u, params))
-            return out, out[:2]
+            return g, fns.stage_ineq(x, u, k, params), problem.dynamics(x, u, params)
 
         Z = jnp.concatenate([X[:-1], U], axis=1)
-        (H, J, F), (g, c) = jax.vmap(jax.jacfwd(stage_z, has_aux=True))(Z, ks)
+        # the Hessian is symmetric: its tangent-major form serves as it is
+        (g, c, _), (H, Jt, Ft) = jax.vmap(lambda z, k: _jacobians_t(lambda z: stage_z(z, k), z))(
+            Z, ks
+        )
         if c.shape[1]:
             force = jnp.maximum(0.0, duals.lam + duals.mu * c)
             w = jnp.where(force > 0, duals.mu, 0.0)
-            g = g + jnp.einsum("tcz,tc->tz", J, force)
-            H = H + jnp.einsum("tcz,tcy->tzy", J * w[:, :, None], J)
+            g = g + jnp.einsum("tzc,tc->tz", Jt, force)
+            H = H + _gram(Jt, w)
 
         def terminal(x):
             vx = jax.grad(problem.terminal_cost)(x, params)
-            out = (vx, fns.terminal_ineq(x, params), fns.terminal_eq(x, params))
-            return out, out
+            return vx, fns.terminal_ineq(x, params), fns.terminal_eq(x, params)
 
-        (vxx, Jt, Jh), (vx, ct, h) = jax.jacfwd(terminal, has_aux=True)(X[-1])
+        (vx, ct, h), (vxx, Jtt, Jht) = _jacobians_t(terminal, X[-1])
         if ct.shape[0]:
             force = jnp.maximum(0.0, duals.lam_t + duals.mu_t * ct)
             w = jnp.where(force > 0, duals.mu_t, 0.0)
-            vx = vx + Jt.T @ force
-            vxx = vxx + (Jt.T * w) @ Jt
+            vx = vx + Jtt @ force
+            vxx = vxx + _gram(Jtt, w)
         if h.shape[0]:
-            vx = vx + Jh.T @ (duals.lam_eq + duals.mu_eq * h)
-            vxx = vxx + (Jh.T * duals.mu_eq) @ Jh
-        return _Model(g, H, F, vx, 0.5 * (vxx + vxx.T))
+            vx = vx + Jht @ (duals.lam_eq + duals.mu_eq * h)
+            vxx = vxx + _gram(Jht, duals.mu_eq)
+        return _Model(g, H, Ft, vx, 0.5 * (vxx + vxx.T))
 
     def backward(d: _Model, reg, U, params):
         n, m = d.vx.shape[0], U.shape[1]
@@ -437,10 +460,9 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
 
         def step(carry, inp):
             vx, vxx, dv1, dv2, ok = carry
-            gz, Hz, F, lo_k, hi_k = inp
-            Ft = F.T
+            gz, Hz, Ft, lo_k, hi_k = inp
             qz = gz + _mm(Ft, vx)
-            Qzz = Hz + _mm(Ft, _mm(vxx, F))
+            Qzz = Hz + _mm(_mm(Ft, vxx), Ft.T)
             Qzz = 0.5 * (Qzz + Qzz.T)
             qx, qu = qz[:n], qz[n:]
             qxx, qux, quu = Qzz[:n, :n], Qzz[n:, :n], Qzz[n:, n:]
@@ -464,7 +486,7 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
 
         init = (d.vx, d.vxx, jnp.zeros(()), jnp.zeros(()), jnp.array(True))
         (_, _, dv1, dv2, ok), S = jax.lax.scan(
-            step, init, (d.gz, d.Hz, d.F, at_lo, at_hi), reverse=True
+            step, init, (d.gz, d.Hz, d.Ft, at_lo, at_hi), reverse=True
         )
         return S, dv1, dv2, ok
 
@@ -577,17 +599,14 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
     ) -> Solution:
         U0 = project(U0, params)
         X = rollout(problem, params, x0, U0)
-        if duals0 is None:
-            cvals = jax.eval_shape(lambda: constraint_values(problem, params, X, U0))
-            duals = _duals_like(jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), cvals), cfg)
-        else:
-            duals = duals0
-        pt = evaluate(X, U0, duals, params)
+        cost, cvals = values(X, U0, params)
+        duals = _duals_like(cvals, cfg) if duals0 is None else duals0
+        pt = _Point(X, U0, cost, cvals, merit_of(cost, cvals, duals))
         reg = jnp.asarray(cfg.reg_init if reg0 is None else reg0, dtype=X.dtype)
-        zero_model = jax.tree.map(
-            lambda a: jnp.zeros(a.shape, a.dtype),
-            jax.eval_shape(lambda: derivatives(X, U0, duals, params)),
-        )
+        T, m = U0.shape
+        n, nz = X.shape[1], X.shape[1] + m
+        z = functools.partial(jnp.zeros, dtype=X.dtype)
+        zero_model = _Model(z((T, nz)), z((T, nz, nz)), z((T, nz, n)), z((n,)), z((n, n)))
         f = jnp.array(False)
         s0 = _State(
             pt,
