@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Annotated
@@ -32,6 +35,52 @@ PAPER_TABLE = {
 
 class UsageError(Exception):
     """Bad input from the user: reported in one line, exit code 2."""
+
+
+_ON_ABORT: dict[str, str | None] = {"hint": None}  # what main() says after Ctrl-C
+
+
+def _check_out(out: Path, force: bool, option: str = "--out") -> None:
+    """Refuse an output folder that is a file, or that exists and is not empty (unless
+    ``force``): checked before any work, so a refusal costs nothing."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{option} {out} exists and is not a folder")
+    if out.is_dir() and not force and any(out.iterdir()):
+        raise UsageError(
+            f"{option} {out} exists and is not empty; pass --force to overwrite its files"
+        )
+
+
+@contextlib.contextmanager
+def _staged(out: Path):
+    """A fresh folder next to ``out`` to write into. On success its contents move into
+    ``out`` (created if needed; entries of the same name are replaced, others kept); on any
+    failure it is removed, with the parent folders it created, so no partial output is left."""
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; give the usual permissions
+    try:
+        yield tmp
+        if not out.exists():
+            os.replace(tmp, out)
+            return
+        for entry in sorted(tmp.iterdir()):
+            target = out / entry.name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            os.replace(entry, target)
+        tmp.rmdir()
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for p in created:  # deepest first
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        raise
 
 
 def _setup() -> None:
@@ -75,8 +124,16 @@ def bench(
     resume: Annotated[
         bool, typer.Option(help="Reuse finished runs of an interrupted bench.")
     ] = False,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing --json file.")] = False,
+    jobs: Annotated[
+        int, typer.Option(help="Worker processes (results are the same for any number).")
+    ] = 1,
 ) -> None:
-    """Run methods over narrow-way cases and print the paper's Table I."""
+    """Run methods over narrow-way cases and print the paper's Table I.
+
+    With --json, every finished run is also appended to <json>.runs.jsonl (first line: the
+    settings); after an interruption the same command with --resume continues from there and
+    gives the same final numbers."""
     _setup()
     from ipgsim import experiments, scenarios
     from ipgsim.sim import SimConfig
@@ -95,24 +152,43 @@ def bench(
         case_list = scenarios.random_narrow_way(trials, seed)
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
+    if not ms:
+        raise UsageError("--methods names no method")
+    for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):
+        if not (v > 0 and v < float("inf")):
+            raise UsageError(f"{opt} must be a positive number of seconds, not {v}")
+    if json_out is not None:
+        if json_out.is_dir():
+            raise UsageError(f"--json {json_out} is a folder")
+        if json_out.exists() and not force:
+            raise UsageError(f"--json {json_out} exists; pass --force to overwrite it")
     if max_time < time_limit:
         max_time = time_limit
     limits = sorted({time_limit, max_time, *[t for t in (10.0, 12.5, 15.0) if t <= max_time]})
     config = SimConfig(max_time=max_time)
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
-    if runs_path and runs_path.exists():
-        if not resume:
-            raise UsageError(
-                f"{runs_path} exists (an interrupted bench); pass --resume to "
-                "continue it or delete it"
-            )
-        for line in runs_path.read_text().splitlines():
-            if line.strip():
-                r = experiments.CaseResult.from_dict(json.loads(line))
-                done[(r.case, r.method)] = r
+    if runs_path:
+        settings = {
+            "scenario": scenario,
+            "cases": cases,
+            "trials": len(case_list),
+            "seed": seed if cases == "random" else None,
+            "methods": ms,
+            "time_limit": time_limit,
+            "max_time": max_time,
+            "case_digest": _case_digest(case_list),
+        }
+        done = _bench_log(runs_path, settings, resume)
+        _ON_ABORT["hint"] = (
+            f"finished runs are kept in {runs_path}; the same command with --resume continues"
+        )
     results = []
     t0 = time.perf_counter()
+    if jobs != 1:  # run the missing runs across processes; the loop below then collects them
+        done = _bench_parallel(
+            [(sc, m) for sc in case_list for m in ms], config, limits, done, runs_path, jobs
+        )
     with _progress() as prog:
         task = prog.add_task("bench", total=len(case_list) * len(ms))
         for sc in case_list:
@@ -122,10 +198,7 @@ def bench(
                     prog.update(task, description=f"{sc.name} {m}")
                     r = experiments.run_case(sc, m, config, limits)
                     if runs_path:
-                        with open(runs_path, "a") as f:
-                            f.write(json.dumps(r.to_dict()) + "\n")
-                            f.flush()
-                            os.fsync(f.fileno())
+                        _append_run(runs_path, r)
                 results.append(r)
                 prog.advance(task)
     wall = time.perf_counter() - t0
@@ -148,6 +221,28 @@ def bench(
         if runs_path and runs_path.exists():
             runs_path.unlink()
         console.print(f"results written to {json_out}")
+
+
+def _bench_parallel(pairs, config, limits, done: dict, runs_path: Path | None, jobs: int) -> dict:
+    """``bench --jobs``: the runs not in ``done``, on ``jobs`` worker processes."""
+    from ipgsim.dataset import DatasetError, open_executor, run_cases
+
+    todo = [(sc, m) for sc, m in pairs if (sc.name, m) not in done]
+    with _progress() as prog:
+        task = prog.add_task(
+            f"bench ({jobs} processes)", total=len(pairs), completed=len(pairs) - len(todo)
+        )
+
+        def record(r) -> None:
+            if runs_path:
+                _append_run(runs_path, r)
+            prog.advance(task)
+
+        try:
+            with open_executor(jobs) as ex:
+                return {**done, **run_cases(todo, config, limits, ex, on_result=record)}
+        except DatasetError as e:
+            raise UsageError(str(e)) from None
 
 
 def _print_table(tab: dict, time_limit: float, with_paper: bool) -> None:
@@ -176,18 +271,167 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool) -> None:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from ipgsim import io
+
+    io.write_text(path, text)
+
+
+# The runs log of a bench (<json>.runs.jsonl): the first line is {"bench_settings": {...}},
+# every further line one finished run (CaseResult.to_dict()), appended and fsynced as it
+# finishes. A kill can cut the last line short; that line is dropped on --resume.
+
+
+def _case_digest(case_list) -> str:
+    import hashlib
+
+    text = repr([(sc.name, sc.agents, sc.world, sc.ts, sc.horizon) for sc in case_list])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
+    """Start the runs log of a bench, or (``resume``) read the finished runs of an interrupted
+    one recorded with the same ``settings``."""
+    from ipgsim import __version__, experiments, io
+
+    settings = {**settings, "ipgsim": __version__}
+    header = json.dumps({"bench_settings": settings})
+    if not runs_path.exists():
+        io.write_text(runs_path, header + "\n")
+        return {}
+    if not resume:
+        raise UsageError(
+            f"{runs_path} exists (an interrupted bench); pass --resume to continue it or delete it"
+        )
+    text = runs_path.read_bytes().decode("utf-8", errors="replace")
+    lines = text.split("\n")
+    records, kept, cut = [], [], False
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            d = json.loads(line)
+            rec = d if n == 1 else experiments.CaseResult.from_dict(d)
+        except (ValueError, KeyError, TypeError):
+            if all(not rest.strip() for rest in lines[n:]):  # the last line, cut short
+                cut = True
+                break
+            raise UsageError(
+                f"{runs_path}: line {n} is not a bench record; delete the file to start over"
+            ) from None
+        records.append(rec)
+        kept.append(line)
+    old = records[0].get("bench_settings") if records and isinstance(records[0], dict) else None
+    if old is None:
+        raise UsageError(
+            f"{runs_path} has no settings line (an older ipgsim wrote it); delete it to start over"
+        )
+    diff = [
+        f"{k} {_show(old.get(k))}, not {_show(v)}" for k, v in settings.items() if old.get(k) != v
+    ]
+    if diff:
+        raise UsageError(
+            f"--resume: {runs_path} was recorded with other settings ({'; '.join(diff)}); "
+            "rerun with those settings or delete the file"
+        )
+    if cut:  # appends must start on a fresh line
+        io.write_text(runs_path, "\n".join(kept) + "\n")
+        _print_error(f"note: dropped a partly written last line of {runs_path}")
+    return {(r.case, r.method): r for r in records[1:]}
+
+
+def _show(v) -> str:
+    if isinstance(v, list):
+        return ",".join(map(str, v))
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def _append_run(runs_path: Path, r) -> None:
+    """Append one finished run to the runs log, durably (flushed and fsynced)."""
+    with open(runs_path, "a") as f:
+        f.write(json.dumps(r.to_dict()) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+@app.command()
+def generate(
+    scenario: Annotated[
+        str,
+        typer.Argument(
+            help="Scenario family (narrow_way, circle_swap, corridor) or a built-in "
+            "scenario (jittered copies)."
+        ),
+    ],
+    out: Annotated[Path, typer.Option(help="Dataset folder (shards + manifest.json).")],
+    count: Annotated[int, typer.Option(help="Cases to draw.")] = 16,
+    seed: Annotated[
+        int, typer.Option(help="Seed; case k draws from child k of SeedSequence(seed).")
+    ] = 0,
+    methods: Annotated[str, typer.Option(help="Comma-separated methods.")] = "ipg",
+    batch: Annotated[int, typer.Option(help="Cases per shard (and per task).")] = 16,
+    jobs: Annotated[
+        int | None, typer.Option(help="Worker processes (--dask local: workers; default 1 / CPUs).")
+    ] = None,
+    dask: Annotated[
+        str | None,
+        typer.Option(help="'local' (a LocalCluster) or a scheduler address tcp://host:port."),
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="Complete an interrupted dataset in --out.")] = False,
+    force: Annotated[bool, typer.Option(help="Replace a dataset already in --out.")] = False,
+    agents: Annotated[int | None, typer.Option(help="Agents (circle_swap, corridor).")] = None,
+    jitter: Annotated[
+        float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
+    ] = None,
+    time_limit: Annotated[
+        float | None, typer.Option(help="Run and judge each case this long (s).")
+    ] = None,
+    engine: Annotated[
+        str, typer.Option(help="loop, lockstep (batched episodes) or auto (lockstep on GPU).")
+    ] = "auto",
+) -> None:
+    """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset)."""
+    _setup()
+    from ipgsim import dataset
+
+    try:
+        spec = dataset.spec_from_options(
+            scenario, count, seed, methods, batch, agents, jitter, time_limit, engine
+        )
+        dataset.check_out(spec, out, resume, force)
+        with _progress() as prog, dataset.open_executor(jobs, dask) as ex:
+            task = prog.add_task(f"{scenario} ({ex.label})", total=None)
+            manifest = dataset.generate(
+                spec,
+                out,
+                ex,
+                resume=resume,
+                force=force,
+                on_start=lambda total, done: prog.update(task, total=total, completed=done),
+                on_shard=lambda entry, done, total: prog.update(task, completed=done),
+            )
+    except dataset.DatasetError as e:
+        raise UsageError(str(e)) from None
+    n = sum(e["episodes"]["rows"] for e in manifest["shards"])
+    console.print(
+        f"{n} episodes in {len(manifest['shards'])} shards written to {out}/ "
+        f"({manifest['wall_s']:.1f} s)",
+        highlight=False,
+    )
 
 
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("ipgsim-demo"),
+    force: Annotated[
+        bool, typer.Option(help="Write into an existing, non-empty --out folder.")
+    ] = False,
 ) -> None:
     """Run the narrow-way interaction with IPG agents; write a figure, an animation and the
     trajectory data into OUT."""
     t0 = time.perf_counter()
+    _check_out(out, force)
     _setup()
     from ipgsim import scenarios
     from ipgsim.sim import run
@@ -196,7 +440,8 @@ def demo(
     with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
         ep = run(sc)
     ep.info.update(method="ipg", seed=None)
-    files = _write_outputs(ep, out, "ipg", None, animation=True, mp4=False)
+    with _staged(out) as stage:
+        files = _write_outputs(ep, stage, "ipg", None, animation=True, mp4=False)
     o = ep.outcome()
     console.print(
         f"[bold]{sc.name}[/]: {o.status}"
@@ -215,7 +460,9 @@ SWEEP_PARAMS = ("Q", "D", "s")
 
 def _load_for_cli(name: str, method: str | None, time_limit: float | None):
     """Scenario ``name`` (built-in or YAML), driven by ``method`` if given, with
-    ``time_limit`` if given; every problem is a one-line :class:`UsageError`."""
+    ``time_limit`` if given. Bad options are a one-line :class:`UsageError`; an invalid
+    scenario is a :class:`~ipgsim.scenarios.ScenarioError` listing every problem (main()
+    prints it as ``ipgsim validate`` does)."""
     import dataclasses
     import math
 
@@ -225,13 +472,12 @@ def _load_for_cli(name: str, method: str | None, time_limit: float | None):
         raise UsageError(f"unknown method {method!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise UsageError(f"--time-limit must be a positive number of seconds, not {time_limit}")
-    try:
-        sc = scenarios.load_scenario(name)
-    except scenarios.ScenarioError as e:
-        raise UsageError(str(e).replace("\n", "; ")) from None
+    sc = scenarios.load_scenario(name)
     if method is not None:
         sc = sc.with_method(method)
     if time_limit is not None:
+        if time_limit < sc.ts:
+            raise UsageError(f"--time-limit {time_limit:g} is shorter than one step ({sc.ts:g} s)")
         sc = dataclasses.replace(sc, time_limit=time_limit)
     return sc
 
@@ -282,6 +528,9 @@ def run_cmd(
     time_limit: Annotated[
         float | None, typer.Option(help="Run this long (s); default the scenario's limit.")
     ] = None,
+    force: Annotated[
+        bool, typer.Option(help="Write into an existing, non-empty --out folder.")
+    ] = False,
 ) -> None:
     """Simulate one scenario and write a figure, an animation, summary.json and the
     trajectory data into a folder."""
@@ -292,12 +541,12 @@ def run_cmd(
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
+    _check_out(out, force)
     with console.status(f"simulating {sc.name} ({label}; the first run compiles)..."):
         ep = run(sc)
     ep.info.update(method=label, seed=seed)
-    files = _write_outputs(ep, out, label, seed, animation)
+    with _staged(out) as stage:
+        files = _write_outputs(ep, stage, label, seed, animation)
     o = ep.outcome()
     console.print(
         f"[bold]{sc.name}[/] ({label}): {o.status}"
@@ -348,6 +597,9 @@ def sweep(
     data: Annotated[
         bool, typer.Option("--data/--no-data", help="Also write each run's data to a sub-folder.")
     ] = True,
+    force: Annotated[
+        bool, typer.Option(help="Write into an existing, non-empty --out folder.")
+    ] = False,
 ) -> None:
     """Vary one parameter of one agent and overlay the resulting paths (the paper's
     parameter-effect figure): sweep.png, sweep.json and, per value, the run's data."""
@@ -365,8 +617,7 @@ def sweep(
         raise UsageError(f"--agent must be in 0..{sc.n_agents - 1}, not {agent}")
     label = method or io.method_label(sc)
     out = out or Path("ipgsim-sweep") / f"{sc.name}-{param}"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
+    _check_out(out, force)
 
     def with_value(v: float):
         p = sc.agents[agent].params
@@ -389,19 +640,19 @@ def sweep(
             ep.info.update(method=label, seed=None, sweep={"param": param, "value": v})
             episodes.append(ep)
             prog.advance(task)
-    out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for v, ep in zip(vals, episodes, strict=True):
-        s = io.summary(ep, method=label)
-        rows.append({"value": v, "outcome": s["outcome"], "agents": s["agents"]})
-        if data:
-            io.write_run(ep, out / f"{param}={v:g}", method=label)
-    io.write_json(
-        out / "sweep.json",
-        {"scenario": sc.name, "method": label, "param": param, "agent": agent, "runs": rows},
-    )
-    fig = viz.sweep_figure(episodes, vals, param, agent, path=out / "sweep.png")
-    fig.clear()
+    with _staged(out) as stage:
+        for v, ep in zip(vals, episodes, strict=True):
+            s = io.summary(ep, method=label)
+            rows.append({"value": v, "outcome": s["outcome"], "agents": s["agents"]})
+            if data:
+                io.write_run(ep, stage / f"{param}={v:g}", method=label)
+        io.write_json(
+            stage / "sweep.json",
+            {"scenario": sc.name, "method": label, "param": param, "agent": agent, "runs": rows},
+        )
+        fig = viz.sweep_figure(episodes, vals, param, agent, path=stage / "sweep.png")
+        fig.clear()
     for v, ep in zip(vals, episodes, strict=True):
         o = ep.outcome()
         console.print(
@@ -421,22 +672,104 @@ def list_scenarios() -> None:
         console.print(f"[bold]{name}[/]: {sc.description or ''} ({sc.n_agents} agents)")
 
 
+# ---------------------------------------------------------------------------------------------
+# schema / validate: the scenario file format
+
+
+def schema_text() -> str:
+    """The JSON Schema of the scenario file format, as ``ipgsim schema`` prints it (and as
+    docs/scenario.schema.json holds it)."""
+    from ipgsim import scenarios
+
+    return json.dumps(scenarios.json_schema(), indent=2) + "\n"
+
+
+@app.command()
+def schema(
+    out: Annotated[
+        Path | None, typer.Option(help="Write the schema to this file instead of stdout.")
+    ] = None,
+) -> None:
+    """Print the JSON Schema of the scenario file format.
+
+    It gives keys, types, shapes and bounds; what a schema cannot express (placements, no
+    NaN, ordered bounds, convex polygons) is checked by `ipgsim validate`."""
+    text = schema_text()
+    if out is None:
+        sys.stdout.write(text)
+        return
+    from ipgsim import io
+
+    if out.is_dir():
+        raise UsageError(f"--out {out} is a folder")
+    io.write_text(out, text)
+    err.print(f"schema written to {out}", highlight=False, soft_wrap=True)
+
+
+@app.command()
+def validate(
+    files: Annotated[list[str], typer.Argument(help="Scenario files (YAML) or built-in names.")],
+) -> None:
+    """Check scenario files without running them.
+
+    Prints one line per problem on stdout, `FILE: FIELD.PATH: what is wrong` (or `FILE:
+    valid, N agents`); exit code 0 when every file is valid, 2 otherwise (with a one-line
+    summary on stderr)."""
+    from ipgsim import scenarios
+
+    bad, total = [], 0
+    for name in files:
+        try:
+            sc, problems = scenarios.validate_file(name)
+        except scenarios.ScenarioError as e:  # missing, unreadable, not YAML
+            print(e.summary, flush=True)
+            bad.append(name)
+            total += 1
+            continue
+        if sc is not None:
+            print(f"{name}: valid, {sc.n_agents} agent{'s' if sc.n_agents != 1 else ''}")
+            continue
+        for p in problems:
+            print(f"{name}: {p}")
+        sys.stdout.flush()
+        bad.append(name)
+        total += len(problems)
+    if bad:
+        if len(files) == 1:
+            what = f"{bad[0]}: not a valid scenario"
+        else:
+            what = f"{len(bad)} of {len(files)} scenarios not valid"
+        raise UsageError(f"{what} ({total} problem{'s' if total != 1 else ''})")
+
+
+def _print_error(text: str) -> None:
+    err.print(text, highlight=False, markup=False, soft_wrap=True)
+
+
 def main() -> None:
     debug = "--debug" in sys.argv
     if debug:
         sys.argv.remove("--debug")
     try:
-        app(standalone_mode=False)
+        # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
+        code = app(standalone_mode=False)
+        if code == 130:
+            raise KeyboardInterrupt
+        if isinstance(code, int) and not isinstance(code, bool) and code != 0:
+            sys.exit(code)
     except UsageError as e:
-        err.print(f"error: {e}", highlight=False)
+        _print_error(f"error: {e}")
         sys.exit(2)
+    except KeyboardInterrupt:
+        _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
+        sys.exit(130)
     except Exception as e:  # noqa: BLE001 - the CLI reports, --debug shows the traceback
         import click
 
         if isinstance(e, click.exceptions.Exit):
             sys.exit(e.exit_code)
         if isinstance(e, click.exceptions.Abort):
-            err.print("aborted")
+            _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
             sys.exit(130)
         if isinstance(e, click.ClickException):
             e.show()
@@ -444,9 +777,19 @@ def main() -> None:
         from ipgsim.scenarios import ScenarioError
 
         if isinstance(e, ScenarioError):
-            err.print(f"error: {str(e).replace(chr(10), '; ')}", highlight=False)
+            # the summary line, then one line per problem (as `ipgsim validate` lists them)
+            _print_error(f"error: {e}")
             sys.exit(2)
         if debug:
             raise
-        err.print(f"internal error: {e.__class__.__name__}: {e}", highlight=False)
+        if isinstance(e, OSError) and e.strerror:  # the environment, not a bug: no "internal"
+            where = f": {e.filename}" if e.filename else ""
+            _print_error(f"error: {e.strerror}{where}")
+            sys.exit(1)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        _print_error(
+            f"internal error: {e.__class__.__name__}"
+            + (f": {first}" if first else "")
+            + " (rerun with --debug for the traceback)"
+        )
         sys.exit(1)

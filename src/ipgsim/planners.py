@@ -203,7 +203,8 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
 def _pick(a, b, take_b: jax.Array):
     """Row-wise choice between two batched pytrees."""
     return jax.tree.map(
-        lambda x, y: jnp.where(take_b.reshape((-1,) + (1,) * (x.ndim - 1)), y, x), a, b)
+        lambda x, y: jnp.where(take_b.reshape((-1,) + (1,) * (x.ndim - 1)), y, x), a, b
+    )
 
 
 def _merit(p: GameParams, X, U, duals: ilqr.Duals):
@@ -278,9 +279,13 @@ def solve_rows(
     choice = np.where(ok.any(axis=0), np.argmin(score, axis=0), fallback)
     choice = np.where(need, choice, 0)
     if log.isEnabledFor(logging.DEBUG):
-        log.debug("rescue rows %s: merits %s viol %s choice %s", np.flatnonzero(need),
-                  np.round(np.stack(merits), 2).tolist(),
-                  np.round(np.stack([v for _, v in cands]), 3).tolist(), choice.tolist())
+        log.debug(
+            "rescue rows %s: merits %s viol %s choice %s",
+            np.flatnonzero(need),
+            np.round(np.stack(merits), 2).tolist(),
+            np.round(np.stack([v for _, v in cands]), 3).tolist(),
+            choice.tolist(),
+        )
     best, vbest = sol, viol
     for j in range(1, len(cands)):
         take = choice == j
@@ -306,7 +311,11 @@ def _finite_rows(sol: ilqr.Solution) -> np.ndarray:
 
 
 def _init_memory(
-    params: GameParams, n_solves: int, n_game: int, horizon: int, cfg: ilqr.SolverConfig,
+    params: GameParams,
+    n_solves: int,
+    n_game: int,
+    horizon: int,
+    cfg: ilqr.SolverConfig,
     slots: np.ndarray | None = None,
 ) -> Memory:
     mem = _init_memory_jit(params, n_solves, n_game, horizon, cfg)
@@ -404,10 +413,17 @@ class GamePlanner(Planner):
         return np.tile(np.arange(self.scenario.n_agents), (self.n_solves, 1))
 
     def init_memory(self) -> Memory:
-        params = _gather_slots(self.full, self.pair_d, self.pair_w,
-                               jnp.asarray(self._initial_slots()))
-        return _init_memory(params, self.n_solves, self.n_slots, self.scenario.horizon,
-                            self.config.solver, self._initial_slots())
+        params = _gather_slots(
+            self.full, self.pair_d, self.pair_w, jnp.asarray(self._initial_slots())
+        )
+        return _init_memory(
+            params,
+            self.n_solves,
+            self.n_slots,
+            self.scenario.horizon,
+            self.config.solver,
+            self._initial_slots(),
+        )
 
     def _initial_slots(self) -> np.ndarray:
         return np.tile(np.arange(self.n_slots), (self.n_solves, 1))
@@ -424,8 +440,12 @@ class GamePlanner(Planner):
         params = params._replace(active=jnp.asarray(active, float))
         x0 = jnp.asarray(ctx.states[slots].reshape(self.n_solves, 4 * S))
         t0 = time.perf_counter()
-        ego_slot = np.array([int(np.flatnonzero(slots[self._row_of(e)] == ego)[0])
-                             for e, ego in enumerate(self.egos)])[: self.n_solves]
+        ego_slot = np.array(
+            [
+                int(np.flatnonzero(slots[self._row_of(e)] == ego)[0])
+                for e, ego in enumerate(self.egos)
+            ]
+        )[: self.n_solves]
         sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx), ego_slot)
         X = np.asarray(sol.X).reshape(self.n_solves, T + 1, S, 4)
         U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
@@ -440,26 +460,52 @@ class GamePlanner(Planner):
                 if active[r, s_] > 0 and agent != ego:
                     pred[:, agent] = X[r, :, s_]
             out.append(
-                PlanOutput(U[r, 0, me].copy(), X[r, :, me].copy(), U[r, :, me].copy(), pred,
-                           int(stats[0][r]), bool(stats[1][r]), float(stats[2][r]),
-                           float(stats[3][r]), False, ms)
+                PlanOutput(
+                    U[r, 0, me].copy(),
+                    X[r, :, me].copy(),
+                    U[r, :, me].copy(),
+                    pred,
+                    int(stats[0][r]),
+                    bool(stats[1][r]),
+                    float(stats[2][r]),
+                    float(stats[3][r]),
+                    False,
+                    ms,
+                )
             )
-        new = memory._replace(U=sol.U, duals=sol.duals, reg=sol.reg,
-                              started=jnp.ones_like(memory.started),
-                              dual_ok=jnp.ones_like(memory.started))
+        new = memory._replace(
+            U=sol.U,
+            duals=sol.duals,
+            reg=sol.reg,
+            started=jnp.ones_like(memory.started),
+            dual_ok=jnp.ones_like(memory.started),
+        )
         return out, new
 
     def _row_of(self, e: int) -> int:
         return e
 
 
-_PER_AGENT = ("goal", "Q", "R", "B", "Qf", "eq_on", "radius", "v_min", "v_max", "u_min",
-              "u_max", "active")
+_PER_AGENT = (
+    "goal",
+    "Q",
+    "R",
+    "B",
+    "Qf",
+    "eq_on",
+    "radius",
+    "v_min",
+    "v_max",
+    "u_min",
+    "u_max",
+    "active",
+)
 
 
 @jax.jit
-def _gather_slots(full: GameParams, pair_d: jax.Array, pair_w: jax.Array,
-                  slots: jax.Array) -> GameParams:
+def _gather_slots(
+    full: GameParams, pair_d: jax.Array, pair_w: jax.Array, slots: jax.Array
+) -> GameParams:
     """Game parameters of each row's slots: per-agent arrays gathered, pairs re-indexed."""
     S = slots.shape[1]
     a, b = np.triu_indices(S, 1)
@@ -488,9 +534,11 @@ def _follow_slots(memory: Memory, slots: np.ndarray) -> Memory:
             if len(hit):
                 Un[r, :, s_] = Uo[r, :, hit[0]]
         same[r] = np.array_equal(old[r], slots[r])
-    return memory._replace(U=jnp.asarray(Un.reshape(rows, T, 2 * S)),
-                           dual_ok=jnp.asarray(np.asarray(memory.dual_ok) & same),
-                           slots=slots.copy())
+    return memory._replace(
+        U=jnp.asarray(Un.reshape(rows, T, 2 * S)),
+        dual_ok=jnp.asarray(np.asarray(memory.dual_ok) & same),
+        slots=slots.copy(),
+    )
 
 
 class IPGPlanner(GamePlanner):
@@ -523,8 +571,12 @@ class IPGPlanner(GamePlanner):
     def _initial_slots(self) -> np.ndarray:
         if self.n_slots == self.scenario.n_agents:
             return super()._initial_slots()
-        return np.array([[ego] + [j for j in range(self.scenario.n_agents) if j != ego]
-                         [: self.n_slots - 1] for ego in self.egos])
+        return np.array(
+            [
+                [ego] + [j for j in range(self.scenario.n_agents) if j != ego][: self.n_slots - 1]
+                for ego in self.egos
+            ]
+        )
 
     def _slots(self, ctx: StepContext) -> np.ndarray:
         """All agents in index order when they fit; otherwise the ego and its

@@ -18,23 +18,41 @@ A YAML scenario looks like::
     agents:
       - {start: [8.78, -1.04, 2.31, 0], goal: [-0.7, -0.67, 1.64, 0], safety: 1.8, planner: ipg}
 
-Validation happens in the pydantic models below; every loader goes through them, so a bad
-file gives the same messages wherever it is read.
+Validation happens in the pydantic models below (:class:`ScenarioModel`; its JSON Schema is
+:func:`json_schema`, ``ipgsim schema``) and in the placement checks of
+:func:`scenario_problems`; every loader goes through them, so a bad file gives the same
+messages wherever it is read. A :class:`ScenarioError` lists *every* problem, each as a
+:class:`Problem` ``path: message`` where ``path`` names the field (``agents.1.start``).
+Placement problems (bodies outside the boundary, inside an obstacle, overlapping each other)
+are reported together with field problems: they are checked for every part of the file that
+is valid on its own.
 """
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from ipgsim.agents import AgentParams
 from ipgsim.perception import PerceptionConfig
@@ -43,15 +61,75 @@ from ipgsim.world import Circle, Polygon, World, is_convex_simple
 PLANNER_NAMES = ("ipg", "centralized", "vanilla", "brake", "ignore")
 DATA = resources.files("ipgsim") / "data"
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Vec2 = tuple[Finite, Finite]
-Vec4 = tuple[Finite, Finite, Finite, Finite]
+# Numbers are strict: a number or an integer, never a string or a boolean; NaN and infinities
+# are refused wherever they are not explicitly allowed (``front_range`` may be ``.inf``).
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Positive = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+Planner = Literal[PLANNER_NAMES]  # type: ignore[valid-type]
+
+# The vectors of the format: their components, for the messages and the schema.
+VECTORS = {
+    "start": "px, py, theta, v",
+    "goal": "px, py, theta, v",
+    "boundary": "xmin, ymin, xmax, ymax",
+    "rectangles": "xmin, ymin, xmax, ymax",
+    "center": "x, y",
+    "vertices": "x, y",
+    "v_bounds": "v_min, v_max",
+    "u_min": "accel, yaw_rate",
+    "u_max": "accel, yaw_rate",
+    "Q": "q_px, q_py, q_theta, q_v",
+    "R": "r_accel, r_yaw_rate",
+}
+
+
+def _vec(item: Any, n: int) -> Any:
+    return Annotated[list[item], Field(min_length=n, max_length=n)]
+
+
+Vec2 = _vec(Finite, 2)
+Vec4 = _vec(Finite, 4)
+
+
+class Problem(NamedTuple):
+    """One problem of a scenario: the field path (``agents.1.start``; empty for the file as a
+    whole) and what is wrong with it."""
+
+    path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message
 
 
 class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message lists every problem, one per line."""
+    """A scenario that cannot be used. ``str()`` is a summary line followed by every problem,
+    one per line (indented); ``summary``, ``problems`` and ``source`` hold the parts."""
+
+    def __init__(
+        self, summary: str, problems: Sequence[Problem] = (), source: str | None = None
+    ) -> None:
+        self.summary = summary
+        self.problems = tuple(problems)
+        self.source = source
+        super().__init__(summary + "".join(f"\n  {p}" for p in self.problems))
+
+
+def _box(what: str):
+    def check(b: list[float]) -> list[float]:
+        if not (b[0] < b[2] and b[1] < b[3]):
+            raise ValueError(
+                f"{what}: expected [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, "
+                f"got {_fmt(b)}"
+            )
+        return b
+
+    return AfterValidator(check)
+
+
+Boundary = Annotated[Vec4, _box("inverted bounds")]
+Rectangle = Annotated[Vec4, _box("inverted bounds")]
 
 
 class _Strict(BaseModel):
@@ -59,50 +137,51 @@ class _Strict(BaseModel):
 
 
 class CircleModel(_Strict):
-    center: Vec2
-    radius: Positive
+    """A circular obstacle."""
+
+    center: Vec2 = Field(description="centre [x, y] (m)")
+    radius: Positive = Field(description="radius (m), > 0")
 
 
 class PolygonModel(_Strict):
-    vertices: list[Vec2] = Field(min_length=3)
+    """A convex polygon obstacle (vertices in either orientation)."""
+
+    vertices: list[Vec2] = Field(
+        min_length=3, description="vertices [[x, y], ...] (m) of a convex, simple polygon"
+    )
 
     @field_validator("vertices")
     @classmethod
-    def _convex(cls, v: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    def _convex(cls, v: list[list[float]]) -> list[list[float]]:
         if not is_convex_simple(np.asarray(v, float)):
-            raise ValueError("polygon must be convex and simple (no self-intersection)")
+            raise ValueError(
+                "polygon must be convex and simple (no self-intersection, no repeated or "
+                "collinear vertices)"
+            )
         return v
 
 
 class WorldModel(_Strict):
-    boundary: Vec4
+    """The rectangular boundary and the static obstacles."""
+
+    boundary: Boundary = Field(description="[xmin, ymin, xmax, ymax] (m)")
     circles: list[CircleModel] = []
-    rectangles: list[Vec4] = []
+    rectangles: list[Rectangle] = Field(
+        default=[], description="axis-aligned rectangles [xmin, ymin, xmax, ymax] (m)"
+    )
     polygons: list[PolygonModel] = []
-
-    @field_validator("boundary")
-    @classmethod
-    def _ordered(cls, b: tuple[float, ...]) -> tuple[float, ...]:
-        if not (b[0] < b[2] and b[1] < b[3]):
-            raise ValueError(
-                "boundary must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax"
-            )
-        return b
-
-    @field_validator("rectangles")
-    @classmethod
-    def _rects(cls, rs: list[tuple[float, ...]]) -> list[tuple[float, ...]]:
-        for r in rs:
-            if not (r[0] < r[2] and r[1] < r[3]):
-                raise ValueError("rectangle must be [xmin, ymin, xmax, ymax] with min < max")
-        return rs
 
 
 class PerceptionModel(_Strict):
-    enabled: bool = True
-    sensing_range: NonNeg = 1.5
-    front_range: Annotated[float, Field(gt=0)] = math.inf
-    occlusion: bool = True
+    """Who sees whom (see :mod:`ipgsim.perception`)."""
+
+    enabled: bool = Field(default=True, strict=True)
+    sensing_range: NonNeg = Field(default=1.5, description="m; agents behind are seen this close")
+    front_range: Annotated[float, Field(strict=True, gt=0)] = Field(
+        default=math.inf,
+        description="m, > 0; agents ahead are seen this close (.inf: unlimited, the default)",
+    )
+    occlusion: bool = Field(default=True, strict=True)
 
     @field_validator("front_range")
     @classmethod
@@ -113,48 +192,79 @@ class PerceptionModel(_Strict):
 
 
 class AgentDefaults(_Strict):
-    radius: Positive | None = None
-    safety: NonNeg | None = None
-    Q: tuple[NonNeg, NonNeg, NonNeg, NonNeg] | None = None
-    R: tuple[Positive, Positive] | None = None
-    D: NonNeg | None = None
-    B: NonNeg | None = None
-    v_bounds: Vec2 | None = None
-    u_min: Vec2 | None = None
-    u_max: Vec2 | None = None
-    planner: str | None = None
+    """Agent parameters shared by every agent (each agent may override them)."""
+
+    radius: Positive | None = Field(default=None, description="body radius (m), > 0")
+    safety: NonNeg | None = Field(default=None, description="safety parameter s (m), >= 0")
+    Q: _vec(NonNeg, 4) | None = Field(default=None, description="state weights, >= 0")
+    R: _vec(Positive, 2) | None = Field(default=None, description="input weights, > 0")
+    D: NonNeg | None = Field(default=None, description="safety (collision-cost) weight")
+    B: NonNeg | None = Field(default=None, description="reverse weight")
+    v_bounds: Vec2 | None = Field(default=None, description="[v_min, v_max] (m/s)")
+    u_min: Vec2 | None = Field(default=None, description="lower input bounds [accel, yaw_rate]")
+    u_max: Vec2 | None = Field(default=None, description="upper input bounds [accel, yaw_rate]")
+    planner: Planner | None = Field(default=None, description="the method that drives the agent")
+
+    @field_validator("v_bounds")
+    @classmethod
+    def _v_order(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and v[0] > v[1]:
+            raise ValueError(f"v_min {v[0]:g} > v_max {v[1]:g}")
+        return v
 
 
 class AgentModel(AgentDefaults):
-    start: Vec4
-    goal: Vec4
+    """One agent: start state, goal state and any parameter that differs from the defaults."""
 
-    @field_validator("planner")
-    @classmethod
-    def _planner(cls, p: str | None) -> str | None:
-        if p is not None and p not in PLANNER_NAMES:
-            raise ValueError(f"unknown planner {p!r}; valid: {', '.join(PLANNER_NAMES)}")
-        return p
+    start: Vec4 = Field(description="start state [px (m), py (m), theta (rad), v (m/s)]")
+    goal: Vec4 = Field(description="goal state [px (m), py (m), theta (rad), v (m/s)]")
 
 
 class ScenarioModel(_Strict):
-    name: str = "scenario"
-    description: str = ""
-    ts: Positive = 0.1
-    horizon: Annotated[int, Field(ge=1, le=1000)] = 40
-    time_limit: Positive = 10.0
+    """An ipgsim scenario file (YAML or JSON)."""
+
+    model_config = ConfigDict(title="ipgsim scenario")
+
+    name: str = Field(
+        default="scenario",
+        strict=True,
+        min_length=1,
+        max_length=200,
+        pattern=r"^[^/\\\x00-\x1f]+$",
+        description="used in file names: no '/', '\\' or control characters",
+    )
+    description: str = Field(default="", strict=True)
+    ts: Positive = Field(default=0.1, description="sampling time (s), > 0")
+    horizon: Annotated[int, Field(strict=True, ge=1, le=1000)] = Field(
+        default=40, description="planning horizon (steps), 1..1000"
+    )
+    time_limit: Positive = Field(
+        default=10.0, description="s, >= ts; reaching it without success is a deadlock"
+    )
     world: WorldModel
     perception: PerceptionModel = PerceptionModel()
     agent_defaults: AgentDefaults = AgentDefaults()
-    agents: list[AgentModel] = Field(min_length=1)
+    agents: list[AgentModel] = Field(min_length=1, description="at least one agent")
 
     @model_validator(mode="after")
-    def _geometry(self) -> ScenarioModel:
-        scen = _to_scenario(self)
-        problems = geometry_problems(scen)
-        if problems:
-            raise ValueError("; ".join(problems))
+    def _placement(self, info: ValidationInfo) -> ScenarioModel:
+        if not (info.context or {}).get("fields_only"):
+            problems = _model_problems(self)
+            if problems:
+                raise ValueError("; ".join(map(str, problems)))
         return self
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of the scenario file format.
+
+    It describes keys, types, shapes and bounds; what it cannot say (no NaN or infinities,
+    ordered bounds, convex polygons, bodies inside the boundary and clear of obstacles and of
+    each other at the start) is checked by :func:`scenario_problems`."""
+    s = ScenarioModel.model_json_schema()
+    front = s["$defs"]["PerceptionModel"]["properties"]["front_range"]
+    front.pop("default", None)  # inf has no JSON spelling
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", **s}
 
 
 @dataclass(frozen=True)
@@ -210,28 +320,59 @@ class Scenario:
         return replace(self, agents=tuple(replace(a, planner=method) for a in self.agents))
 
 
-def _to_scenario(m: ScenarioModel) -> Scenario:
-    w = m.world
-    world = World(
-        boundary=tuple(w.boundary),
-        circles=tuple(Circle(tuple(c.center), c.radius) for c in w.circles),
-        polygons=tuple(Polygon.rectangle(*r) for r in w.rectangles)
-        + tuple(Polygon(tuple(map(tuple, p.vertices))) for p in w.polygons),
+# ---------------------------------------------------------------------------------------------
+# From validated models to a Scenario, and the placement checks
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, float):
+        return (
+            ".nan"
+            if math.isnan(v)
+            else (f"{'-' if v < 0 else ''}.inf" if math.isinf(v) else f"{v:g}")
+        )
+    return str(v)
+
+
+def _agent_spec(defaults: dict[str, Any], a: AgentModel) -> AgentSpec:
+    fields = dict(defaults)
+    fields.update(a.model_dump(exclude_none=True))
+    start = tuple(fields.pop("start"))
+    planner = fields.pop("planner", "ipg")
+    return AgentSpec(AgentParams(**fields), start, planner)
+
+
+def _obstacles(w: WorldModel) -> list[tuple[str, Circle | Polygon]]:
+    """The world's obstacles with their field paths, in the order :class:`World` holds them
+    (circles; rectangles, then polygons)."""
+    return (
+        [(f"world.circles.{k}", Circle(tuple(c.center), c.radius)) for k, c in enumerate(w.circles)]
+        + [(f"world.rectangles.{k}", Polygon.rectangle(*r)) for k, r in enumerate(w.rectangles)]
+        + [
+            (f"world.polygons.{k}", Polygon(tuple(map(tuple, p.vertices))))
+            for k, p in enumerate(w.polygons)
+        ]
     )
-    d = {k: v for k, v in m.agent_defaults.model_dump().items() if v is not None}
-    agents = []
-    for a in m.agents:
-        fields = dict(d)
-        fields.update({k: v for k, v in a.model_dump().items() if v is not None})
-        start = tuple(fields.pop("start"))
-        planner = fields.pop("planner", "ipg")
-        agents.append(AgentSpec(AgentParams(**fields), start, planner))
+
+
+def _to_scenario(m: ScenarioModel) -> Scenario:
+    obstacles = [o for _, o in _obstacles(m.world)]
+    world = World(
+        boundary=tuple(m.world.boundary),
+        circles=tuple(o for o in obstacles if isinstance(o, Circle)),
+        polygons=tuple(o for o in obstacles if isinstance(o, Polygon)),
+    )
+    defaults = m.agent_defaults.model_dump(exclude_none=True)
     p = m.perception
     return Scenario(
         name=m.name,
         description=m.description,
         world=world,
-        agents=tuple(agents),
+        agents=tuple(_agent_spec(defaults, a) for a in m.agents),
         ts=m.ts,
         horizon=m.horizon,
         time_limit=m.time_limit,
@@ -239,47 +380,309 @@ def _to_scenario(m: ScenarioModel) -> Scenario:
     )
 
 
-def geometry_problems(s: Scenario) -> list[str]:
-    """Placement and parameter problems: starts/goals outside the boundary or inside an
-    obstacle, overlapping start bodies, inverted bounds. Empty when the scenario is usable."""
-    out = []
-    for i, a in enumerate(s.agents):
+def _clearance(obstacle: Circle | Polygon, q: tuple[float, float]) -> float:
+    if isinstance(obstacle, Circle):
+        return math.dist(q, obstacle.center) - obstacle.radius
+    from ipgsim.metrics import polygon_sdf_np  # metrics imports this module
+
+    return polygon_sdf_np(np.asarray(obstacle.vertices, float), np.asarray(q, float))
+
+
+def _placement_problems(
+    boundary: Sequence[float] | None,
+    obstacles: Sequence[tuple[str, Circle | Polygon]],
+    agents: Sequence[tuple[int, AgentSpec, str]],
+) -> list[Problem]:
+    """Bounds that contradict each other once defaults are merged, start and goal speeds
+    outside ``v_bounds``, bodies outside ``boundary`` or overlapping an obstacle, start bodies
+    overlapping each other. ``agents`` are ``(index, spec, where u_min/u_max came from)``."""
+    out: list[Problem] = []
+    u_reported = set()
+    for i, a, u_path in agents:
         p = a.params
-        if p.v_bounds[0] > p.v_bounds[1]:
-            out.append(f"agents.{i}.v_bounds: v_min > v_max")
-        if any(lo > hi for lo, hi in zip(p.u_min, p.u_max, strict=True)):
-            out.append(f"agents.{i}.u_min/u_max: a lower bound exceeds its upper bound")
-        for what, pos in (("start", a.start[:2]), ("goal", p.goal[:2])):
-            if s.world.boundary_clearance(pos) < p.radius:
-                out.append(f"agents.{i}.{what}: body (radius {p.radius} m) not inside the boundary")
-            if (s.world.circles or s.world.polygons) and s.world.sdf(pos) < p.radius:
-                out.append(f"agents.{i}.{what}: body overlaps an obstacle")
-    for i in range(s.n_agents):
-        for j in range(i + 1, s.n_agents):
-            a, b = s.agents[i], s.agents[j]
+        bad = [k for k in range(2) if p.u_min[k] > p.u_max[k]]
+        if bad and u_path not in u_reported:
+            u_reported.add(u_path)
+            names = ("accel", "yaw_rate")
+            out.append(
+                Problem(
+                    u_path,
+                    "lower input bound exceeds the upper one: "
+                    + ", ".join(f"{names[k]} {p.u_min[k]:g} > {p.u_max[k]:g}" for k in bad),
+                )
+            )
+        for what, state in (("start", a.start), ("goal", p.goal)):
+            path, q, r = f"agents.{i}.{what}", (state[0], state[1]), p.radius
+            body = f"body (radius {r:g} m) at ({q[0]:g}, {q[1]:g})"
+            if not p.v_bounds[0] <= state[3] <= p.v_bounds[1]:
+                out.append(Problem(path, f"speed {state[3]:g} outside v_bounds {_fmt(p.v_bounds)}"))
+            if boundary is not None:
+                b = boundary
+                margin = min(q[0] - b[0], q[1] - b[1], b[2] - q[0], b[3] - q[1])
+                if margin < r:
+                    out.append(Problem(path, f"{body} is not inside the boundary {_fmt(list(b))}"))
+            for opath, o in obstacles:
+                if _clearance(o, q) < r:
+                    out.append(Problem(path, f"{body} overlaps an obstacle ({opath})"))
+    for x in range(len(agents)):
+        for y in range(x + 1, len(agents)):
+            (i, a, _), (j, b, _) = agents[x], agents[y]
             d = math.dist(a.start[:2], b.start[:2])
-            if d < a.params.radius + b.params.radius:
-                out.append(f"agents.{i}/agents.{j}: start bodies overlap ({d:.2f} m apart)")
+            need = a.params.radius + b.params.radius
+            if d < need:
+                out.append(
+                    Problem(
+                        f"agents.{j}.start",
+                        f"body overlaps agents.{i}'s at the start ({d:.3g} m apart, "
+                        f"radii add up to {need:g} m)",
+                    )
+                )
     return out
 
 
-def _format_errors(e: ValidationError) -> str:
-    lines = []
-    for err in e.errors():
-        loc = ".".join(str(x) for x in err["loc"]) or "<root>"
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        lines.append(f"{loc}: {msg}")
-    return "\n".join(lines)
+def _u_path(i: int, a: AgentModel) -> str:
+    own = a.u_min is not None or a.u_max is not None
+    return f"agents.{i}.u_min/u_max" if own else "agent_defaults.u_min/u_max"
+
+
+def _time_problems(ts: float | None, time_limit: float | None) -> list[Problem]:
+    if ts is not None and time_limit is not None and time_limit < ts:
+        return [Problem("time_limit", f"{time_limit:g} s is shorter than one step (ts = {ts:g} s)")]
+    return []
+
+
+def _model_problems(m: ScenarioModel) -> list[Problem]:
+    defaults = m.agent_defaults.model_dump(exclude_none=True)
+    agents = [(i, _agent_spec(defaults, a), _u_path(i, a)) for i, a in enumerate(m.agents)]
+    return _time_problems(m.ts, m.time_limit) + _placement_problems(
+        m.world.boundary, _obstacles(m.world), agents
+    )
+
+
+def geometry_problems(s: Scenario) -> list[str]:
+    """Placement and parameter problems of a built scenario: starts/goals outside the boundary
+    or inside an obstacle, overlapping start bodies, inverted input bounds, speeds outside the
+    velocity bounds. Empty when the scenario is usable."""
+    w = s.world
+    obstacles = [(f"world.circles.{k}", c) for k, c in enumerate(w.circles)] + [
+        (f"world.polygons.{k}", p) for k, p in enumerate(w.polygons)
+    ]
+    agents = [(i, a, f"agents.{i}.u_min/u_max") for i, a in enumerate(s.agents)]
+    problems = _time_problems(s.ts, s.time_limit)
+    for i, a in enumerate(s.agents):
+        if a.params.v_bounds[0] > a.params.v_bounds[1]:
+            problems.append(Problem(f"agents.{i}.v_bounds", "v_min > v_max"))
+    return [str(p) for p in problems + _placement_problems(w.boundary, obstacles, agents)]
+
+
+# ---------------------------------------------------------------------------------------------
+# Every problem of scenario data
+
+
+def _ok(adapter: TypeAdapter, value: Any) -> Any:
+    try:
+        return adapter.validate_python(value)
+    except ValidationError:
+        return None
+
+
+_BOUNDARY = TypeAdapter(Boundary)
+_RECTANGLE = TypeAdapter(Rectangle)
+_POSITIVE = TypeAdapter(Positive)
+
+
+def _partial_problems(data: dict[str, Any]) -> list[Problem]:
+    """Placement problems of the parts of invalid scenario data that are valid on their own:
+    the boundary and each obstacle, the defaults key by key, each agent."""
+    w = data.get("world")
+    boundary, obstacles = None, []
+    if isinstance(w, dict):
+        boundary = _ok(_BOUNDARY, w.get("boundary"))
+        for key, check in (
+            ("circles", lambda c: CircleModel.model_validate(c)),
+            ("rectangles", lambda r: _RECTANGLE.validate_python(r)),
+            ("polygons", lambda p: PolygonModel.model_validate(p)),
+        ):
+            items = w.get(key)
+            for k, item in enumerate(items if isinstance(items, list) else []):
+                try:
+                    v = check(item)
+                except ValidationError:
+                    continue
+                path = f"world.{key}.{k}"
+                if key == "circles":
+                    obstacles.append((path, Circle(tuple(v.center), v.radius)))
+                elif key == "rectangles":
+                    obstacles.append((path, Polygon.rectangle(*v)))
+                else:
+                    obstacles.append((path, Polygon(tuple(map(tuple, v.vertices)))))
+    raw_defaults = data.get("agent_defaults", {})
+    defaults: dict[str, Any] = {}
+    if isinstance(raw_defaults, dict):
+        for k, v in raw_defaults.items():
+            try:
+                defaults.update(AgentDefaults.model_validate({k: v}).model_dump(exclude_none=True))
+            except ValidationError:
+                continue
+    agents = []
+    raw_agents = data.get("agents")
+    for i, a in enumerate(raw_agents if isinstance(raw_agents, list) else []):
+        try:
+            m = AgentModel.model_validate(a)
+        except ValidationError:
+            continue
+        agents.append((i, _agent_spec(defaults, m), _u_path(i, m)))
+    ts = _ok(_POSITIVE, data.get("ts", 0.1))
+    time_limit = _ok(_POSITIVE, data.get("time_limit", 10.0))
+    return _time_problems(ts, time_limit) + _placement_problems(boundary, obstacles, agents)
+
+
+def _type_name(x: Any) -> str:
+    if x is None:
+        return "null"
+    for t, name in (
+        (bool, "boolean"),
+        (int, "integer"),
+        (float, "number"),
+        (str, "text"),
+        (dict, "mapping"),
+        (list, "list"),
+        (tuple, "list"),
+    ):
+        if isinstance(x, t):
+            return name
+    return type(x).__name__
+
+
+def _got(x: Any) -> str:
+    if x is None or isinstance(x, dict | list | tuple):
+        return f"a {_type_name(x)}" if x is not None else "null (nothing)"
+    text = repr(x) if isinstance(x, str) else _fmt(x)
+    if len(text) > 40:
+        text = text[:37] + "..."
+    return f"{_type_name(x)} {text}"
+
+
+def _inner_model(tp: Any) -> type[BaseModel] | None:
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return tp
+    for arg in typing.get_args(tp):
+        m = _inner_model(arg)
+        if m is not None:
+            return m
+    return None
+
+
+def _model_at(loc: Sequence[str | int]) -> type[BaseModel] | None:
+    m: type[BaseModel] | None = ScenarioModel
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        f = m.model_fields.get(part) if m else None
+        if f is None:
+            return None
+        m = _inner_model(f.annotation)
+    return m
+
+
+def _message(err: dict[str, Any]) -> str:
+    """A short, specific message for one pydantic error."""
+    loc, kind, x = err["loc"], err["type"], err.get("input")
+    ctx = err.get("ctx") or {}
+    names = [p for p in loc if isinstance(p, str)]
+    name = names[-1] if names else ""
+    item = bool(loc) and isinstance(loc[-1], int)
+    vector = VECTORS.get(name) if (item or name not in ("rectangles", "vertices")) else None
+    if kind == "extra_forbidden":
+        model = _model_at(loc[:-1])
+        valid = list(model.model_fields) if model else []
+        close = difflib.get_close_matches(str(loc[-1]), valid, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        return f"unknown key{hint}; valid keys: {', '.join(valid)}" if valid else "unknown key"
+    if kind == "missing":
+        return "required, but missing"
+    if kind == "literal_error" and name == "planner":
+        return f"unknown planner {x!r}; valid: {', '.join(PLANNER_NAMES)}"
+    if kind in ("too_short", "too_long"):
+        n = ctx.get("min_length", ctx.get("max_length"))
+        got = ctx.get("actual_length")
+        if vector:
+            return f"expected {n} numbers [{vector}], got {got}"
+        if name == "agents":
+            return "at least one agent is required, got none"
+        if name == "vertices":
+            return f"a polygon needs at least {n} vertices, got {got}"
+    if kind == "list_type":
+        if vector:
+            n = vector.count(",") + 1
+            return f"expected a list of {n} numbers [{vector}], got {_got(x)}"
+        return f"expected a list, got {_got(x)}"
+    if kind == "finite_number":
+        return f"must be a finite number, not {_fmt(x)} (NaN and infinities are not allowed)"
+    if isinstance(x, float) and math.isnan(x) and kind == "greater_than":
+        return "must be a number or .inf, not .nan"
+    if kind == "float_type":
+        return f"expected a number, got {_got(x)}"
+    if kind in ("int_type", "int_from_float", "int_parsing"):
+        return f"expected a whole number, got {_got(x)}"
+    if kind == "bool_type":
+        return f"expected true or false, got {_got(x)}"
+    if kind == "string_type":
+        return f"expected text, got {_got(x)}"
+    if kind in ("model_type", "dict_type", "model_attributes_type"):
+        return f"expected a mapping (key: value, ...), got {_got(x)}"
+    if kind == "greater_than":
+        return f"must be > {_fmt(ctx['gt'])}, got {_fmt(x)}"
+    if kind == "greater_than_equal":
+        return f"must be >= {_fmt(ctx['ge'])}, got {_fmt(x)}"
+    if kind == "less_than_equal":
+        return f"must be <= {_fmt(ctx['le'])}, got {_fmt(x)}"
+    if kind == "string_too_short":
+        return "must not be empty"
+    if kind == "string_pattern_mismatch" and name == "name":
+        return f"{x!r} cannot be used in file names (no '/', '\\' or control characters)"
+    return str(err["msg"]).removeprefix("Value error, ")
+
+
+def _problems_of(e: ValidationError) -> list[Problem]:
+    return [
+        Problem(".".join(str(p) for p in err["loc"]), _message(err))
+        for err in e.errors(include_url=False)
+    ]
+
+
+def _validate(data: Any) -> tuple[ScenarioModel | None, list[Problem]]:
+    if not isinstance(data, dict):
+        return None, [
+            Problem("", f"a scenario must be a mapping (key: value, ...), got {_got(data)}")
+        ]
+    try:
+        m = ScenarioModel.model_validate(data, context={"fields_only": True})
+    except ValidationError as e:
+        return None, _problems_of(e) + _partial_problems(data)
+    return m, _model_problems(m)
+
+
+def scenario_problems(data: Any) -> list[Problem]:
+    """Every problem of scenario data (e.g. parsed YAML), field problems first, then placement
+    problems; empty when the data is a valid scenario."""
+    return _validate(data)[1]
+
+
+def _invalid(source: str, problems: Sequence[Problem]) -> ScenarioError:
+    n = len(problems)
+    return ScenarioError(
+        f"{source}: invalid scenario, {n} problem{'s' if n != 1 else ''}", problems, source
+    )
 
 
 def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
-    """Validate a scenario given as plain data (e.g. parsed YAML)."""
-    try:
-        return _to_scenario(ScenarioModel.model_validate(data))
-    except ValidationError as e:
-        raise ScenarioError(f"{source}: invalid scenario\n{_format_errors(e)}") from None
+    """Validate a scenario given as plain data (e.g. parsed YAML); a :class:`ScenarioError`
+    lists every problem."""
+    m, problems = _validate(data)
+    if problems or m is None:
+        raise _invalid(source, problems)
+    return _to_scenario(m)
 
 
 def builtin_names() -> list[str]:
@@ -295,25 +698,87 @@ def builtin_path(name: str) -> Path:
     return Path(str(DATA / "scenarios" / f"{name}.yaml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scenario by name, or a YAML file by path."""
-    text_path = Path(name_or_path)
-    if not text_path.exists() and str(name_or_path) in builtin_names():
-        text_path = builtin_path(str(name_or_path))
-    if not text_path.exists():
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (plain YAML keeps the
+    last one silently)."""
+
+
+def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
+    seen: dict[Any, Any] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            dup = key in seen
+        except TypeError:  # unhashable key: let the base constructor complain
+            break
+        if dup:
+            raise yaml.constructor.ConstructorError(
+                "while constructing a mapping",
+                node.start_mark,
+                f"found duplicate key {key!r}",
+                key_node.start_mark,
+            )
+        seen[key] = True
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def read_scenario_data(path: str | Path) -> Any:
+    """The parsed YAML (or JSON) of a scenario file; a :class:`ScenarioError` when the file is
+    missing, unreadable or not valid YAML."""
+    path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a folder, not a scenario file", source=str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not a text (UTF-8) file", source=str(path)) from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read ({e.strerror})", source=str(path)) from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        what = e.problem or e.context or "syntax error"
+        raise ScenarioError(f"{path}: not valid YAML: {what}{where}", source=str(path)) from None
+    except yaml.YAMLError as e:
+        first = str(e).splitlines()[0] if str(e) else e.__class__.__name__
+        raise ScenarioError(f"{path}: not valid YAML: {first}", source=str(path)) from None
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """The file of a built-in scenario name, or the path itself; a :class:`ScenarioError`
+    when it is neither."""
+    path = Path(name_or_path)
+    if not path.exists() and str(name_or_path) in builtin_names():
+        return builtin_path(str(name_or_path))
+    if not path.exists():
         raise ScenarioError(
             f"{name_or_path}: no such file or built-in scenario "
-            f"(built-ins: {', '.join(builtin_names())})"
+            f"(built-ins: {', '.join(builtin_names())})",
+            source=str(name_or_path),
         )
-    try:
-        data = yaml.safe_load(text_path.read_text())
-    except yaml.YAMLError as e:
-        raise ScenarioError(
-            f"{text_path}: not valid YAML ({e.__class__.__name__}: {str(e).splitlines()[0]})"
-        ) from None
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{text_path}: a scenario file must be a YAML mapping")
-    return scenario_from_dict(data, str(text_path))
+    return path
+
+
+def validate_file(name_or_path: str | Path) -> tuple[Scenario | None, list[Problem]]:
+    """``(scenario, [])`` for a valid scenario file or built-in name, ``(None, problems)`` for
+    an invalid one; a :class:`ScenarioError` when it cannot be read at all."""
+    path = resolve_scenario_path(name_or_path)
+    m, problems = _validate(read_scenario_data(path))
+    return (_to_scenario(m) if m is not None and not problems else None), problems
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a YAML file by path; a :class:`ScenarioError` lists
+    every problem of an invalid one."""
+    path = resolve_scenario_path(name_or_path)
+    return scenario_from_dict(read_scenario_data(path), str(path))
 
 
 # ---------------------------------------------------------------------------------------------

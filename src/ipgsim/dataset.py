@@ -1,0 +1,704 @@
+"""Datasets: ``count`` sampled cases x methods, as sharded Parquet with a manifest.
+
+``ipgsim generate SCENARIO --count K --seed S --methods ipg,vanilla --out DIR`` runs case
+``k = 0 .. K-1`` of the scenario family (:mod:`ipgsim.families`; case ``k`` draws from
+``SeedSequence(S).spawn(K)[k]``) with every method and writes, per method and per batch of
+``B`` consecutive cases (a *shard*), two Parquet files into ``DIR``::
+
+    episodes-<scenario>-<method>-s<S>-<first:05d>-<last:05d>.parquet
+    trajectories-<scenario>-<method>-s<S>-<first:05d>-<last:05d>.parquet
+
+(``first`` and ``last`` are the shard's case indices, inclusive), and ``manifest.json``.
+
+``episodes-*`` (:data:`EPISODE_SCHEMA`): one row per episode (Arena-Rosnav style), ordered by
+``case_id``: the case (``scenario`` family, ``case_id``, ``case_name``, ``dataset_seed``,
+``case_seed``, ``method``, ``n_agents``), the outcome (``status``: success / collision /
+deadlock / solver_failure under ``time_limit``; ``completion_time``, ``end_time``,
+``collision_time``, ``collision_kind``, ``collisions``: distinct colliding agent pairs and
+agent-obstacle/boundary contacts), times to goal (``time_to_goal`` per agent, null when the
+agent never arrived within ``arrive_tol``; ``arrived``, ``time_to_goal_mean`` over the agents
+that arrived, ``time_to_goal_max`` null unless all arrived), ``path_length`` per agent and
+``path_length_total``, ``min_distance`` (smallest body-to-body gap, m; inf for one agent),
+``min_obstacle_distance`` (smallest gap to obstacles or the boundary, m), ``stuck_time``
+(most time any agent spent slower than 0.2 m/s away from its goal, s), solver figures
+(``solver_iterations_mean``, ``solver_iterations_max``, ``converged_fraction``,
+``fallback_steps``, ``faults``, ``violation_max``), ``safety`` per agent, ``failure`` (why a
+run ended as solver_failure) and ``scenario_yaml`` (the case in the scenario-file format:
+``ipgsim run`` reruns it). Wall-clock figures are left out of the shards, so equal seeds give
+byte-identical shards; they are in the manifest.
+
+``trajectories-*``: :data:`ipgsim.io.TRAJECTORY_SCHEMA`, the episodes concatenated in
+``case_id`` order; ``scenario`` is the case name (``<scenario>_s<S>_<k:04d>``) and ``seed``
+the ``case_seed``, so ``(scenario, method)`` joins with ``(case_name, method)``.
+
+``manifest.json``: ``format``, ``format_version``, the dataset's definition (``scenario``,
+``options``, ``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``,
+``sim``: the full simulation settings), ``shards`` (per shard: ``method``, ``first``,
+``last``, ``episodes`` and ``trajectories`` each with ``file``, ``rows``, ``bytes`` and
+``sha256``, and ``wall_s``), ``complete``, ``versions`` (python, ipgsim, jax, jaxlib, numpy,
+pyarrow, dask/distributed when installed), the executor and timestamps. It is rewritten
+atomically after every finished shard.
+
+Shards are written atomically (temporary file + ``os.replace``) by the worker that computed
+them (or, for a remote Dask scheduler, returned as bytes and written here), one task per
+shard, so no two workers ever write one file. ``resume`` keeps every shard the manifest lists
+whose files are present with the recorded sha256 and computes the rest; shards are
+deterministic, so an interrupted and resumed dataset is identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import hashlib
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import yaml
+
+from ipgsim import io
+from ipgsim.executors import Executor, SerialExecutor, default_cache
+from ipgsim.families import case_seed, get_family
+from ipgsim.metrics import min_clearance, obstacle_distances_np, overlaps, path_length
+from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError
+from ipgsim.sim import Episode, SimConfig
+
+FORMAT = "ipgsim-dataset"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+ENGINES = ("loop", "lockstep")
+STUCK_SPEED = 0.2  # m/s
+
+EPISODE_SCHEMA = pa.schema(
+    [
+        ("scenario", pa.string()),
+        ("case_id", pa.int32()),
+        ("case_name", pa.string()),
+        ("dataset_seed", pa.int64()),
+        ("case_seed", pa.int64()),
+        ("method", pa.string()),
+        ("n_agents", pa.int32()),
+        ("n_steps", pa.int32()),
+        ("ts", pa.float64()),
+        ("time_limit", pa.float64()),
+        ("status", pa.string()),
+        ("completion_time", pa.float64()),
+        ("end_time", pa.float64()),
+        ("collision_time", pa.float64()),
+        ("collision_kind", pa.string()),
+        ("collisions", pa.int32()),
+        ("arrived", pa.int32()),
+        ("time_to_goal", pa.list_(pa.float64())),
+        ("time_to_goal_mean", pa.float64()),
+        ("time_to_goal_max", pa.float64()),
+        ("path_length", pa.list_(pa.float64())),
+        ("path_length_total", pa.float64()),
+        ("min_distance", pa.float64()),
+        ("min_obstacle_distance", pa.float64()),
+        ("stuck_time", pa.float64()),
+        ("solver_iterations_mean", pa.float64()),
+        ("solver_iterations_max", pa.int32()),
+        ("converged_fraction", pa.float64()),
+        ("fallback_steps", pa.int32()),
+        ("faults", pa.int32()),
+        ("violation_max", pa.float64()),
+        ("safety", pa.list_(pa.float64())),
+        ("failure", pa.string()),
+        ("scenario_yaml", pa.string()),
+    ]
+)
+
+
+class DatasetError(ValueError):
+    """A dataset request that cannot be carried out (reported in one line)."""
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """What a dataset holds. ``options``: family options as sorted ``(key, value)`` pairs
+    (``agents``, ``jitter``); ``time_limit``: run and judge every case this long (s; default
+    each case's own); ``engine``: ``loop`` (one episode at a time, :func:`ipgsim.sim.run`) or
+    ``lockstep`` (a shard's episodes stepped together, their solves in one batched call;
+    :mod:`ipgsim.batched`)."""
+
+    scenario: str
+    count: int
+    seed: int = 0
+    methods: tuple[str, ...] = ("ipg",)
+    batch: int = 16
+    options: tuple[tuple[str, Any], ...] = ()
+    time_limit: float | None = None
+    engine: str = "loop"
+    sim: SimConfig = field(default_factory=lambda: SimConfig(record_plans=False))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "methods", tuple(self.methods))
+        object.__setattr__(
+            self,
+            "options",
+            tuple(sorted((k, v) for k, v in dict(self.options).items() if v is not None)),
+        )
+
+    def validate(self) -> None:
+        if self.count < 1:
+            raise DatasetError("--count must be at least 1")
+        if self.batch < 1:
+            raise DatasetError("--batch must be at least 1")
+        if not self.methods:
+            raise DatasetError("--methods needs at least one method")
+        bad = [m for m in self.methods if m not in PLANNER_NAMES]
+        if bad:
+            raise DatasetError(f"unknown method {bad[0]!r}; valid: {', '.join(PLANNER_NAMES)}")
+        if len(set(self.methods)) != len(self.methods):
+            raise DatasetError("--methods lists a method twice")
+        if self.engine not in ENGINES:
+            raise DatasetError(f"--engine must be one of {', '.join(ENGINES)}")
+        if self.time_limit is not None and not (
+            math.isfinite(self.time_limit) and self.time_limit > 0
+        ):
+            raise DatasetError("--time-limit must be a positive number of seconds")
+        try:
+            fam = get_family(self.scenario)
+            unknown = [k for k, _ in self.options if k not in fam.options]
+            if unknown:
+                raise DatasetError(
+                    f"option {unknown[0]!r} does not apply to {self.scenario!r}"
+                    + (f" (it takes: {', '.join(fam.options)})" if fam.options else "")
+                )
+            fam.case(self.seed, 0, **dict(self.options))
+        except ScenarioError as e:
+            raise DatasetError(str(e).replace("\n", "; ")) from None
+
+    def definition(self) -> dict[str, Any]:
+        """The JSON form of everything that determines the shards' content."""
+        return {
+            "scenario": self.scenario,
+            "options": dict(self.options),
+            "seed": self.seed,
+            "count": self.count,
+            "methods": list(self.methods),
+            "batch": self.batch,
+            "time_limit": self.time_limit,
+            "engine": self.engine,
+            "sim": _plain(dataclasses.asdict(self.sim)),
+        }
+
+    def case(self, k: int) -> Scenario:
+        """Case ``k`` (every agent with its family's planner; the time limit applied)."""
+        sc = get_family(self.scenario).case(self.seed, k, **dict(self.options))
+        if self.time_limit is not None:
+            sc = replace(sc, time_limit=self.time_limit)
+        return sc
+
+    def shards(self) -> list[ShardTask]:
+        """The shard plan: batches of ``batch`` consecutive cases, for each method."""
+        out = []
+        for a in range(0, self.count, self.batch):
+            b = min(a + self.batch, self.count)
+            out.extend(ShardTask(self, m, a, b) for m in self.methods)
+        return out
+
+
+@dataclass(frozen=True)
+class ShardTask:
+    """Cases ``first <= k < stop`` of ``spec`` run with ``method``. ``out``: folder the
+    worker writes the shard into (None: return the file contents instead)."""
+
+    spec: DatasetSpec
+    method: str
+    first: int
+    stop: int
+    out: str | None = None
+
+    @property
+    def name(self) -> str:
+        s = self.spec
+        return f"{s.scenario}-{self.method}-s{s.seed}-{self.first:05d}-{self.stop - 1:05d}"
+
+    @property
+    def files(self) -> dict[str, str]:
+        return {kind: f"{kind}-{self.name}.parquet" for kind in ("episodes", "trajectories")}
+
+
+# ---------------------------------------------------------------------------------------------
+# One episode's row
+
+
+def _plain(x: Any) -> Any:
+    """``x`` as it reads back from strict JSON (tuples as lists, non-finite floats as None)."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _obstacle_clearance(ep: Episode) -> np.ndarray:
+    """Smallest gap (m) of each agent's body to any obstacle or the boundary over the run."""
+    sc = ep.scenario
+    radii = np.array([a.radius for a in sc.params])
+    p = np.asarray(ep.states)[..., :2]
+    b = sc.world.boundary
+    margin = np.minimum.reduce(
+        [p[..., 0] - b[0], p[..., 1] - b[1], b[2] - p[..., 0], b[3] - p[..., 1]]
+    ).min(0)
+    out = margin - radii
+    if sc.world.circles or sc.world.polygons:
+        for i in range(p.shape[1]):
+            d = min(obstacle_distances_np(sc.world, q).min() for q in p[:, i])
+            out[i] = min(out[i], d - radii[i])
+    return out
+
+
+def _opt(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(float(x)) else float(x)
+
+
+def _collisions(ep: Episode) -> int:
+    """Distinct colliding agent pairs plus agent-obstacle and agent-boundary contacts."""
+    sc = ep.scenario
+    radii = np.array([a.radius for a in sc.params])
+    tol = ep.rules.collision_tol
+    events: set[tuple] = set()
+    for x in np.asarray(ep.states)[1:]:
+        o = overlaps(x, radii, sc.world)
+        i, j = np.nonzero(np.triu(o["pairs"] > tol, 1))
+        events.update(("a", int(a), int(b)) for a, b in zip(i, j, strict=True))
+        if o["obstacles"].size:
+            a, m = np.nonzero(o["obstacles"] > tol)
+            events.update(("o", int(p), int(q)) for p, q in zip(a, m, strict=True))
+        events.update(("b", int(a)) for a in np.flatnonzero(o["boundary"] > tol))
+    return len(events)
+
+
+def _stuck_time(ep: Episode) -> float:
+    st = np.asarray(ep.states)[1:]
+    if not len(st):
+        return 0.0
+    far = np.linalg.norm(st[..., :2] - ep.scenario.goals[:, :2], axis=-1) > ep.rules.arrive_tol
+    slow = np.abs(st[..., 3]) < STUCK_SPEED
+    return float((slow & far).sum(axis=0).max() * ep.scenario.ts)
+
+
+def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[str, Any]:
+    """The :data:`EPISODE_SCHEMA` row of case ``k`` run with ``method``."""
+    sc = ep.scenario
+    o = ep.outcome()
+    radii = np.array([a.radius for a in sc.params])
+    clear = min_clearance(np.asarray(ep.states), radii)
+    obs = _obstacle_clearance(ep)
+    length = path_length(np.asarray(ep.states))
+    arr = [_opt(t) for t in o.arrival_times]
+    got = [t for t in arr if t is not None]
+    it = np.asarray(ep.iterations)
+    return {
+        "scenario": spec.scenario,
+        "case_id": k,
+        "case_name": sc.name,
+        "dataset_seed": spec.seed,
+        "case_seed": case_seed(spec.seed, k),
+        "method": method,
+        "n_agents": sc.n_agents,
+        "n_steps": ep.n_steps,
+        "ts": sc.ts,
+        "time_limit": o.time_limit,
+        "status": o.status,
+        "completion_time": _opt(o.completion_time),
+        "end_time": float(o.end_time),
+        "collision_time": round(o.collision.step * sc.ts, 10) if o.collision else None,
+        "collision_kind": o.collision.kind if o.collision else None,
+        "collisions": _collisions(ep),
+        "arrived": len(got),
+        "time_to_goal": arr,
+        "time_to_goal_mean": float(np.mean(got)) if got else None,
+        "time_to_goal_max": float(max(got)) if got and len(got) == len(arr) else None,
+        "path_length": [float(v) for v in length],
+        "path_length_total": float(np.sum(length)),
+        "min_distance": float(np.min(clear)) if len(clear) else math.inf,
+        "min_obstacle_distance": float(np.min(obs)),
+        "stuck_time": _stuck_time(ep),
+        "solver_iterations_mean": float(it.mean()) if it.size else 0.0,
+        "solver_iterations_max": int(it.max()) if it.size else 0,
+        "converged_fraction": float(np.mean(ep.converged)) if it.size else None,
+        "fallback_steps": int(np.asarray(ep.fallback).any(axis=1).sum()) if it.size else 0,
+        "faults": int(np.asarray(ep.faults).sum()) if ep.faults is not None else 0,
+        "violation_max": _opt(np.max(ep.violation)) if it.size else None,
+        "safety": [a.safety for a in sc.params],
+        "failure": ep.failure,
+        "scenario_yaml": yaml.safe_dump(
+            io.scenario_to_dict(sc), sort_keys=False, default_flow_style=None
+        ),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# One shard (runs in a worker)
+
+
+def parquet_bytes(table: pa.Table) -> bytes:
+    """``table`` as Parquet file contents (deterministic for equal tables and versions)."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return sink.getvalue().to_pybytes()
+
+
+def run_episodes(scenarios: Sequence[Scenario], config: SimConfig, engine: str) -> list[Episode]:
+    """Run the cases one after another (``loop``) or stepped together (``lockstep``)."""
+    if engine == "lockstep":
+        from ipgsim.batched import run_lockstep
+
+        return run_lockstep(list(scenarios), config)
+    from ipgsim.sim import run
+
+    return [run(sc, config) for sc in scenarios]
+
+
+def run_shard(task: ShardTask) -> dict[str, Any]:
+    """Run a shard's episodes and write (or return) its two files. Returns the shard's
+    manifest entry (plus ``data``: the file contents, when ``task.out`` is None)."""
+    spec = task.spec
+    t0 = time.perf_counter()
+    cases = [spec.case(k).with_method(task.method) for k in range(task.first, task.stop)]
+    config = replace(spec.sim, max_time=None)
+    episodes = run_episodes(cases, config, spec.engine)
+    sim_wall = time.perf_counter() - t0
+    rows, trajs = [], []
+    for k, ep in zip(range(task.first, task.stop), episodes, strict=True):
+        rows.append(episode_record(ep, spec, k, task.method))
+        trajs.append(io.trajectory_table(ep, task.method, case_seed(spec.seed, k)))
+    tables = {
+        "episodes": pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA),
+        "trajectories": pa.concat_tables(trajs),
+    }
+    entry: dict[str, Any] = {
+        "name": task.name,
+        "method": task.method,
+        "first": task.first,
+        "last": task.stop - 1,
+    }
+    data = {}
+    for kind, table in tables.items():
+        blob = parquet_bytes(table)
+        entry[kind] = {
+            "file": task.files[kind],
+            "rows": table.num_rows,
+            "bytes": len(blob),
+            "sha256": hashlib.sha256(blob).hexdigest(),
+        }
+        data[kind] = blob
+    if task.out is not None:
+        for kind, blob in data.items():
+            _write_bytes(Path(task.out) / task.files[kind], blob)
+    else:
+        entry["data"] = data
+    entry["wall_s"] = round(time.perf_counter() - t0, 3)
+    entry["sim_wall_s"] = round(sim_wall, 3)
+    entry["steps"] = int(sum(ep.n_steps for ep in episodes))
+    entry["worker"] = f"{platform.node()}:{os.getpid()}"
+    return entry
+
+
+def _write_bytes(path: Path, blob: bytes) -> None:
+    with io.atomic_path(path) as tmp:
+        tmp.write_bytes(blob)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole dataset (runs in the client)
+
+
+def versions() -> dict[str, str]:
+    """Software versions recorded in the manifest."""
+    import jax
+    import jaxlib
+
+    import ipgsim
+
+    out = {
+        "python": platform.python_version(),
+        "ipgsim": ipgsim.__version__,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "numpy": np.__version__,
+        "pyarrow": pa.__version__,
+        "platform": platform.platform(),
+    }
+    for mod in ("dask", "distributed"):
+        with contextlib.suppress(ImportError):
+            out[mod] = __import__(mod).__version__
+    return out
+
+
+def _verified(out: Path, entry: dict[str, Any]) -> bool:
+    for kind in ("episodes", "trajectories"):
+        f = entry.get(kind) or {}
+        p = out / f.get("file", "")
+        if not f.get("file") or not p.is_file() or sha256_file(p) != f.get("sha256"):
+            return False
+    return True
+
+
+def read_manifest(out: str | Path) -> dict[str, Any] | None:
+    p = Path(out) / MANIFEST
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def check_out(
+    spec: DatasetSpec, out: str | Path, resume: bool = False, force: bool = False
+) -> dict[str, Any] | None:
+    """Check ``spec`` and the output folder before any work; returns the manifest already
+    in ``out`` (None if there is none). Raises :class:`DatasetError`."""
+    spec.validate()
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out} exists and is not a folder")
+    try:
+        old = read_manifest(out)
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"{out / MANIFEST} cannot be read ({e}); use --force") from None
+    if old is None or force:
+        return old
+    if not resume:
+        raise DatasetError(
+            f"{out} already holds a dataset; pass --resume to complete it or --force to replace it"
+        )
+    mine, theirs = spec.definition(), dict(old.get("definition", {}))
+    diff = [k for k in mine if k != "count" and mine[k] != theirs.get(k)]
+    if diff:
+        raise DatasetError(
+            f"{out} holds a different dataset ({', '.join(diff)} differ); use another --out "
+            "or --force"
+        )
+    return old
+
+
+def generate(
+    spec: DatasetSpec,
+    out: str | Path,
+    executor: Executor | None = None,
+    resume: bool = False,
+    force: bool = False,
+    on_shard: Callable[[dict[str, Any], int, int], None] | None = None,
+    on_start: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Compute the dataset ``spec`` into folder ``out``; returns the manifest.
+
+    An existing dataset in ``out`` is an error unless ``resume`` (keep its verified shards;
+    its definition must match ``spec`` except ``count``) or ``force`` (delete it first).
+    ``on_start(episodes_total, episodes_done)`` is called once the plan is known,
+    ``on_shard(entry, episodes_done, episodes_total)`` after every finished shard.
+    """
+    out = Path(out)
+    old = check_out(spec, out, resume, force)
+    out.mkdir(parents=True, exist_ok=True)
+    executor = executor or SerialExecutor()
+    if old is not None and force:
+        _remove_dataset(out, old)
+        old = None
+    plan = spec.shards()
+    done: dict[str, dict[str, Any]] = {}
+    if old is not None:
+        names = {t.name for t in plan}
+        done = {
+            e["name"]: e for e in old.get("shards", []) if e["name"] in names and _verified(out, e)
+        }
+    _remove_stale_tmp(out)
+    order = {t.name: i for i, t in enumerate(plan)}
+    todo = [t for t in plan if t.name not in done]
+    local = getattr(executor, "shared_fs", True)
+    tasks = [replace(t, out=str(out) if local else None) for t in todo]
+    total = spec.count * len(spec.methods)
+    n_done = sum(e["last"] - e["first"] + 1 for e in done.values())
+    manifest: dict[str, Any] = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "definition": spec.definition(),
+        **{k: v for k, v in spec.definition().items() if k != "sim"},
+        "shards": sorted(done.values(), key=lambda e: order[e["name"]]),
+        "complete": not todo,
+        "versions": versions(),
+        "executor": executor.describe(),
+        "cache": default_cache(),
+        "created": (old or {}).get("created", _now()),
+        "updated": _now(),
+    }
+    io.write_json(out / MANIFEST, manifest)
+    if on_start:
+        on_start(total, n_done)
+    t0 = time.perf_counter()
+    for _, entry in executor.map_unordered(run_shard, tasks):
+        data = entry.pop("data", None)
+        if data is not None:
+            for kind, blob in data.items():
+                if hashlib.sha256(blob).hexdigest() != entry[kind]["sha256"]:
+                    raise DatasetError(f"shard {entry['name']}: contents do not match sha256")
+                _write_bytes(out / entry[kind]["file"], blob)
+        manifest["shards"].append(entry)
+        manifest["shards"].sort(key=lambda e: order[e["name"]])
+        manifest["updated"] = _now()
+        io.write_json(out / MANIFEST, manifest)
+        n_done += entry["last"] - entry["first"] + 1
+        if on_shard:
+            on_shard(entry, n_done, total)
+    manifest["complete"] = True
+    manifest["wall_s"] = round(time.perf_counter() - t0, 3)
+    manifest["updated"] = _now()
+    io.write_json(out / MANIFEST, manifest)
+    return manifest
+
+
+def _remove_dataset(out: Path, manifest: dict[str, Any]) -> None:
+    for e in manifest.get("shards", []):
+        for kind in ("episodes", "trajectories"):
+            f = (e.get(kind) or {}).get("file")
+            if f:
+                (out / f).unlink(missing_ok=True)
+    for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
+        for p in out.glob(pattern):
+            p.unlink()
+    (out / MANIFEST).unlink(missing_ok=True)
+
+
+def _remove_stale_tmp(out: Path) -> None:
+    for p in out.glob(".*.tmp.parquet"):
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+
+
+def load_dataset(out: str | Path, verify: bool = True) -> tuple[pa.Table, pa.Table]:
+    """The dataset in ``out`` as two tables ``(episodes, trajectories)``, shards in manifest
+    order (by first case, then by method as listed); ``verify`` checks every file's sha256
+    first."""
+    out = Path(out)
+    m = read_manifest(out)
+    if m is None:
+        raise DatasetError(f"{out}: no {MANIFEST}")
+    eps, trs = [], []
+    for e in m["shards"]:
+        if verify and not _verified(out, e):
+            raise DatasetError(f"{out}: shard {e['name']} is missing or corrupt")
+        eps.append(pq.read_table(out / e["episodes"]["file"]))
+        trs.append(pq.read_table(out / e["trajectories"]["file"]))
+    if not eps:
+        return EPISODE_SCHEMA.empty_table(), io.TRAJECTORY_SCHEMA.empty_table()
+    return pa.concat_tables(eps), pa.concat_tables(trs)
+
+
+# ---------------------------------------------------------------------------------------------
+# Command-line helpers (``ipgsim generate``, ``ipgsim bench --jobs``)
+
+
+def spec_from_options(
+    scenario: str,
+    count: int,
+    seed: int,
+    methods: str | Sequence[str],
+    batch: int,
+    agents: int | None = None,
+    jitter: float | None = None,
+    time_limit: float | None = None,
+    engine: str = "auto",
+    sim: SimConfig | None = None,
+) -> DatasetSpec:
+    """A validated :class:`DatasetSpec` from command-line values (``methods`` comma
+    separated; ``engine = "auto"`` resolved by :func:`ipgsim.batched.choose_engine`)."""
+    ms = [m.strip() for m in methods.split(",")] if isinstance(methods, str) else list(methods)
+    ms = [m for m in ms if m]
+    if engine == "auto":
+        from ipgsim.batched import choose_engine
+
+        engine = choose_engine(batch)
+    spec = DatasetSpec(
+        scenario=scenario,
+        count=count,
+        seed=seed,
+        methods=tuple(ms),
+        batch=batch,
+        options=(("agents", agents), ("jitter", jitter)),
+        time_limit=time_limit,
+        engine=engine,
+        sim=sim or SimConfig(record_plans=False),
+    )
+    spec.validate()
+    return spec
+
+
+def open_executor(jobs: int | None = None, dask: str | None = None) -> Executor:
+    """The executor of ``--jobs`` / ``--dask``: ``--dask local`` defaults to one worker per
+    CPU, everything else to one process. With one local process the work runs here, with
+    the workers' single-thread settings (so it shares their compilation cache entries)."""
+    from ipgsim.executors import make_executor, worker_setup
+
+    if jobs is not None and jobs < 1:
+        raise DatasetError("--jobs must be at least 1")
+    if dask:
+        return make_executor(jobs or (os.cpu_count() or 1), dask)
+    jobs = jobs or 1
+    if jobs == 1:
+        worker_setup()
+    return make_executor(jobs)
+
+
+@dataclass(frozen=True)
+class CaseTask:
+    """Some ``(case, method)`` runs of a bench, run one after another by one worker."""
+
+    pairs: tuple[tuple[Scenario, str], ...]
+    config: SimConfig
+    time_limits: tuple[float, ...]
+
+
+def run_case_task(task: CaseTask) -> list:
+    from ipgsim.experiments import run_case
+
+    return [run_case(sc, m, task.config, task.time_limits) for sc, m in task.pairs]
+
+
+def run_cases(
+    pairs: Sequence[tuple[Scenario, str]],
+    config: SimConfig,
+    time_limits: Sequence[float],
+    executor: Executor | None = None,
+    on_result: Callable[[Any], None] | None = None,
+) -> dict[tuple[str, str], Any]:
+    """Run ``(case, method)`` pairs on ``executor`` (several per task); returns their
+    :class:`ipgsim.experiments.CaseResult` by ``(case name, method)``, the same whichever
+    executor ran them. ``on_result`` sees each result as it arrives."""
+    executor = executor or SerialExecutor()
+    per_task = 1 if executor.workers <= 1 else max(1, len(pairs) // (4 * executor.workers))
+    tasks = [
+        CaseTask(tuple(pairs[i : i + per_task]), config, tuple(time_limits))
+        for i in range(0, len(pairs), per_task)
+    ]
+    out = {}
+    for _, results in executor.map_unordered(run_case_task, tasks):
+        for r in results:
+            out[(r.case, r.method)] = r
+            if on_result:
+                on_result(r)
+    return out

@@ -1,0 +1,263 @@
+"""Where the work runs: in this process, in a local process pool, or on a Dask cluster.
+
+Every executor maps a picklable module-level function over small task specs and yields
+``(index, result)`` pairs as tasks finish (in any order), so the caller never depends on the
+order of completion:
+
+* :class:`SerialExecutor` (``jobs = 1``): in this process, in order.
+* :class:`PoolExecutor` (``jobs = J > 1``): a ``multiprocessing`` pool of ``J`` *spawned*
+  processes (never forked: JAX is multithreaded), each limited to one thread.
+* :class:`DaskExecutor`: ``dask.distributed``. ``"local"`` starts a ``LocalCluster`` of ``J``
+  process workers with one thread each; ``"tcp://host:port"`` (or any scheduler address)
+  joins a running scheduler, e.g. one started by ``dask-jobqueue`` on SLURM/PBS. Tasks are
+  submitted with ``pure=False`` (identical specs never collapse into one task).
+
+Worker processes are set up by :func:`worker_setup` before they compute anything: one thread
+for XLA, OpenMP, MKL and OpenBLAS (so ``J`` workers on ``J`` cores do not oversubscribe them),
+and JAX's persistent compilation cache in ``IPGSIM_CACHE`` (default ``~/.cache/ipgsim/jax``;
+an empty value switches it off), the directory the CLI uses, so each worker compiles a solver
+shape once per machine, not once per process. The parent's ``IPGSIM_CACHE`` is passed on to
+local workers.
+
+This module imports neither JAX nor Dask at import time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+}
+XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+_SETUP_DONE: str | None = None
+
+
+def default_cache() -> str:
+    """The compilation cache directory: ``IPGSIM_CACHE`` if set (empty: none), else
+    ``~/.cache/ipgsim/jax`` (the CLI's convention)."""
+    return os.environ.get("IPGSIM_CACHE", str(Path.home() / ".cache" / "ipgsim" / "jax"))
+
+
+def worker_env(cache: str | None = None) -> dict[str, str]:
+    """Environment of a worker process: one thread per library, the compilation cache."""
+    env = dict(THREAD_ENV)
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        flags = f"{flags} {XLA_SINGLE_THREAD}".strip()
+    env["XLA_FLAGS"] = flags
+    env["IPGSIM_CACHE"] = default_cache() if cache is None else cache
+    return env
+
+
+def worker_setup(cache: str | None = None, threads: bool = True) -> None:
+    """Prepare this process to run tasks (idempotent): one thread per library (``threads``;
+    effective for XLA only while its backend is not yet started) and the persistent
+    compilation cache (``cache``; default :func:`default_cache`)."""
+    global _SETUP_DONE
+    cache = default_cache() if cache is None else cache
+    if cache == _SETUP_DONE:
+        return
+    if threads:
+        for k, v in worker_env(cache).items():
+            if k == "XLA_FLAGS":
+                os.environ[k] = v
+            elif k != "IPGSIM_CACHE":
+                os.environ.setdefault(k, v)
+    import jax
+
+    import ipgsim  # noqa: F401  (float64)
+
+    if cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    _SETUP_DONE = cache
+
+
+def _call(job: tuple[int, Callable, Any, str | None]) -> tuple[int, Any]:
+    i, fn, item, cache = job
+    worker_setup(cache)
+    return i, fn(item)
+
+
+@contextlib.contextmanager
+def _environ(env: dict[str, str]) -> Iterator[None]:
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+class Executor:
+    """Maps a function over tasks; use as a context manager (``close`` on exit)."""
+
+    kind = "base"
+    workers = 1
+    shared_fs = True  # workers can write into the caller's output folder
+
+    def map_unordered(self, fn: Callable, items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": self.kind, "workers": self.workers}
+
+    @property
+    def label(self) -> str:
+        """``1 process``, ``4 processes``, ``dask, 4 workers``."""
+        if self.kind == "dask":
+            return f"dask, {self.workers} worker{'s' if self.workers != 1 else ''}"
+        return f"{self.workers} process{'es' if self.workers != 1 else ''}"
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class SerialExecutor(Executor):
+    """In this process, in order (the caller configures JAX itself)."""
+
+    kind = "serial"
+
+    def map_unordered(self, fn, items):
+        for i, item in enumerate(items):
+            yield i, fn(item)
+
+
+class PoolExecutor(Executor):
+    """A pool of ``jobs`` spawned worker processes, one thread each."""
+
+    kind = "pool"
+
+    def __init__(self, jobs: int, cache: str | None = None):
+        import multiprocessing as mp
+
+        if jobs < 1:
+            raise ValueError("jobs must be at least 1")
+        self.workers = jobs
+        self.cache = default_cache() if cache is None else cache
+        ctx = mp.get_context("spawn")
+        # workers inherit the environment at start: set it only while they are started
+        with _environ(worker_env(self.cache)):
+            self._pool = ctx.Pool(jobs, initializer=worker_setup, initargs=(self.cache,))
+        self._closed = False
+
+    def map_unordered(self, fn, items):
+        jobs = [(i, fn, item, self.cache) for i, item in enumerate(items)]
+        try:
+            yield from self._pool.imap_unordered(_call, jobs, chunksize=1)
+        except BaseException:
+            self.terminate()
+            raise
+
+    def terminate(self) -> None:
+        if not self._closed:
+            self._pool.terminate()
+            self._pool.join()
+            self._closed = True
+
+    def close(self) -> None:
+        if not self._closed:
+            self._pool.close()
+            self._pool.join()
+            self._closed = True
+
+
+class DaskExecutor(Executor):
+    """``dask.distributed``: ``address = "local"`` starts a ``LocalCluster`` of ``jobs``
+    process workers (one thread each); any other address joins that scheduler."""
+
+    kind = "dask"
+
+    def __init__(self, address: str = "local", jobs: int = 2, cache: str | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as e:  # pragma: no cover - dask is a dependency
+            raise RuntimeError("the Dask executor needs 'distributed' installed") from e
+        self.address = address
+        self._cluster = None
+        if address == "local":
+            self.cache = default_cache() if cache is None else cache
+            env = worker_env(self.cache)
+            with _environ(env):
+                self._cluster = LocalCluster(
+                    n_workers=jobs,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    env=env,
+                )
+            self._client = Client(self._cluster)
+        else:
+            # remote workers use their own IPGSIM_CACHE unless the caller names one, and
+            # return what they computed instead of writing files (no shared disk assumed)
+            self.cache = cache
+            self.shared_fs = False
+            self._client = Client(address)
+        info = self._client.scheduler_info()
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+
+    def map_unordered(self, fn, items):
+        from distributed import as_completed
+
+        tag = uuid.uuid4().hex[:8]
+        futures = [
+            self._client.submit(
+                _call, (i, fn, item, self.cache), pure=False, key=f"ipgsim-{tag}-{i:06d}"
+            )
+            for i, item in enumerate(items)
+        ]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+                fut.release()
+        except BaseException:
+            self._client.cancel(futures)
+            raise
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "workers": self.workers,
+            "scheduler": "LocalCluster" if self._cluster else self.address,
+        }
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._client.close()
+        if self._cluster is not None:
+            with contextlib.suppress(Exception):
+                self._cluster.close()
+
+
+def make_executor(jobs: int = 1, dask: str | None = None, cache: str | None = None) -> Executor:
+    """``dask`` given: a :class:`DaskExecutor` (``"local"`` with ``jobs`` workers, or a
+    scheduler address); else :class:`SerialExecutor` for ``jobs = 1`` and
+    :class:`PoolExecutor` for more."""
+    if jobs < 1:
+        raise ValueError("--jobs must be at least 1")
+    if dask:
+        return DaskExecutor(dask, max(jobs, 1), cache)
+    if jobs == 1:
+        return SerialExecutor()
+    return PoolExecutor(jobs, cache)

@@ -1,0 +1,258 @@
+"""Sampled scenario families: the random cases behind datasets (``ipgsim generate``).
+
+A *family* turns ``(seed, k)`` into case ``k`` of a data set: case ``k`` draws from its own
+child of ``numpy.random.SeedSequence(seed)`` (``SeedSequence(seed).spawn(count)[k]``, built
+directly as ``SeedSequence(seed, spawn_key=(k,))``), so a case never depends on how many
+cases are drawn or on how the work is split between processes or machines.
+
+Families (:data:`FAMILIES`):
+
+``narrow_way``
+    The published narrow-way sampler (:class:`ipgsim.scenarios.NarrowWaySampler`), 2 agents;
+    case ``k`` of seed ``S`` is exactly case ``k`` of :func:`ipgsim.scenarios.random_narrow_way`
+    (so ``ipgsim bench --cases random --seed S`` runs the same cases).
+``circle_swap``
+    ``agents`` agents (default 8) evenly spaced on a circle of radius ``3 + N/8`` m in the open
+    swap to their antipodes; each start is jittered (angle +-0.25 of the spacing, radius
+    +-0.2 m, heading +-0.2 rad), the goal is the antipode of the jittered start, and the
+    safety parameter ``s`` is drawn from ``[1.0, 1.4]`` (rounded to 0.1 m).
+``corridor``
+    ``agents`` agents (default 6, even) in two groups that pass each other through a 5 m wide
+    corridor with two pillars; lanes at ``y = -1.2, 0, 1.2`` (the right-hand group's shifted by
+    0.3 m), starts jittered by +-0.15 m and +-0.15 rad, ``s`` from ``[0.9, 1.3]``.
+any built-in scenario name (``ipgsim scenarios``)
+    Jittered copies of the built-in: each start position moves by up to ``jitter`` m (default
+    0.15) in x and y and its heading by up to ``jitter`` rad; goals and parameters unchanged.
+    ``jitter = 0`` gives exact copies (``--count 1 --jitter 0``: the scenario itself).
+
+Family names win over built-in names (``narrow_way`` is the sampler, not the built-in case).
+The built-in scenarios ``circle_swap_8``, ``circle_swap_16`` and ``corridor_crowd`` are the
+un-jittered members of the two many-agent families (:func:`circle_swap` and
+:func:`corridor`, written out as YAML).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ipgsim.agents import AgentParams
+from ipgsim.scenarios import (
+    AgentSpec,
+    NarrowWaySampler,
+    Scenario,
+    ScenarioError,
+    builtin_names,
+    geometry_problems,
+    load_scenario,
+)
+from ipgsim.world import Circle, World
+
+# ---------------------------------------------------------------------------------------------
+# Seeds
+
+
+def case_seed_sequence(seed: int, k: int) -> np.random.SeedSequence:
+    """``SeedSequence(seed).spawn(count)[k]`` for any ``count > k``, without spawning."""
+    return np.random.SeedSequence(seed, spawn_key=(k,))
+
+
+def case_seed(seed: int, k: int) -> int:
+    """A 63-bit integer identifying case ``k``'s random stream (drawn from its child
+    sequence); recorded in datasets as ``case_seed``."""
+    return int(case_seed_sequence(seed, k).generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+# ---------------------------------------------------------------------------------------------
+# Many-agent scenarios
+
+
+def circle_radius(n: int) -> float:
+    """Radius (m) of the start circle of ``n`` agents: ``3 + n/8``."""
+    return 3.0 + n / 8.0
+
+
+def circle_swap(
+    n: int,
+    rng: np.random.Generator | None = None,
+    name: str | None = None,
+    safety: float = 1.2,
+    time_limit: float | None = None,
+) -> Scenario:
+    """``n`` agents on a circle swapping to their antipodes (un-jittered when ``rng`` is
+    None, with ``safety`` for everyone; jittered and with drawn safety parameters otherwise).
+    """
+    R = circle_radius(n)
+    half = R + 2.5
+    world = World((-half, -half, half, half))
+    gap = 2 * math.pi / n
+    agents = []
+    for i in range(n):
+        a, r, dth, s = i * gap, R, 0.0, safety
+        if rng is not None:
+            a += float(rng.uniform(-0.25, 0.25)) * gap
+            r += float(rng.uniform(-0.2, 0.2))
+            dth = float(rng.uniform(-0.2, 0.2))
+            s = round(float(rng.uniform(1.0, 1.4)), 1)
+        x, y = round(r * math.cos(a), 4), round(r * math.sin(a), 4)
+        heading = _wrap(a + math.pi)  # the goal keeps the start's heading, unwrapped
+        th = round(heading + dth, 6)
+        goal = (-x, -y, round(heading, 6), 0.0)
+        agents.append(AgentSpec(AgentParams(goal=goal, safety=s), (x, y, th, 0.0), "ipg"))
+    return Scenario(
+        name=name or f"circle_swap_{n}",
+        world=world,
+        agents=tuple(agents),
+        time_limit=time_limit if time_limit is not None else round(10.0 + 3.0 * R, 1),
+        description=f"{n} agents on a circle of radius {R:g} m swap to their antipodes in the open",
+    )
+
+
+CORRIDOR_LANES = (-1.2, 0.0, 1.2)
+CORRIDOR_HALF_WIDTH = 2.5
+CORRIDOR_PILLARS = (Circle((-1.5, 0.9), 0.35), Circle((1.5, -0.9), 0.35))
+
+
+def corridor(
+    n: int,
+    rng: np.random.Generator | None = None,
+    name: str | None = None,
+    safety: float = 1.1,
+    time_limit: float | None = None,
+) -> Scenario:
+    """Two groups of ``n/2`` agents pass each other through a corridor with two pillars
+    (un-jittered when ``rng`` is None)."""
+    if n < 2 or n % 2:
+        raise ScenarioError(f"corridor needs an even number of agents >= 2, not {n}")
+    g = n // 2
+    cols = math.ceil(g / len(CORRIDOR_LANES))
+    L = 6.0 + 1.1 * (cols - 1)  # half length
+    world = World((-L, -CORRIDOR_HALF_WIDTH, L, CORRIDOR_HALF_WIDTH), CORRIDOR_PILLARS)
+    agents = []
+    for side in (-1.0, 1.0):  # -1: starts on the left, heading right
+        shift = 0.0 if side < 0 else 0.3
+        for j in range(g):
+            lane, col = CORRIDOR_LANES[j % 3] + shift, j // 3
+            x0 = side * (L - 1.0 - 1.1 * col)
+            xg = -side * (L - 1.0 - 1.1 * (cols - 1 - col))
+            th = 0.0 if side < 0 else math.pi
+            dx = dy = dth = 0.0
+            s = safety
+            if rng is not None:
+                dx, dy = (float(v) for v in rng.uniform(-0.15, 0.15, 2))
+                dth = float(rng.uniform(-0.15, 0.15))
+                s = round(float(rng.uniform(0.9, 1.3)), 1)
+            start = (round(x0 + dx, 4), round(lane + dy, 4), round(th + dth, 6), 0.0)
+            goal = (round(xg, 4), round(lane, 4), round(th, 6), 0.0)
+            agents.append(AgentSpec(AgentParams(goal=goal, safety=s), start, "ipg"))
+    return Scenario(
+        name=name or f"corridor_{n}",
+        world=world,
+        agents=tuple(agents),
+        time_limit=time_limit if time_limit is not None else round(4.0 * L, 1),
+        description=f"two groups of {g} agents pass each other through a corridor with two pillars",
+    )
+
+
+def _wrap(a: float) -> float:
+    """``a`` in ``[-pi, pi)``; headings of a start and its goal are kept unwrapped relative
+    to each other (the terminal equality compares them as numbers)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+# ---------------------------------------------------------------------------------------------
+# Families
+
+
+@dataclass(frozen=True)
+class Family:
+    """A sampled scenario family: ``sample(rng, name, **options) -> Scenario``."""
+
+    name: str
+    description: str
+    sample: Callable[..., Scenario]
+    options: tuple[str, ...] = ()
+
+    def case(self, seed: int, k: int, **options: Any) -> Scenario:
+        """Case ``k`` of the data set with seed ``seed``."""
+        rng = np.random.default_rng(case_seed_sequence(seed, k))
+        return self.sample(rng, f"{self.name}_s{seed}_{k:04d}", **options)
+
+
+def _narrow_way(rng, name, **_):
+    return NarrowWaySampler().sample(rng, name=name)
+
+
+def _circle(rng, name, agents: int | None = None, **_):
+    n = 8 if agents is None else int(agents)
+    if n < 2:
+        raise ScenarioError(f"circle_swap needs at least 2 agents, not {n}")
+    return _redraw(lambda: circle_swap(n, rng, name))
+
+
+def _corridor(rng, name, agents: int | None = None, **_):
+    n = 6 if agents is None else int(agents)
+    return _redraw(lambda: corridor(n, rng, name))
+
+
+def _redraw(draw: Callable[[], Scenario], tries: int = 100) -> Scenario:
+    for _ in range(tries):
+        sc = draw()
+        if not geometry_problems(sc):
+            return sc
+    raise ScenarioError("could not draw a valid case")
+
+
+def _jittered(base: str) -> Callable[..., Scenario]:
+    def sample(rng, name, jitter: float | None = None, **_):
+        sc = load_scenario(base)
+        j = 0.15 if jitter is None else float(jitter)
+        if j == 0:
+            return replace(sc, name=name)
+
+        def draw():
+            agents = []
+            for a in sc.agents:
+                dx, dy, dth = (float(v) for v in rng.uniform(-j, j, 3))
+                x, y, th, v = a.start
+                agents.append(replace(a, start=(x + dx, y + dy, th + dth, v)))
+            return replace(sc, name=name, agents=tuple(agents))
+
+        return _redraw(draw)
+
+    return sample
+
+
+FAMILIES: dict[str, Family] = {
+    "narrow_way": Family("narrow_way", "the published narrow-way sampler (2 agents)", _narrow_way),
+    "circle_swap": Family(
+        "circle_swap",
+        "N agents on a circle swap to their antipodes (--agents, default 8)",
+        _circle,
+        ("agents",),
+    ),
+    "corridor": Family(
+        "corridor",
+        "two groups pass through a corridor with pillars (--agents, default 6)",
+        _corridor,
+        ("agents",),
+    ),
+}
+
+
+def family_names() -> list[str]:
+    """Every name ``get_family`` accepts: the sampled families, then the built-ins."""
+    return list(FAMILIES) + [n for n in builtin_names() if n not in FAMILIES]
+
+
+def get_family(name: str) -> Family:
+    """The family ``name``: a sampled family, or jittered copies of a built-in scenario."""
+    if name in FAMILIES:
+        return FAMILIES[name]
+    if name in builtin_names():
+        return Family(name, f"jittered copies of the built-in {name}", _jittered(name), ("jitter",))
+    raise ScenarioError(f"unknown scenario family {name!r}; valid: {', '.join(family_names())}")

@@ -1,0 +1,193 @@
+"""Datasets (``ipgsim generate``): shards, manifest, and the same bytes on every executor,
+after an interruption too.
+
+Every case here is a narrow-way IPG case of 0.8 s, so all runs share one solver shape; the
+subprocesses and Dask workers share one persistent compilation cache (the test session's).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from ipgsim import io
+from ipgsim.dataset import (
+    EPISODE_SCHEMA,
+    DatasetError,
+    DatasetSpec,
+    generate,
+    load_dataset,
+    read_manifest,
+)
+from ipgsim.executors import DaskExecutor
+from ipgsim.scenarios import random_narrow_way, scenario_from_dict
+
+SPEC = DatasetSpec("narrow_way", count=5, seed=3, methods=("ipg",), batch=1, time_limit=0.8)
+CLI_ARGS = [
+    "generate",
+    "narrow_way",
+    "--count",
+    "5",
+    "--seed",
+    "3",
+    "--methods",
+    "ipg",
+    "--batch",
+    "1",
+    "--time-limit",
+    "0.8",
+]
+
+
+@pytest.fixture(scope="session")
+def jax_cache(tmp_path_factory) -> Path:
+    """One persistent compilation cache for every subprocess of this test session."""
+    p = tmp_path_factory.getbasetemp() / "ipgsim-jax-cache"
+    p.mkdir(exist_ok=True)
+    return p
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """The dataset computed here, in this process, one shard after another."""
+    out = tmp_path_factory.mktemp("reference")
+    generate(SPEC, out)
+    return out
+
+
+def _shas(out: Path) -> list[tuple[str, str, str]]:
+    m = read_manifest(out)
+    return [(e["name"], e["episodes"]["sha256"], e["trajectories"]["sha256"]) for e in m["shards"]]
+
+
+def test_files_manifest_and_tables(reference):
+    m = read_manifest(reference)
+    assert m["complete"] and m["count"] == 5 and m["seed"] == 3 and m["methods"] == ["ipg"]
+    assert m["batch"] == 1 and {"jax", "numpy", "pyarrow", "ipgsim"} <= set(m["versions"])
+    names = [e["name"] for e in m["shards"]]
+    assert names == [f"narrow_way-ipg-s3-{k:05d}-{k:05d}" for k in range(5)]
+    for e in m["shards"]:
+        for kind in ("episodes", "trajectories"):
+            f = reference / e[kind]["file"]
+            assert f.name == f"{kind}-{e['name']}.parquet"
+            assert hashlib.sha256(f.read_bytes()).hexdigest() == e[kind]["sha256"]
+            assert pq.read_metadata(f).num_rows == e[kind]["rows"]
+    assert not list(reference.glob(".*tmp*"))
+    eps, trs = load_dataset(reference)
+    assert eps.schema == EPISODE_SCHEMA and trs.schema == io.TRAJECTORY_SCHEMA
+    rows = eps.to_pylist()
+    assert [r["case_id"] for r in rows] == list(range(5))
+    cases = random_narrow_way(5, 3)
+    for r, sc in zip(rows, cases, strict=True):
+        assert r["case_name"] == sc.name and r["method"] == "ipg" and r["n_agents"] == 2
+        assert r["status"] in ("success", "deadlock", "collision", "solver_failure")
+        assert r["n_steps"] == 8 and r["time_limit"] == 0.8
+        assert len(r["time_to_goal"]) == 2 and len(r["path_length"]) == 2
+        assert r["solver_iterations_mean"] > 0 and r["safety"] == [a.safety for a in sc.params]
+        import yaml
+
+        again = scenario_from_dict(yaml.safe_load(r["scenario_yaml"]))
+        assert again.agents == sc.agents
+    # trajectories: (K+1) * N rows per episode, keyed by the case name and case seed
+    t = trs.to_pydict()
+    assert len(t["step"]) == 5 * 9 * 2
+    assert set(t["scenario"]) == {sc.name for sc in cases}
+    assert set(t["seed"]) == {r["case_seed"] for r in rows}
+
+
+def test_existing_dataset_needs_resume_or_force(reference, tmp_path):
+    with pytest.raises(DatasetError, match="--resume"):
+        generate(SPEC, reference)
+    other = DatasetSpec("narrow_way", count=5, seed=4, methods=("ipg",), batch=1, time_limit=0.8)
+    with pytest.raises(DatasetError, match="seed"):
+        generate(other, reference, resume=True)
+    m = generate(SPEC, reference, resume=True)  # nothing left to do
+    assert m["complete"] and len(m["shards"]) == 5
+
+
+def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path, jax_cache, monkeypatch):
+    monkeypatch.setenv("IPGSIM_CACHE", str(jax_cache))
+    with DaskExecutor("local", jobs=2) as ex:
+        assert ex.workers == 2
+        generate(SPEC, tmp_path, ex)
+    assert _shas(tmp_path) == _shas(reference)
+    workers = {e["worker"] for e in read_manifest(tmp_path)["shards"]}
+    assert len(workers) >= 1 and all(str(os.getpid()) not in w for w in workers)
+
+
+def _cli(out: Path, *extra: str, cache: Path) -> subprocess.Popen:
+    env = {**os.environ, "IPGSIM_CACHE": str(cache)}
+    cmd = [
+        sys.executable,
+        "-c",
+        "from ipgsim.cli import main; main()",
+        *CLI_ARGS,
+        "--out",
+        str(out),
+        *extra,
+    ]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_interrupted_generate_resumes_without_gaps_or_duplicates(reference, tmp_path, jax_cache):
+    out = tmp_path / "ds"
+    p = _cli(out, cache=jax_cache)
+    deadline = time.monotonic() + 600
+    shards = 0
+    while time.monotonic() < deadline and p.poll() is None:
+        m = read_manifest(out) if (out / "manifest.json").exists() else None
+        shards = len(m["shards"]) if m else 0
+        if shards >= 1:
+            break
+        time.sleep(0.02)
+    p.send_signal(signal.SIGKILL)
+    p.communicate()
+    m = read_manifest(out)
+    assert 1 <= len(m["shards"]) < 5 and not m["complete"], "killed too late to test resume"
+    # finish it on a process pool: the remaining shards, nothing twice
+    p = _cli(out, "--resume", "--jobs", "2", cache=jax_cache)
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err
+    m = read_manifest(out)
+    assert m["complete"]
+    assert _shas(out) == _shas(reference)
+    assert sorted(f.name for f in out.glob("*.parquet")) == sorted(
+        f.name for f in reference.glob("*.parquet")
+    )
+    eps, _ = load_dataset(out)
+    assert eps.column("case_id").to_pylist() == list(range(5))
+
+
+def test_corrupt_shard_is_recomputed_on_resume(reference, tmp_path):
+    import shutil
+
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    victim = out / read_manifest(out)["shards"][2]["episodes"]["file"]
+    victim.write_bytes(b"garbage")
+    m = generate(SPEC, out, resume=True)
+    assert m["complete"] and _shas(out) == _shas(reference)
+
+
+def test_spec_validation():
+    for kw, msg in (
+        (dict(count=0), "count"),
+        (dict(methods=("nope",)), "unknown method"),
+        (dict(batch=0), "batch"),
+        (dict(options=(("jitter", 1.0),)), "jitter"),
+    ):
+        spec = DatasetSpec(**{"scenario": "narrow_way", "count": 2, **kw})
+        with pytest.raises(DatasetError, match=msg):
+            spec.validate()
+    json.dumps(SPEC.definition(), allow_nan=False)
+    assert np.isfinite(SPEC.count)

@@ -1,0 +1,471 @@
+"""Bad input: every malformed scenario is refused with its field path and what is wrong,
+exit code 2, no traceback and no output files. Validation never runs the simulator."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ipgsim import cli, scenarios
+from ipgsim.scenarios import ScenarioError, load_scenario, scenario_problems
+
+ROOT = Path(__file__).resolve().parent.parent
+IPGSIM = Path(sys.executable).with_name("ipgsim")
+BASE = yaml.safe_load(scenarios.builtin_path("narrow_way").read_text())
+
+
+def _set(*path_value):
+    """A patch setting ``path`` (dotted, list indices as numbers) to ``value``."""
+
+    def patch(d):
+        for path, value in zip(path_value[::2], path_value[1::2], strict=True):
+            *parents, last = path.split(".")
+            node = d
+            for p in parents:
+                node = node[int(p)] if isinstance(node, list) else node.setdefault(p, {})
+            if isinstance(node, list):
+                node[int(last)] = value
+            else:
+                node[last] = value
+
+    return patch
+
+
+# (id, patch of the narrow_way data, expected substring). Each line of the table is one
+# distinct way to get a scenario wrong; the substring is the field path and the message.
+CASES = [
+    ("unknown-key", _set("bogus", 1), "bogus: unknown key; valid keys: name,"),
+    (
+        "misspelt-agent-key",
+        _set("agents.0.radious", 0.4),
+        "agents.0.radious: unknown key (did you mean 'radius'?)",
+    ),
+    (
+        "unknown-planner",
+        _set("agents.1.planner", "magic"),
+        "agents.1.planner: unknown planner 'magic'; valid: ipg, centralized, vanilla, brake, "
+        "ignore",
+    ),
+    (
+        "unknown-default-planner",
+        _set("agent_defaults.planner", "nash"),
+        "agent_defaults.planner: unknown planner 'nash'; valid: ipg,",
+    ),
+    (
+        "start-three-numbers",
+        _set("agents.1.start", [8.07, 2.28, -2.28]),
+        "agents.1.start: expected 4 numbers [px, py, theta, v], got 3",
+    ),
+    (
+        "goal-five-numbers",
+        _set("agents.0.goal", [8.6, 1.67, 1.6, 0.0, 1.0]),
+        "agents.0.goal: expected 4 numbers [px, py, theta, v], got 5",
+    ),
+    (
+        "start-not-a-list",
+        _set("agents.0.start", "0.6 -1.2 0 0"),
+        "agents.0.start: expected a list of 4 numbers [px, py, theta, v], got text",
+    ),
+    (
+        "radius-text",
+        _set("agents.0.radius", "big"),
+        "agents.0.radius: expected a number, got text 'big'",
+    ),
+    (
+        "radius-boolean",
+        _set("agent_defaults.radius", True),
+        "agent_defaults.radius: expected a number, got boolean true",
+    ),
+    (
+        "horizon-fraction",
+        _set("horizon", 2.5),
+        "horizon: expected a whole number, got number 2.5",
+    ),
+    (
+        "safety-nan",
+        _set("agents.0.safety", math.nan),
+        "agents.0.safety: must be a finite number, not .nan",
+    ),
+    (
+        "goal-inf",
+        _set("agents.1.goal.0", math.inf),
+        "agents.1.goal.0: must be a finite number, not .inf",
+    ),
+    ("ts-inf", _set("ts", -math.inf), "ts: must be a finite number, not -.inf"),
+    (
+        "front-range-nan",
+        _set("perception.front_range", math.nan),
+        "perception.front_range: must be a number or .inf, not .nan",
+    ),
+    (
+        "negative-radius",
+        _set("agent_defaults.radius", -0.4),
+        "agent_defaults.radius: must be > 0, got -0.4",
+    ),
+    ("zero-ts", _set("ts", 0), "ts: must be > 0, got 0"),
+    ("zero-horizon", _set("horizon", 0), "horizon: must be >= 1, got 0"),
+    (
+        "circle-radius-zero",
+        _set("world.circles.1.radius", 0.0),
+        "world.circles.1.radius: must be > 0, got 0",
+    ),
+    (
+        "time-limit-below-ts",
+        _set("time_limit", 0.05),
+        "time_limit: 0.05 s is shorter than one step (ts = 0.1 s)",
+    ),
+    (
+        "inverted-v-bounds",
+        _set("agents.0.v_bounds", [5.0, -5.0]),
+        "agents.0.v_bounds: v_min 5 > v_max -5",
+    ),
+    (
+        "inverted-u-bounds",
+        _set("agent_defaults.u_min", [3.0, -1.0]),
+        "agent_defaults.u_min/u_max: lower input bound exceeds the upper one: accel 3 > 2",
+    ),
+    (
+        "start-speed-outside-v-bounds",
+        _set("agents.0.start.3", 7.0),
+        "agents.0.start: speed 7 outside v_bounds [-5, 5]",
+    ),
+    (
+        "inverted-boundary",
+        _set("world.boundary", [10.0, -3.0, -2.0, 3.0]),
+        "world.boundary: inverted bounds: expected [xmin, ymin, xmax, ymax] with xmin < xmax",
+    ),
+    (
+        "inverted-rectangle",
+        _set("world.rectangles", [[1.0, 1.0, 0.0, 2.0]]),
+        "world.rectangles.0: inverted bounds",
+    ),
+    (
+        "goal-outside-boundary",
+        _set("agents.0.goal", [12.0, 0.0, 0.0, 0.0]),
+        "agents.0.goal: body (radius 0.4 m) at (12, 0) is not inside the boundary [-2, -3, 10, 3]",
+    ),
+    (
+        "start-inside-circle",
+        _set("agents.1.start", [4.0, 2.0, 0.0, 0.0]),
+        "agents.1.start: body (radius 0.4 m) at (4, 2) overlaps an obstacle (world.circles.0)",
+    ),
+    (
+        "goal-inside-polygon",
+        _set("world.polygons", [{"vertices": [[8.0, 1.0], [9.5, 1.0], [9.0, 2.5]]}]),
+        "agents.0.goal: body (radius 0.4 m) at (8.6, 1.67) overlaps an obstacle (world.polygons.0)",
+    ),
+    (
+        "start-inside-rectangle",
+        _set("world.rectangles", [[0.0, -2.0, 1.0, -1.0]]),
+        "agents.0.start: body (radius 0.4 m) at (0.6, -1.2) overlaps an obstacle "
+        "(world.rectangles.0)",
+    ),
+    (
+        "overlapping-starts",
+        _set("agents.1.start", [1.0, -1.0, 0.0, 0.0]),
+        "agents.1.start: body overlaps agents.0's at the start (0.447 m apart, radii add up to",
+    ),
+    ("no-agents", _set("agents", []), "agents: at least one agent is required, got none"),
+    (
+        "non-convex-polygon",
+        _set("world.polygons", [{"vertices": [[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]]}]),
+        "world.polygons.0.vertices: polygon must be convex and simple",
+    ),
+    (
+        "self-intersecting-polygon",
+        _set("world.polygons", [{"vertices": [[0, 1], [1, 2], [1, 1], [0, 2]]}]),
+        "world.polygons.0.vertices: polygon must be convex and simple",
+    ),
+    (
+        "two-vertex-polygon",
+        _set("world.polygons", [{"vertices": [[0, 0], [1, 1]]}]),
+        "world.polygons.0.vertices: a polygon needs at least 3 vertices, got 2",
+    ),
+    ("world-missing", lambda d: d.pop("world"), "world: required, but missing"),
+    (
+        "agent-not-a-mapping",
+        _set("agents.1", [8.07, 2.28, -2.28, 0.0]),
+        "agents.1: expected a mapping (key: value, ...), got a list",
+    ),
+    (
+        "name-with-slash",
+        _set("name", "../../etc"),
+        "name: '../../etc' cannot be used in file names",
+    ),
+]
+RAW_CASES = [  # files that are not scenario data at all
+    ("not-a-mapping", "- 1\n- 2\n", "a scenario must be a mapping (key: value, ...), got a list"),
+    ("empty-file", "", "a scenario must be a mapping (key: value, ...), got null"),
+    ("yaml-syntax", "name: x\nworld: {boundary: [0, 0\nagents: 3\n", "not valid YAML: expected"),
+    ("duplicate-key", "name: a\nname: b\n", "not valid YAML: found duplicate key 'name' at line 2"),
+    ("python-tag", "name: !!python/object:os.system x\n", "not valid YAML"),
+]
+
+
+def _write(tmp_path: Path, name: str, patch) -> Path:
+    d = copy.deepcopy(BASE)
+    patch(d)
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
+    return p
+
+
+def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    """``ipgsim ARGS`` through the console script's entry point, in this process."""
+    monkeypatch.setattr(sys, "argv", ["ipgsim", *args])
+    monkeypatch.setenv("IPGSIM_CACHE", "")  # leave JAX's compilation cache settings alone
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+        sys.exit(0)
+    out, err = capsys.readouterr()
+    return e.value.code, out, err
+
+
+def test_the_table_is_long_and_distinct():
+    assert len(CASES) + len(RAW_CASES) >= 15
+    ids = [c[0] for c in CASES + RAW_CASES]
+    assert len(set(ids)) == len(ids)
+    assert len({c[2] for c in CASES + RAW_CASES}) >= 30  # distinct messages
+
+
+def test_base_is_valid(monkeypatch, capsys, tmp_path):
+    p = _write(tmp_path, "ok", lambda d: None)
+    code, out, err = _main(monkeypatch, capsys, "validate", str(p))
+    assert code == 0 and out == f"{p}: valid, 2 agents\n" and err == ""
+
+
+@pytest.mark.parametrize("name, patch, message", CASES, ids=[c[0] for c in CASES])
+def test_malformed_scenario(monkeypatch, capsys, tmp_path, name, patch, message):
+    p = _write(tmp_path, name, patch)
+    code, out, err = _main(monkeypatch, capsys, "validate", str(p))
+    assert code == 2
+    assert any(line.startswith(f"{p}: {message}") for line in out.splitlines()), out
+    assert err.startswith(f"error: {p}: not a valid scenario (") and err.count("\n") == 1
+    assert "Traceback" not in out + err
+    # the library loader refuses it with the same problem
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(p)
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize("name, text, message", RAW_CASES, ids=[c[0] for c in RAW_CASES])
+def test_malformed_file(monkeypatch, capsys, tmp_path, name, text, message):
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(text)
+    code, out, err = _main(monkeypatch, capsys, "validate", str(p))
+    assert code == 2 and out.startswith(f"{p}: {message}"), out
+    assert err.startswith(f"error: {p}: not a valid scenario (1 problem)")
+    with pytest.raises(ScenarioError, match="not valid YAML|must be a mapping"):
+        load_scenario(p)
+
+
+def test_missing_file_and_folder(monkeypatch, capsys, tmp_path):
+    code, out, _ = _main(monkeypatch, capsys, "validate", str(tmp_path / "nope.yaml"))
+    assert code == 2 and "nope.yaml: no such file or built-in scenario (built-ins:" in out
+    code, out, _ = _main(monkeypatch, capsys, "validate", str(tmp_path))
+    assert code == 2 and f"{tmp_path}: is a folder, not a scenario file" in out
+
+
+def test_every_problem_is_reported_at_once(monkeypatch, capsys, tmp_path):
+    """Field problems and placement problems of the valid parts come together."""
+    p = _write(
+        tmp_path,
+        "many",
+        _set(
+            "ts",
+            -1.0,
+            "agents.1.radius",
+            "big",
+            "agents.0.start",
+            [4.0, 2.0, 0.0, 0.0],
+            "world.circles.1.radius",
+            math.nan,
+            "agent_defaults.bogus",
+            3,
+        ),
+    )
+    code, out, err = _main(monkeypatch, capsys, "validate", str(p))
+    assert code == 2
+    lines = out.splitlines()
+    assert len(lines) == 5, out
+    for expected in (
+        "ts: must be > 0, got -1",
+        "world.circles.1.radius: must be a finite number, not .nan",
+        "agent_defaults.bogus: unknown key",
+        "agents.1.radius: expected a number, got text 'big'",
+        "agents.0.start: body (radius 0.4 m) at (4, 2) overlaps an obstacle (world.circles.0)",
+    ):
+        assert any(line.startswith(f"{p}: {expected}") for line in lines), expected
+    assert err == f"error: {p}: not a valid scenario (5 problems)\n"
+    # the same problems from the library, in the same order
+    d = yaml.safe_load(p.read_text())
+    assert [f"{p}: {q}" for q in scenario_problems(d)] == lines
+
+
+def test_builtins_validate(monkeypatch, capsys):
+    names = scenarios.builtin_names()
+    code, out, err = _main(monkeypatch, capsys, "validate", *names)
+    assert code == 0 and err == ""
+    assert out.splitlines() == [f"{n}: valid, {load_scenario(n).n_agents} agents" for n in names]
+
+
+def test_several_files(monkeypatch, capsys, tmp_path):
+    bad = _write(tmp_path, "bad", _set("horizon", 0))
+    code, out, err = _main(monkeypatch, capsys, "validate", "narrow_way", str(bad))
+    assert code == 2
+    assert out.splitlines() == [
+        "narrow_way: valid, 2 agents",
+        f"{bad}: horizon: must be >= 1, got 0",
+    ]
+    assert err == "error: 1 of 2 scenarios not valid (1 problem)\n"
+
+
+def test_published_schema_is_current():
+    """docs/scenario.schema.json is what `ipgsim schema` prints (regenerate it with
+    `ipgsim schema --out docs/scenario.schema.json`)."""
+    committed = (ROOT / "docs" / "scenario.schema.json").read_text()
+    assert committed == cli.schema_text()
+    s = json.loads(committed)
+    assert s["$schema"].startswith("https://json-schema.org/")
+    assert s["additionalProperties"] is False and set(s["required"]) == {"world", "agents"}
+    agent = s["$defs"]["AgentModel"]
+    assert agent["properties"]["start"]["minItems"] == agent["properties"]["start"]["maxItems"]
+    planner = json.dumps(agent["properties"]["planner"])
+    assert all(m in planner for m in scenarios.PLANNER_NAMES)
+
+
+def test_schema_command(monkeypatch, capsys, tmp_path):
+    code, out, err = _main(monkeypatch, capsys, "schema")
+    assert code == 0 and out == cli.schema_text() and err == ""
+    code, _, _ = _main(monkeypatch, capsys, "schema", "--out", str(tmp_path / "s.json"))
+    assert code == 0 and (tmp_path / "s.json").read_text() == cli.schema_text()
+
+
+def test_internal_errors_have_a_traceback_only_with_debug(monkeypatch, capsys, tmp_path):
+    def boom(name):
+        raise RuntimeError("boom\nsecond line")
+
+    monkeypatch.setattr(scenarios, "validate_file", boom)
+    code, out, err = _main(monkeypatch, capsys, "validate", "narrow_way")
+    assert code == 1
+    assert err == "internal error: RuntimeError: boom (rerun with --debug for the traceback)\n"
+    assert "Traceback" not in err
+    monkeypatch.setattr(sys, "argv", ["ipgsim", "--debug", "validate", "narrow_way"])
+    with pytest.raises(RuntimeError, match="boom"):  # the traceback is Python's own
+        cli.main()
+
+
+def test_long_error_lines_are_not_wrapped(monkeypatch, capsys, tmp_path):
+    p = _write(tmp_path, "x" * 150, _set("ts", 0))
+    code, _, err = _main(monkeypatch, capsys, "run", str(p), "--out", str(tmp_path / "o"))
+    assert code == 2
+    assert err.splitlines() == [
+        f"error: {p}: invalid scenario, 1 problem",
+        "  ts: must be > 0, got 0",
+    ]
+
+
+def test_staged_output_is_all_or_nothing(tmp_path):
+    out = tmp_path / "a" / "b" / "out"
+    with pytest.raises(RuntimeError), cli._staged(out) as stage:
+        (stage / "half.txt").write_text("x")
+        raise RuntimeError("fails half way")
+    assert not (tmp_path / "a").exists()  # nor the parents it created
+    with cli._staged(out) as stage:
+        (stage / "f.txt").write_text("1")
+        (stage / "sub").mkdir()
+        (stage / "sub" / "g.txt").write_text("1")
+    assert sorted(p.name for p in out.iterdir()) == ["f.txt", "sub"]
+    (out / "keep.txt").write_text("mine")
+    with cli._staged(out) as stage:  # --force: same names replaced, others kept
+        (stage / "f.txt").write_text("2")
+        (stage / "sub").mkdir()
+    assert (out / "f.txt").read_text() == "2" and (out / "keep.txt").exists()
+    assert not (out / "sub" / "g.txt").exists()
+    assert sorted(p.name for p in out.parent.iterdir()) == ["out"]  # no staging folder left
+
+
+# ---------------------------------------------------------------------------------------------
+# The real console script, in subprocesses: bad input creates nothing
+
+
+def _ipgsim(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "IPGSIM_CACHE": ""}
+    return subprocess.run(
+        [str(IPGSIM), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_console_script_refuses_bad_input_and_creates_nothing(tmp_path):
+    bad = _write(tmp_path, "bad", _set("agents.1.start", [1, 2, 3], "ts", math.nan))
+    work = tmp_path / "work"
+    work.mkdir()
+    r = _ipgsim("validate", str(bad), cwd=work)
+    assert r.returncode == 2, r.stderr
+    assert r.stdout.splitlines() == [
+        f"{bad}: ts: must be a finite number, not .nan (NaN and infinities are not allowed)",
+        f"{bad}: agents.1.start: expected 4 numbers [px, py, theta, v], got 3",
+    ]
+    assert r.stderr == f"error: {bad}: not a valid scenario (2 problems)\n"
+    r = _ipgsim("run", str(bad), "--out", str(work / "out"), cwd=work)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.splitlines() == [
+        f"error: {bad}: invalid scenario, 2 problems",
+        "  ts: must be a finite number, not .nan (NaN and infinities are not allowed)",
+        "  agents.1.start: expected 4 numbers [px, py, theta, v], got 3",
+    ]
+    r = _ipgsim("run", str(bad), cwd=work)  # into the default output folder
+    assert r.returncode == 2 and "invalid scenario, 2 problems" in r.stderr
+    assert list(work.iterdir()) == []
+
+
+def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
+    bad = _write(tmp_path, "bad", _set("horizon", -1))
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    for args, message in (
+        (["sweep", str(bad), "--out", "sw"], f"error: {bad}: invalid scenario, 1 problem"),
+        (["run", "narrow_way", "--time-limit", "nan"], "error: --time-limit must be a positive"),
+        (["run", "narrow_way", "--time-limit", "0.01"], "error: --time-limit 0.01 is shorter"),
+        (["run", "narrow_way", "--method", "nash"], "error: unknown method 'nash'; valid: ipg,"),
+        (
+            ["bench", "--methods", "ipg,magic", "--json", "b.json"],
+            "error: unknown method 'magic'; valid: ipg, centralized, vanilla, brake, ignore",
+        ),
+        (["bench", "--time-limit", "-1", "--json", "b.json"], "error: --time-limit must be"),
+        (["bench", "--cases", "some", "--json", "b.json"], "error: --cases must be 'paper'"),
+    ):
+        code, out, err = _main(monkeypatch, capsys, *args)
+        assert code == 2 and err.startswith(message), (args, err)
+        assert "Traceback" not in err
+    assert list(work.iterdir()) == []
+
+
+def test_existing_outputs_are_not_overwritten_without_force(monkeypatch, capsys, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("keep me")
+    for cmd in (["run", "narrow_way"], ["sweep", "narrow_way"], ["demo"]):
+        code, _, err = _main(monkeypatch, capsys, *cmd, "--out", str(out))
+        assert code == 2, (cmd, err)
+        assert err == (
+            f"error: --out {out} exists and is not empty; pass --force to overwrite its files\n"
+        )
+    (tmp_path / "file").write_text("")
+    code, _, err = _main(monkeypatch, capsys, "run", "narrow_way", "--out", "file")
+    assert code == 2 and err == "error: --out file exists and is not a folder\n"
+    (tmp_path / "r.json").write_text("{}")
+    code, _, err = _main(monkeypatch, capsys, "bench", "--json", "r.json")
+    assert code == 2 and err == "error: --json r.json exists; pass --force to overwrite it\n"
+    assert (out / "old.txt").read_text() == "keep me" and (tmp_path / "r.json").read_text() == "{}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "out", "r.json"]
