@@ -51,8 +51,7 @@ def main() -> None:
     compile_s = time.perf_counter() - t0
     log(f"warm-up (compilation) {compile_s:.1f} s")
 
-    results, per_method = [], {m: {"wall_s": 0.0, "steps": 0, "iterations": 0.0}
-                               for m in methods}
+    results, per_method = [], {m: {"wall_s": 0.0, "steps": 0, "iterations": 0.0} for m in methods}
     t0 = time.perf_counter()
     for i, sc in enumerate(cases):
         for m in methods:
@@ -78,17 +77,23 @@ def main() -> None:
         "table_wall_s": round(table_wall, 2),
         "cases": len(cases),
         "methods": list(methods),
-        "table": {m: {k: tab[m][k] for k in ("success", "deadlock", "collision", "aet_s")}
-                  for m in methods},
+        "table": {
+            m: {k: tab[m][k] for k in ("success", "deadlock", "collision", "aet_s")}
+            for m in methods
+        },
         "realtime_factor_ipg_2agents": round(rtf, 3),
         "per_method": per_method,
         "targets": {
             "table_wall_s<=60": table_wall <= 60,
             "realtime_factor>=50": rtf >= 50,
         },
-        "meta": {"jax": jax.__version__, "devices": [str(d) for d in jax.devices()],
-                 "cpu_count": os.cpu_count(), "time_limit": args.time_limit,
-                 "load_avg": os.getloadavg()},
+        "meta": {
+            "jax": jax.__version__,
+            "devices": [str(d) for d in jax.devices()],
+            "cpu_count": os.cpu_count(),
+            "time_limit": args.time_limit,
+            "load_avg": os.getloadavg(),
+        },
     }
     print(json.dumps(out))
 
