@@ -128,6 +128,10 @@ def bench(
     jobs: Annotated[
         int, typer.Option(help="Worker processes (results are the same for any number).")
     ] = 1,
+    report: Annotated[
+        Path | None,
+        typer.Option(help="Also write a Markdown report with figures into this folder."),
+    ] = None,
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
@@ -162,6 +166,8 @@ def bench(
             raise UsageError(f"--json {json_out} is a folder")
         if json_out.exists() and not force:
             raise UsageError(f"--json {json_out} exists; pass --force to overwrite it")
+    if report is not None:
+        _check_out(report, force, "--report")
     if max_time < time_limit:
         max_time = time_limit
     limits = sorted({time_limit, max_time, *[t for t in (10.0, 12.5, 15.0) if t <= max_time]})
@@ -204,7 +210,7 @@ def bench(
     wall = time.perf_counter() - t0
     tab = experiments.table(results, time_limit, ms)
     _print_table(tab, time_limit, cases == "paper")
-    if json_out:
+    if json_out or report:
         payload = {
             "scenario": scenario,
             "cases": cases,
@@ -217,10 +223,49 @@ def bench(
             "runs": [r.to_dict() for r in results],
             "wall_s": wall,
         }
+    if report:
+        _write_report(payload, report, cases == "paper")
+    if json_out:
         _atomic_write(json_out, json.dumps(payload, indent=1))
         if runs_path and runs_path.exists():
             runs_path.unlink()
         console.print(f"results written to {json_out}")
+
+
+def _write_report(payload: dict, out: Path, with_paper: bool) -> None:
+    from ipgsim import report as rep
+
+    with _staged(out) as stage:
+        rep.write_report(payload, stage, PAPER_TABLE if with_paper else None)
+    console.print(f"report written to {out / 'report.md'}")
+
+
+@app.command()
+def report(
+    results: Annotated[Path, typer.Argument(help="A JSON file written by ipgsim bench --json.")],
+    out: Annotated[Path, typer.Option(help="Report folder.")] = Path("ipgsim-report"),
+    force: Annotated[
+        bool, typer.Option(help="Write into an existing, non-empty --out folder.")
+    ] = False,
+) -> None:
+    """Build the Markdown report (Table I, outcome bars, extra-time distribution) of a saved
+    bench result."""
+    from ipgsim import report as rep
+
+    _check_out(out, force)
+    try:
+        payload = json.loads(results.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{results}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UsageError(f"{results}: not a JSON file ({e})") from None
+    if not isinstance(payload, dict):
+        raise UsageError(f"{results}: not an ipgsim bench result")
+    try:
+        rep.check_payload(payload)
+    except rep.ReportError as e:
+        raise UsageError(f"{results}: {e}") from None
+    _write_report(payload, out, payload.get("cases") == "paper")
 
 
 def _bench_parallel(pairs, config, limits, done: dict, runs_path: Path | None, jobs: int) -> dict:

@@ -1,0 +1,121 @@
+"""Bench reports from a hand-made bench payload: counts, extra times and files."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+from PIL import Image
+
+from ipgsim import cli, experiments, report
+
+
+def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    """``ipgsim ARGS`` through the console script's entry point, in this process."""
+    monkeypatch.setattr(sys, "argv", ["ipgsim", *args])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+        sys.exit(0)
+    out, err = capsys.readouterr()
+    return e.value.code, out, err
+
+
+def _run(case, method, completion=None, collision=None):
+    return {
+        "case": case,
+        "method": method,
+        "status": {},
+        "completion_time": completion,
+        "collision_time": collision,
+        "arrival_times": [],
+        "min_clearance": 0.5,
+        "path_length": [1.0, 1.0],
+        "recorded_s": 15.0,
+        "wall_s": 1.0,
+        "solver_iterations_mean": 10.0,
+        "fallback_steps": 0,
+    }
+
+
+@pytest.fixture
+def payload():
+    runs = [
+        _run("a", "centralized", 6.0),
+        _run("a", "ipg", 6.5),
+        _run("a", "vanilla", collision=3.0),
+        _run("b", "centralized", 7.0),
+        _run("b", "ipg", 7.2),
+        _run("b", "vanilla", 11.0),  # success only with a limit above 10 s
+        _run("c", "centralized", None),  # no baseline: left out of AET
+        _run("c", "ipg", 8.0),
+        _run("c", "vanilla", None),
+    ]
+    results = [experiments.CaseResult.from_dict(r) for r in runs]
+    ms = ["centralized", "ipg", "vanilla"]
+    return {
+        "scenario": "narrow_way",
+        "cases": "paper",
+        "time_limit": 10.0,
+        "max_time": 15.0,
+        "methods": experiments.table(results, 10.0, ms),
+        "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in (10.0, 15.0)},
+        "runs": runs,
+        "wall_s": 3.0,
+    }
+
+
+def test_extra_times_by_hand(payload):
+    ex = report.extra_times(payload)
+    assert [c for c, _ in ex["ipg"]] == ["a", "b"]  # c has no centralized success
+    assert [round(v, 9) for _, v in ex["ipg"]] == [0.5, 0.2]
+    assert ex["vanilla"] == []  # a collides, b is late at 10 s
+    late = report.extra_times(payload, time_limit=15.0)
+    assert [(c, round(v, 9)) for c, v in late["vanilla"]] == [("b", 4.0)]
+    # AET of the table is the mean of these
+    assert payload["methods"]["ipg"]["aet_s"] == pytest.approx(0.35)
+
+
+def test_report_files(payload, tmp_path):
+    files = report.write_report(
+        payload,
+        tmp_path / "rep",
+        paper={"ipg": {"success": 20, "deadlock": 0, "collision": 0, "aet_s": 0.395}},
+    )
+    md = files["report"].read_text()
+    assert "| ipg | 3 | 0 | 0 | +0.350 |" in md
+    assert "| vanilla | 0 | 2 | 1 |" in md  # a collides, b (11 s) and c deadlock at 10 s
+    assert "20 / 0 / 0, +0.395" in md  # the paper's figures beside ours
+    assert "### 15 s" in md and "| a | success 6.0 s | success 6.5 s | **collision** 3.0 s |" in md
+    for k in ("outcomes", "extra_time"):
+        with Image.open(files[k]) as im:
+            assert im.size[0] > 300 and im.size[1] > 200
+        assert f"]({files[k].name})" in md
+
+
+def test_report_command(payload, tmp_path, monkeypatch, capsys):
+    src = tmp_path / "results.json"
+    src.write_text(json.dumps(payload))
+    out = tmp_path / "rep"
+    code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["extra_time.png", "outcomes.png", "report.md"]
+    code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
+    assert code == 2 and "--force" in err  # refuses to overwrite
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("{", "not a JSON file"),
+        ("[1]", "not an ipgsim bench result"),
+        ('{"runs": []}', "missing methods"),
+    ],
+)
+def test_report_refuses_bad_input(tmp_path, monkeypatch, capsys, text, message):
+    src = tmp_path / "results.json"
+    src.write_text(text)
+    out = tmp_path / "rep"
+    code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
