@@ -117,6 +117,10 @@ def bench(
         str, typer.Option(help="Comma-separated methods.")
     ] = "centralized,ipg,vanilla,brake",
     time_limit: Annotated[float, typer.Option(help="Deadlock time limit (s).")] = 10.0,
+    terminal: Annotated[
+        str,
+        typer.Option(help="Planners' terminal condition: 'constraint' (x(T) = goal) or 'cost'."),
+    ] = "constraint",
     max_time: Annotated[
         float, typer.Option(help="Record runs this long (s), to report longer limits too.")
     ] = 15.0,
@@ -171,7 +175,15 @@ def bench(
     if max_time < time_limit:
         max_time = time_limit
     limits = sorted({time_limit, max_time, *[t for t in (10.0, 12.5, 15.0) if t <= max_time]})
-    config = SimConfig(max_time=max_time)
+    if terminal not in ("constraint", "cost"):
+        raise UsageError(f"--terminal must be 'constraint' or 'cost', not {terminal!r}")
+    import dataclasses
+
+    from ipgsim.planners import PlannerConfig
+
+    config = SimConfig(
+        max_time=max_time, planner=dataclasses.replace(PlannerConfig(), terminal=terminal)
+    )
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
     if runs_path:
@@ -183,6 +195,7 @@ def bench(
             "methods": ms,
             "time_limit": time_limit,
             "max_time": max_time,
+            "terminal": terminal,
             "case_digest": _case_digest(case_list),
         }
         done = _bench_log(runs_path, settings, resume)
@@ -218,6 +231,7 @@ def bench(
             "seed": seed if cases == "random" else None,
             "time_limit": time_limit,
             "max_time": max_time,
+            "terminal": terminal,
             "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in limits},
             "runs": [r.to_dict() for r in results],

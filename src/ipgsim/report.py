@@ -248,7 +248,8 @@ def write_report(
         "",
         f"{n_cases} cases × {len(table)} methods; time limit {t:g} s "
         f"(runs recorded for {payload.get('max_time', t):g} s); bench wall time "
-        f"{payload.get('wall_s', math.nan):.0f} s.",
+        f"{payload.get('wall_s', math.nan):.0f} s; terminal condition "
+        f"{payload.get('terminal', 'constraint')}.",
         "",
         "Success: the sum of the agents' distances to their goals drops below 1.0 m. "
         "Collision: two bodies, or a body and an obstacle or the boundary, overlap by more than "
