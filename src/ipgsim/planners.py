@@ -260,12 +260,50 @@ def solve_rows(
         need = need | stalled
     if config.rescue_iter <= 0 or not need.any():
         return sol, viol, np.zeros_like(need)
+    # Rescue only the rows that need it: a vmapped solve runs until its slowest row is done,
+    # so rescuing every row because one needs it cost a crowd (16 rows) 16x. The subset is
+    # padded to a power of two so that few batch shapes are ever compiled.
+    idx = np.flatnonzero(need)
+    E = need.shape[0]
+    size = min(E, 1 << int(len(idx) - 1).bit_length())
+    sel = np.concatenate([idx, np.full(size - len(idx), idx[0])])
+    rows = jnp.asarray(sel)
+
+    def take(tree):
+        return jax.tree.map(lambda a: a[rows], tree)
+
+    slot = np.zeros(E, int) if ego_slot is None else np.asarray(ego_slot)
+    st = None if stalled is None else stalled[sel]
+    best, vbest = _rescue(
+        solve,
+        fresh,
+        config,
+        take(params),
+        x0[rows],
+        take(sol),
+        viol[sel],
+        memory.U[rows],
+        take(duals0),
+        reg0[rows],
+        st,
+        slot[sel],
+    )
+    n = len(idx)
+    at = jnp.asarray(idx)
+    sol = jax.tree.map(lambda a, b: a.at[at].set(b[:n]), sol, best)
+    viol = viol.copy()
+    viol[idx] = vbest[:n]
+    return sol, viol, need
+
+
+def _rescue(solve, fresh, config, params, x0, sol, viol, mem_U, duals0, reg0, stalled, slot):
+    """The rescue candidates of rows that need one, and each row's pick (see
+    :func:`solve_rows`)."""
     more, v_more = solve(params, x0, sol.U, sol.duals, sol.reg, config.rescue_iter)
-    Uc, dc = fresh(params, x0, memory.U)
+    Uc, dc = fresh(params, x0, mem_U)
     cold, v_cold = solve(params, x0, Uc, dc, reg0, config.rescue_iter)
     cands = [(sol, viol), (more, np.asarray(v_more)), (cold, np.asarray(v_cold))]
     if stalled is not None and stalled.any():
-        slot = np.zeros(len(stalled), int) if ego_slot is None else ego_slot
         ts = float(np.asarray(params.ts).reshape(-1)[0])
         for turn in (1.0, -1.0):
             Ud = _detour(np.asarray(Uc), slot, turn, ts)
@@ -273,15 +311,13 @@ def solve_rows(
             v_det = np.where(stalled, np.asarray(v_det), np.inf)
             cands.append((det, v_det))
     merits = [np.asarray(_batched_merit(params, c.X, c.U, duals0)) for c, _ in cands]
-    ok = np.stack([v <= config.plan_tol for _, v in cands])  # (3, E)
+    ok = np.stack([v <= config.plan_tol for _, v in cands])  # (candidates, rows)
     score = np.where(ok, np.stack(merits), np.inf)
     fallback = np.argmin(np.stack([v for _, v in cands]), axis=0)
     choice = np.where(ok.any(axis=0), np.argmin(score, axis=0), fallback)
-    choice = np.where(need, choice, 0)
     if log.isEnabledFor(logging.DEBUG):
         log.debug(
-            "rescue rows %s: merits %s viol %s choice %s",
-            np.flatnonzero(need),
+            "rescue: merits %s viol %s choice %s",
             np.round(np.stack(merits), 2).tolist(),
             np.round(np.stack([v for _, v in cands]), 3).tolist(),
             choice.tolist(),
@@ -291,7 +327,7 @@ def solve_rows(
         take = choice == j
         best = _pick(best, cands[j][0], take)
         vbest = np.where(take, cands[j][1], vbest)
-    return best, vbest, need
+    return best, vbest
 
 
 def _detour(U: np.ndarray, slot: np.ndarray, turn: float, ts: float) -> np.ndarray:
