@@ -55,7 +55,7 @@ from ipgsim.planners import (
     solve_rows,
 )
 from ipgsim.scenarios import Scenario
-from ipgsim.sim import Episode, SimConfig
+from ipgsim.sim import Episode, SimConfig, build_episode
 
 # ``--engine auto``: lockstep only on an accelerator, for shards of at least this many
 # episodes. On CPU a batched solve costs as much per row as separate solves (the rows are
@@ -363,25 +363,4 @@ def _finished(r: _Run, sc: Scenario, radii, goals, config: SimConfig) -> bool:
 
 
 def _episode(r: _Run, config: SimConfig, n: int, T: int) -> Episode:
-    def arr(name, dtype=float, shape=(n,)):
-        v = r.rec[name]
-        return np.asarray(v, dtype) if v else np.zeros((0, *shape), dtype)
-
-    return Episode(
-        scenario=r.scenario,
-        states=np.asarray(r.states),
-        controls=arr("controls", shape=(n, 2)),
-        plans=arr("plans", shape=(n, T + 1, 4)) if config.record_plans else None,
-        predictions=arr("predictions", shape=(n, n, T + 1, 4)) if config.record_plans else None,
-        visible=arr("visible", bool, (n, n)),
-        iterations=arr("iterations", np.int32),
-        converged=arr("converged", bool),
-        violation=arr("violation"),
-        cost=arr("cost"),
-        fallback=arr("fallback", bool),
-        solve_ms=arr("solve_ms"),
-        rules=config.rules,
-        faults=arr("faults", bool),
-        failure=r.failure,
-        wall_s=r.wall,
-    )
+    return build_episode(r.scenario, r.states, r.rec, config, r.failure, r.wall)

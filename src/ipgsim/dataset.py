@@ -70,7 +70,7 @@ import yaml
 from ipgsim import io
 from ipgsim.executors import Executor, SerialExecutor, default_cache
 from ipgsim.families import case_seed, get_family
-from ipgsim.metrics import min_clearance, obstacle_distances_np, overlaps, path_length
+from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length
 from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError
 from ipgsim.sim import Episode, SimConfig
 
@@ -246,23 +246,6 @@ def _plain(x: Any) -> Any:
     return x
 
 
-def _obstacle_clearance(ep: Episode) -> np.ndarray:
-    """Smallest gap (m) of each agent's body to any obstacle or the boundary over the run."""
-    sc = ep.scenario
-    radii = np.array([a.radius for a in sc.params])
-    p = np.asarray(ep.states)[..., :2]
-    b = sc.world.boundary
-    margin = np.minimum.reduce(
-        [p[..., 0] - b[0], p[..., 1] - b[1], b[2] - p[..., 0], b[3] - p[..., 1]]
-    ).min(0)
-    out = margin - radii
-    if sc.world.circles or sc.world.polygons:
-        for i in range(p.shape[1]):
-            d = min(obstacle_distances_np(sc.world, q).min() for q in p[:, i])
-            out[i] = min(out[i], d - radii[i])
-    return out
-
-
 def _opt(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
@@ -299,7 +282,7 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
     o = ep.outcome()
     radii = np.array([a.radius for a in sc.params])
     clear = min_clearance(np.asarray(ep.states), radii)
-    obs = _obstacle_clearance(ep)
+    obs = obstacle_clearance(ep.states, ep.scenario)
     length = path_length(np.asarray(ep.states))
     arr = [_opt(t) for t in o.arrival_times]
     got = [t for t in arr if t is not None]

@@ -80,7 +80,7 @@ import pyarrow.parquet as pq
 import yaml
 
 from ipgsim.agents import AgentParams
-from ipgsim.metrics import OutcomeRules, min_clearance, obstacle_distances_np, path_length
+from ipgsim.metrics import OutcomeRules, min_clearance, obstacle_clearance, path_length
 from ipgsim.perception import PerceptionConfig
 from ipgsim.scenarios import AgentSpec, Scenario
 from ipgsim.sim import Episode
@@ -382,23 +382,6 @@ def _none_if_nan(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _obstacle_clearance(ep: Episode) -> np.ndarray:
-    """Smallest body-to-obstacle and body-to-boundary gap of each agent over the run (m)."""
-    sc = ep.scenario
-    radii = np.array([a.radius for a in sc.params])
-    b = sc.world.boundary
-    p = np.asarray(ep.states)[..., :2]
-    margin = np.minimum.reduce(
-        [p[..., 0] - b[0], p[..., 1] - b[1], b[2] - p[..., 0], b[3] - p[..., 1]]
-    ).min(0)
-    out = margin - radii
-    if sc.world.circles or sc.world.polygons:
-        for i in range(p.shape[1]):
-            d = min(obstacle_distances_np(sc.world, q).min() for q in p[:, i])
-            out[i] = min(out[i], d - radii[i])
-    return out
-
-
 def _stats(x: np.ndarray) -> dict[str, float | None]:
     x = np.asarray(x, float)
     if x.size == 0:
@@ -431,7 +414,7 @@ def summary(
     o = ep.outcome(time_limit)
     radii = np.array([a.radius for a in sc.params])
     clear = min_clearance(np.asarray(ep.states), radii)
-    obs = _obstacle_clearance(ep)
+    obs = obstacle_clearance(ep.states, ep.scenario)
     length = path_length(np.asarray(ep.states))
 
     def solver(sl) -> dict[str, Any]:

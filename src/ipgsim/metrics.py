@@ -208,3 +208,20 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
     return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def obstacle_clearance(states: np.ndarray, scenario) -> np.ndarray:
+    """Smallest gap (m) of each agent's body to any obstacle or the boundary over a run of
+    joint ``states (K+1, N, 4)`` in ``scenario``'s world. Returns ``(N,)``."""
+    radii = np.array([a.radius for a in scenario.params])
+    p = np.asarray(states)[..., :2]
+    b = scenario.world.boundary
+    margin = np.minimum.reduce(
+        [p[..., 0] - b[0], p[..., 1] - b[1], b[2] - p[..., 0], b[3] - p[..., 1]]
+    ).min(0)
+    out = margin - radii
+    if scenario.world.circles or scenario.world.polygons:
+        for i in range(p.shape[1]):
+            d = min(obstacle_distances_np(scenario.world, q).min() for q in p[:, i])
+            out[i] = min(out[i], d - radii[i])
+    return out

@@ -197,6 +197,21 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
             break
     wall = time.perf_counter() - t_start
 
+    return build_episode(scenario, states, rec, config, failure, wall)
+
+
+def build_episode(
+    scenario: Scenario,
+    states: list | np.ndarray,
+    rec: dict[str, list],
+    config: SimConfig,
+    failure: str | None,
+    wall: float,
+) -> Episode:
+    """An :class:`Episode` from the closed loop's records: ``states`` ``K+1`` joint states,
+    ``rec[name]`` one entry per step for every per-step array (empty lists give ``(0, ...)``)."""
+    n, T = scenario.n_agents, scenario.horizon
+
     def arr(name, dtype=float, shape=(n,)):
         v = rec[name]
         return np.asarray(v, dtype) if v else np.zeros((0, *shape), dtype)
