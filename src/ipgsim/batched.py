@@ -50,12 +50,11 @@ from ipgsim.planners import (
     StepContext,
     _follow_slots,
     _gather_slots,
-    brake_accel,
     make_planners,
     solve_rows,
 )
 from ipgsim.scenarios import Scenario
-from ipgsim.sim import Episode, SimConfig, build_episode
+from ipgsim.sim import STEP_STATS, Episode, SimConfig, build_episode, gather_outputs
 
 # ``--engine auto``: lockstep only on an accelerator, for shards of at least this many
 # episodes. On CPU a batched solve costs as much per row as separate solves (the rows are
@@ -217,7 +216,7 @@ class _Run:
     wall: float = 0.0
 
 
-_NAMES = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
+_NAMES = STEP_STATS
 
 
 def run_lockstep(scenarios: Sequence[Scenario], config: SimConfig | None = None) -> list[Episode]:
@@ -311,32 +310,9 @@ def _batched_visibility(cfg):
 
 def _apply(r: _Run, planners, outs, vis, config: SimConfig, n: int, T: int, ts: float):
     """``sim.run``'s handling of one step's plans: record them, replace faulty ones."""
-    u = np.zeros((n, 2))
-    plans = np.full((n, T + 1, 4), np.nan)
-    preds = np.full((n, n, T + 1, 4), np.nan)
-    stats = np.zeros((len(_NAMES), n))
-    fault = np.zeros(n, bool)
-    sc = r.scenario
-    for planner, po in zip(planners, outs, strict=True):
-        for ego, o in zip(planner.egos, po, strict=True):
-            stats[:, ego] = (o.iterations, o.converged, o.violation, o.cost, o.fallback, o.solve_ms)
-            finite = (
-                np.isfinite(o.u).all()
-                and np.isfinite(o.plan).all()
-                and np.isfinite(o.controls).all()
-            )
-            if finite:
-                u[ego] = o.u
-                plans[ego] = o.plan
-                preds[ego] = o.predictions.transpose(1, 0, 2)
-                r.last_plan[ego], r.has_plan[ego] = o.controls, True
-            else:
-                fault[ego] = True
-                u[ego] = (
-                    r.last_plan[ego, 0]
-                    if r.has_plan[ego]
-                    else (brake_accel(r.x[ego, 3], sc.params[ego], ts), 0.0)
-                )
+    u, plans, preds, stats, fault = gather_outputs(
+        planners, outs, r.x, r.last_plan, r.has_plan, r.scenario
+    )
     r.streak = np.where(fault, r.streak + 1, 0)
     r.last_plan = np.concatenate([r.last_plan[:, 1:], r.last_plan[:, -1:]], axis=1)
     r.rec["visible"].append(vis)

@@ -125,7 +125,7 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
     has_plan = np.zeros(n, bool)
     streak = np.zeros(n, int)
     failure = None
-    names = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
+    names = STEP_STATS
     rec: dict[str, list] = {
         k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *names)
     }
@@ -133,39 +133,13 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
     for k in range(n_steps):
         vis = np.asarray(visibility(jnp.asarray(x), jnp.asarray(radii), wa, scenario.perception))
         ctx = StepContext(k, x, vis)
-        u = np.zeros((n, 2))
-        plans = np.full((n, T + 1, 4), np.nan)
-        preds = np.full((n, n, T + 1, 4), np.nan)
-        stats = np.zeros((len(names), n))
-        fault = np.zeros(n, bool)
+        outs = []
         for pi, planner in enumerate(planners):
-            outs, memories[pi] = planner.plan(ctx, memories[pi])
-            for ego, o in zip(planner.egos, outs, strict=True):
-                stats[:, ego] = (
-                    o.iterations,
-                    o.converged,
-                    o.violation,
-                    o.cost,
-                    o.fallback,
-                    o.solve_ms,
-                )
-                finite = (
-                    np.isfinite(o.u).all()
-                    and np.isfinite(o.plan).all()
-                    and np.isfinite(o.controls).all()
-                )
-                if finite:
-                    u[ego] = o.u
-                    plans[ego] = o.plan
-                    preds[ego] = o.predictions.transpose(1, 0, 2)
-                    last_plan[ego], has_plan[ego] = o.controls, True
-                else:  # a faulty plan never reaches the simulated state
-                    fault[ego] = True
-                    u[ego] = (
-                        last_plan[ego, 0]
-                        if has_plan[ego]
-                        else (brake_accel(x[ego, 3], scenario.params[ego], ts), 0.0)
-                    )
+            out, memories[pi] = planner.plan(ctx, memories[pi])
+            outs.append(out)
+        u, plans, preds, stats, fault = gather_outputs(
+            planners, outs, x, last_plan, has_plan, scenario
+        )
         streak = np.where(fault, streak + 1, 0)
         last_plan = np.concatenate([last_plan[:, 1:], last_plan[:, -1:]], axis=1)
         u = np.clip(u, u_lo, u_hi)
@@ -234,3 +208,44 @@ def build_episode(
         failure=failure,
         wall_s=wall,
     )
+
+
+STEP_STATS = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
+
+
+def gather_outputs(planners, outs, x, last_plan, has_plan, scenario: Scenario):
+    """One step's plans of every planner (``outs[p]``: planner p's outputs, one per ego):
+    the controls to apply ``(N, 2)``, plans ``(N, T+1, 4)`` and predictions ``(N, N, T+1, 4)``
+    to record, solver statistics ``(len(STEP_STATS), N)`` and faults ``(N,)``.
+
+    A non-finite output never reaches the simulated state: the agent applies its previous
+    plan (``last_plan (N, T, 2)``, already shifted) or, with none (``has_plan (N,)``), brakes
+    at its limit. ``last_plan`` and ``has_plan`` are updated in place with the finite plans.
+    """
+    n, T, ts = scenario.n_agents, scenario.horizon, scenario.ts
+    u = np.zeros((n, 2))
+    plans = np.full((n, T + 1, 4), np.nan)
+    preds = np.full((n, n, T + 1, 4), np.nan)
+    stats = np.zeros((len(STEP_STATS), n))
+    fault = np.zeros(n, bool)
+    for planner, po in zip(planners, outs, strict=True):
+        for ego, o in zip(planner.egos, po, strict=True):
+            stats[:, ego] = (o.iterations, o.converged, o.violation, o.cost, o.fallback, o.solve_ms)
+            finite = (
+                np.isfinite(o.u).all()
+                and np.isfinite(o.plan).all()
+                and np.isfinite(o.controls).all()
+            )
+            if finite:
+                u[ego] = o.u
+                plans[ego] = o.plan
+                preds[ego] = o.predictions.transpose(1, 0, 2)
+                last_plan[ego], has_plan[ego] = o.controls, True
+            else:
+                fault[ego] = True
+                u[ego] = (
+                    last_plan[ego, 0]
+                    if has_plan[ego]
+                    else (brake_accel(x[ego, 3], scenario.params[ego], ts), 0.0)
+                )
+    return u, plans, preds, stats, fault
