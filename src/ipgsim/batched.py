@@ -112,7 +112,7 @@ class _GameGroup:
         B, r = len(self.planners), self.r
         p0 = self.planners[0]
         S = p0.n_slots
-        n, T = p0.scenario.n_agents, p0.scenario.horizon
+        T = p0.scenario.horizon
         slots = np.zeros((B * r, S), int)
         active = np.zeros((B * r, S))
         x0 = np.zeros((B * r, 4 * S))
@@ -157,33 +157,11 @@ class _GameGroup:
             started=jnp.ones_like(memory.started),
             dual_ok=jnp.ones_like(memory.started),
         )
-        out: dict[int, list[PlanOutput]] = {}
-        for e in live:
-            p = self.planners[e]
-            outs = []
-            for i, ego in enumerate(p.egos):
-                row = e * r + p._row_of(i)
-                me = int(np.flatnonzero(slots[row] == ego)[0])
-                pred = np.full((T + 1, n, 4), np.nan)
-                for s_, agent in enumerate(slots[row]):
-                    if active[row, s_] > 0 and agent != ego:
-                        pred[:, agent] = X[row, :, s_]
-                outs.append(
-                    PlanOutput(
-                        U[row, 0, me].copy(),
-                        X[row, :, me].copy(),
-                        U[row, :, me].copy(),
-                        pred,
-                        int(its[row]),
-                        bool(conv[row]),
-                        float(viol[row]),
-                        float(cost[row]),
-                        False,
-                        ms,
-                    )
-                )
-            out[e] = outs
-        return out
+        stats = (its, conv, viol, cost)
+        return {
+            e: self.planners[e].outputs(X, U, slots, active, stats, ms, first_row=e * r)
+            for e in live
+        }
 
 
 class _SingleGroup:

@@ -468,7 +468,7 @@ class GamePlanner(Planner):
         raise NotImplementedError
 
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
-        n, T, S = self.scenario.n_agents, self.scenario.horizon, self.n_slots
+        T, S = self.scenario.horizon, self.n_slots
         slots = self._slots(ctx)
         active = self._active(ctx, slots)
         memory = _follow_slots(memory, slots)
@@ -487,9 +487,27 @@ class GamePlanner(Planner):
         U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
         ms = (time.perf_counter() - t0) * 1e3
         stats = jax.tree.map(np.asarray, (sol.iterations, sol.converged, viol, sol.cost))
+        out = self.outputs(X, U, slots, active, stats, ms)
+        new = memory._replace(
+            U=sol.U,
+            duals=sol.duals,
+            reg=sol.reg,
+            started=jnp.ones_like(memory.started),
+            dual_ok=jnp.ones_like(memory.started),
+        )
+        return out, new
+
+    def _row_of(self, e: int) -> int:
+        return e
+
+    def outputs(self, X, U, slots, active, stats, ms: float, first_row: int = 0):
+        """Each ego's :class:`PlanOutput` from solved rows ``X (rows, T+1, S, 4)``,
+        ``U (rows, T, S, 2)`` (this planner's rows start at ``first_row``); ``stats``:
+        per-row iterations, converged, violation, cost."""
+        n, T = self.scenario.n_agents, self.scenario.horizon
         out = []
         for e, ego in enumerate(self.egos):
-            r = self._row_of(e)
+            r = first_row + self._row_of(e)
             me = int(np.flatnonzero(slots[r] == ego)[0])
             pred = np.full((T + 1, n, 4), np.nan)
             for s_, agent in enumerate(slots[r]):
@@ -509,17 +527,7 @@ class GamePlanner(Planner):
                     ms,
                 )
             )
-        new = memory._replace(
-            U=sol.U,
-            duals=sol.duals,
-            reg=sol.reg,
-            started=jnp.ones_like(memory.started),
-            dual_ok=jnp.ones_like(memory.started),
-        )
-        return out, new
-
-    def _row_of(self, e: int) -> int:
-        return e
+        return out
 
 
 _PER_AGENT = (
