@@ -48,7 +48,7 @@ log = logging.getLogger(__name__)
 # Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
 # bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
 # switch on).
-CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=8, penalty_init=100.0)
+CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=2, penalty_init=100.0)
 
 
 @dataclass(frozen=True)
@@ -268,10 +268,7 @@ def solve_rows(
     size = min(E, 1 << int(len(idx) - 1).bit_length())
     sel = np.concatenate([idx, np.full(size - len(idx), idx[0])])
     rows = jnp.asarray(sel)
-
-    def take(tree):
-        return jax.tree.map(lambda a: a[rows], tree)
-
+    take = functools.partial(_take, rows=rows)
     slot = np.zeros(E, int) if ego_slot is None else np.asarray(ego_slot)
     st = None if stalled is None else stalled[sel]
     best, vbest = _rescue(
@@ -279,18 +276,17 @@ def solve_rows(
         fresh,
         config,
         take(params),
-        x0[rows],
+        take(x0),
         take(sol),
         viol[sel],
-        memory.U[rows],
+        take(memory.U),
         take(duals0),
-        reg0[rows],
+        take(reg0),
         st,
         slot[sel],
     )
     n = len(idx)
-    at = jnp.asarray(idx)
-    sol = jax.tree.map(lambda a, b: a.at[at].set(b[:n]), sol, best)
+    sol = _put(sol, best, jnp.asarray(idx))
     viol = viol.copy()
     viol[idx] = vbest[:n]
     return sol, viol, need
@@ -328,6 +324,18 @@ def _rescue(solve, fresh, config, params, x0, sol, viol, mem_U, duals0, reg0, st
         best = _pick(best, cands[j][0], take)
         vbest = np.where(take, cands[j][1], vbest)
     return best, vbest
+
+
+@jax.jit
+def _take(tree: Any, rows: jax.Array) -> Any:
+    return jax.tree.map(lambda a: a[rows], tree)
+
+
+@jax.jit
+def _put(tree: Any, part: Any, rows: jax.Array) -> Any:
+    """``tree`` with rows ``rows`` replaced by the first ``len(rows)`` rows of ``part``."""
+    n = rows.shape[0]
+    return jax.tree.map(lambda a, b: a.at[rows].set(b[:n]), tree, part)
 
 
 def _detour(U: np.ndarray, slot: np.ndarray, turn: float, ts: float) -> np.ndarray:
