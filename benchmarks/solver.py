@@ -74,6 +74,7 @@ from ipgsim.ilqr import (
     rollout,
     shift_warm_start,
 )
+from ipgsim.planners import CLOSED_LOOP_SOLVER
 from ipgsim.world import Circle, World
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,13 +92,8 @@ IPOPT_MID = {2: 20}  # also compare at the true state after this many warm steps
 IPOPT_MAX_ITER = 1000
 COLD_AT_STRIDE = {2: 1, 4: 1, 8: 10}  # cold re-solves at every k-th state of the warm run
 CONFIG = SolverConfig()  # cold solves
-try:  # warm solves: the closed loop's per-step settings
-    from ipgsim.planners import CLOSED_LOOP_SOLVER as WARM_CONFIG
-
-    WARM_CONFIG_SOURCE = "ipgsim.planners.CLOSED_LOOP_SOLVER"
-except ImportError:  # pragma: no cover (planners unavailable): the same settings, by value
-    WARM_CONFIG = SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=8, penalty_init=100.0)
-    WARM_CONFIG_SOURCE = "copy of ipgsim.planners.CLOSED_LOOP_SOLVER (import failed)"
+WARM_CONFIG = CLOSED_LOOP_SOLVER  # warm solves: the closed loop's per-step settings
+WARM_CONFIG_SOURCE = "ipgsim.planners.CLOSED_LOOP_SOLVER"
 OPTIONS = GameOptions(terminal="cost", horizon=HORIZON, ts=TS)
 IPOPT_TOL = 1e-6  # IPOPT's scaled NLP error; ipgsim's inner rel_tol is 1e-6
 IPOPT_CONSTR_TOL = CONFIG.constraint_tol  # 1e-4, as ipgsim's constraint_tol

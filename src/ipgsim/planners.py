@@ -47,7 +47,10 @@ log = logging.getLogger(__name__)
 
 # Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
 # bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
-# switch on).
+# switch on). At most two multiplier updates per step: the multipliers carry over between
+# steps, so they keep converging over the receding horizon; with the terminal equality out of
+# reach, more updates per step only spent the budget (8 updates: 53 iterations per IPG step on
+# the published cases, 2: 36, at the same outcomes but for the knife-edge case of the README).
 CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=2, penalty_init=100.0)
 
 
