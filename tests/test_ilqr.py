@@ -289,3 +289,31 @@ def test_shift_warm_start():
     np.testing.assert_array_equal(d2.lam, np.concatenate([lam[1:], lam[-1:]]))
     np.testing.assert_array_equal(d2.mu, 2 * np.concatenate([lam[1:], lam[-1:]]))
     np.testing.assert_array_equal(d2.lam_eq, duals.lam_eq)
+
+
+# ---------------------------------------------------------------------------------------------
+# an out-of-reach terminal equality does not take the safety inequalities' updates
+
+
+def test_max_outer_eq_stops_updates_for_an_unreachable_equality_only(lq):
+    """``px_T = 10`` is out of reach (inputs boxed at 0.5 m/s^2: at most ~2.3 m in 3 s) while
+    ``py_k >= 0.5`` cuts the unconstrained optimum. With ``max_outer_eq = 1`` the solver stops
+    updating multipliers once the inequality holds, instead of spending ``max_outer`` updates
+    on the equality; the inequality still holds to ``constraint_tol``, as without the cap."""
+    prob = _lq_problem(
+        stage_ineq=lambda x, u, k, p: jnp.atleast_1d(jnp.where(k >= 2, 0.5 - x[1], -1.0)),
+        terminal_eq=lambda x, p: jnp.atleast_1d(x[0] - 10.0),
+        control_bounds=lambda p: (-0.5 * jnp.ones(N_U), 0.5 * jnp.ones(N_U)),
+    )
+    x0 = jnp.asarray([0.0, 1.0, 0.0, -0.5])
+    args = (_params(lq), x0, jnp.zeros((T, N_U)))
+    full = make_solver(prob, SolverConfig(max_outer=8))(*args)
+    capped = make_solver(prob, SolverConfig(max_outer=8, max_outer_eq=1))(*args)
+    for sol in (full, capped):
+        c, _, h = constraint_values(prob, _params(lq), sol.X, sol.U)
+        assert float(jnp.max(c)) <= 1e-4  # the inequality holds
+        assert float(jnp.abs(h).max()) > 1.0  # the equality cannot
+        assert not bool(sol.converged)
+    assert int(full.outer) == 8
+    assert 1 <= int(capped.outer) < 8
+    assert int(capped.iterations) < int(full.iterations)

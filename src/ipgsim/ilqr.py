@@ -52,6 +52,11 @@ class SolverConfig:
         abs_tol: inner stop when the predicted decrease is below this (absolute) value.
         constraint_tol: a solve has converged when no constraint is violated by more.
         max_outer: cap on augmented-Lagrangian multiplier updates.
+        max_outer_eq: cap on the updates made while the inequalities hold and only the
+            terminal equality is violated (``None``: ``max_outer``). A receding-horizon caller
+            whose goal is usually out of reach sets it low: the equality cannot be met, so
+            updates for it only spend the budget, while the safety inequalities keep
+            ``max_outer``.
         penalty_init: initial penalty ``mu`` of the inequality constraints.
         penalty_init_eq: initial penalty ``mu`` of the terminal equality constraints.
         penalty_scale: factor by which ``mu`` grows where a constraint stays violated.
@@ -73,6 +78,7 @@ class SolverConfig:
     abs_tol: float = 1e-9
     constraint_tol: float = 1e-4
     max_outer: int = 12
+    max_outer_eq: int | None = None
     penalty_init: float = 1.0
     penalty_init_eq: float = 1.0
     penalty_scale: float = 10.0
@@ -343,14 +349,17 @@ class _State(NamedTuple):
     violation: jax.Array
 
 
-def _violation(c: jax.Array, ct: jax.Array, h: jax.Array) -> jax.Array:
+def _ineq_violation(c: jax.Array, ct: jax.Array) -> jax.Array:
     parts = [jnp.zeros((), c.dtype)]
     for v in (c.reshape(-1), ct):
         if v.size:
             parts.append(jnp.max(jnp.maximum(v, 0.0)))
-    if h.size:
-        parts.append(jnp.max(jnp.abs(h)))
     return jnp.max(jnp.stack(parts))
+
+
+def _violation(c: jax.Array, ct: jax.Array, h: jax.Array) -> jax.Array:
+    v = _ineq_violation(c, ct)
+    return jnp.maximum(v, jnp.max(jnp.abs(h))) if h.size else v
 
 
 def _duals_like(cvals, config: SolverConfig) -> Duals:
@@ -376,6 +385,7 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
     fns = _complete(problem)
     cfg = config
     alphas = 0.5 ** jnp.arange(cfg.n_alphas, dtype=jnp.float64)
+    max_outer_eq = cfg.max_outer if cfg.max_outer_eq is None else cfg.max_outer_eq
 
     def values(X, U, params):
         """Objective and constraint values ``(c, ct, h)`` of a trajectory (one pass)."""
@@ -566,7 +576,9 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         last = it >= max_iter
         viol = _violation(*new.cvals)
         feasible = viol <= cfg.constraint_tol
-        done = (inner_done & (feasible | (s.outer >= cfg.max_outer))) | last
+        ineq_ok = _ineq_violation(*new.cvals[:2]) <= cfg.constraint_tol
+        out_of_updates = (s.outer >= cfg.max_outer) | (ineq_ok & (s.outer >= max_outer_eq))
+        done = (inner_done & (feasible | out_of_updates)) | last
         converged = inner_done & feasible & ~stuck
         do_update = inner_done & ~done
         duals = select(do_update, update_duals(new.cvals, s.duals), s.duals)

@@ -47,11 +47,15 @@ log = logging.getLogger(__name__)
 
 # Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
 # bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
-# switch on). At most two multiplier updates per step: the multipliers carry over between
-# steps, so they keep converging over the receding horizon; with the terminal equality out of
-# reach, more updates per step only spent the budget (8 updates: 53 iterations per IPG step on
-# the published cases, 2: 36, at the same outcomes but for the knife-edge case of the README).
-CLOSED_LOOP_SOLVER = ilqr.SolverConfig(max_iter=30, rel_tol=1e-4, max_outer=2, penalty_init=100.0)
+# switch on). The multipliers carry over between steps, so they keep converging over the
+# receding horizon; where only the terminal equality is violated (the goal out of reach, most
+# of a run) more than two updates per step only spent the budget, while violated safety
+# constraints keep up to eight. Measured on the published cases: 8 updates for both, 53
+# iterations per IPG step; 2 for both, 36, but 5 collisions in 200 random cases instead of 1;
+# this split, 43.
+CLOSED_LOOP_SOLVER = ilqr.SolverConfig(
+    max_iter=30, rel_tol=1e-4, max_outer=8, max_outer_eq=2, penalty_init=100.0
+)
 
 
 @dataclass(frozen=True)
