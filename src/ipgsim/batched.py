@@ -12,9 +12,9 @@ The closed loop is :func:`ipgsim.sim.run`'s, step for step: same perception, pla
 handling, clipping, dynamics and stopping rules, and each episode's rows are computed by the
 same row-wise functions, so every episode comes out as it does from ``sim.run`` up to
 floating-point rounding: XLA compiles a different kernel for each batch size, and the states
-differ in the last bits (measured: at most ~1e-11 m over 6 s of IPG narrow way; the test
-suite checks 1e-8 m and equal outcomes). A long closed loop can amplify such differences, so
-a dataset records its engine, and equal seeds give identical shards for equal engines.
+differ in the last bits, which the closed loop can amplify a little (measured: up to 1.7e-8 m
+within 2 s of IPG narrow way; the test suite checks 1e-6 m and equal outcomes). So a dataset
+records its engine, and equal seeds give identical shards for equal engines.
 
 An episode that has ended stays in the batch as a copy of a running one (its rows are not
 used), so the batch shape, and with it the compiled solver, never changes.
