@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 # bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
 # switch on). The multipliers carry over between steps, so they keep converging over the
 # receding horizon; where only the terminal equality is violated (the goal out of reach, most
-# of a run) more than two updates per step only spent the budget, while violated safety
+# of a run) more than two updates per step only spend the budget, while violated safety
 # constraints keep up to eight. Measured on the published cases: 8 updates for both, 53
 # iterations per IPG step; 2 for both, 36, but 5 collisions in 200 random cases instead of 1;
 # this split, 43.
