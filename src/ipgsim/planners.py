@@ -455,6 +455,7 @@ class GamePlanner(Planner):
         d[:, i, j], w[:, i, j] = np.asarray(self.full.d_safe), np.asarray(self.full.D)
         self.pair_d = jnp.asarray(d + d.transpose(0, 2, 1))
         self.pair_w = jnp.asarray(w + w.transpose(0, 2, 1))
+        self._true = jnp.ones((self.n_solves,), bool)  # immutable, so shared between steps
 
     def _n_slots(self) -> int:
         return self.scenario.n_agents
@@ -507,8 +508,8 @@ class GamePlanner(Planner):
             U=sol.U,
             duals=sol.duals,
             reg=sol.reg,
-            started=jnp.ones_like(memory.started),
-            dual_ok=jnp.ones_like(memory.started),
+            started=self._true,
+            dual_ok=self._true,
         )
         return out, new
 
@@ -721,6 +722,7 @@ class SinglePlanner(Planner):
                 )
             )
         self.params = _stack(templates)
+        self._true = jnp.ones((len(self.egos),), bool)  # immutable, so shared between steps
 
     def init_memory(self) -> Memory:
         return _init_memory(
@@ -764,6 +766,8 @@ class SinglePlanner(Planner):
         U = np.asarray(sol.U)
         prev_U = np.asarray(memory.prev_U)
         has_prev = np.asarray(memory.has_prev)
+        # one host copy each: indexing a device array per ego is an eager dispatch per item
+        iters, conv, cost = (np.asarray(a) for a in (sol.iterations, sol.converged, sol.cost))
         out, new_prev = [], []
         for e, ego in enumerate(self.egos):
             x = ctx.states[ego]
@@ -782,10 +786,10 @@ class SinglePlanner(Planner):
                     plan,
                     Ue.copy(),
                     pred,
-                    int(sol.iterations[e]),
-                    bool(sol.converged[e]),
+                    int(iters[e]),
+                    bool(conv[e]),
                     float(viol[e]),
-                    float(sol.cost[e]),
+                    float(cost[e]),
                     fell,
                     ms,
                 )
@@ -796,9 +800,9 @@ class SinglePlanner(Planner):
             duals=sol.duals,
             reg=sol.reg,
             prev_U=jnp.asarray(np.stack(new_prev)),
-            has_prev=jnp.ones((E,), bool),
-            started=jnp.ones((E,), bool),
-            dual_ok=jnp.ones((E,), bool),
+            has_prev=self._true,
+            started=self._true,
+            dual_ok=self._true,
         )
         return out, new
 
