@@ -118,11 +118,11 @@ LATERAL_MIN = 0.3  # m, the least total sideways motion of a row's four agents (
 @pytest.mark.skipif(
     not os.environ.get("IPGSIM_SLOW_TESTS"), reason="minutes of wall time; IPGSIM_SLOW_TESTS=1"
 )
-@pytest.mark.xfail(strict=True, reason="measured: collides at 2.2 s")
+@pytest.mark.xfail(strict=True, reason="measured: collides at 2.3 s")
 def test_sixteen_agent_circle_swap_full_run():
-    """The full 25 s run of the dense circle swap collides (measured at 2.2 s with 8
-    multiplier updates per step, before the closed loop's current 2; not re-measured since:
-    each run takes many minutes). The 16-agent scenario that finishes is ``counterflow_16``."""
+    """The full 25 s run of the dense circle swap collides (measured: at 2.3 s, bodies
+    overlapping by 0.21 m; at 2.2 s with the earlier multiplier budget). The 16-agent scenario
+    that finishes is ``counterflow_16``."""
     sc = load_scenario("circle_swap_16")
     ep = run(sc, SimConfig(record_plans=False))
     assert np.isfinite(ep.states).all()
