@@ -83,13 +83,16 @@ def test_ipg_game_size_is_bounded_by_max_neighbors():
 # (a) sixteen agents
 
 
+LATERAL_MIN = 0.3  # m, the least total sideways motion of a row's four agents (see below)
+
+
 def test_sixteen_agent_counterflow_finishes_without_collision():
     """The built-in ``counterflow_16``: 16 IPG agents (default settings, 5-agent games) in
     four rows 2 m apart; in each row two walk east and two west, so every agent passes two
     oncoming agents while the rows beside it do the same. The whole run: every agent reaches
     its goal (measured: 6.9 s of the 15 s limit, ~1.3 s of wall time per step on 2 cores),
     every state and control stays finite, no two bodies ever touch (measured: >= 0.11 m
-    apart), every ego's game holds exactly ``max_neighbors`` others, and the agents do
+    apart), no ego's game holds more than ``max_neighbors`` others, and the agents do
     interact: oncoming agents step aside to pass (straight lines would overlap)."""
     sc = load_scenario("counterflow_16")
     assert sc.n_agents == 16 and set(sc.planners) == {"ipg"}
@@ -110,9 +113,6 @@ def test_sixteen_agent_counterflow_finishes_without_collision():
     for row in range(4):
         dodge = lateral[4 * row : 4 * row + 4]
         assert dodge.sum() > LATERAL_MIN, (row, dodge)
-
-
-LATERAL_MIN = 0.3  # m, the least total sideways motion of a row's four agents (see above)
 
 
 @pytest.mark.skipif(
