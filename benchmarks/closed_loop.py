@@ -41,12 +41,14 @@ def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _setup(barrier, methods, warmup_cases, time_limit) -> None:
-    """Pool initializer: one thread per library, compile, warm up, then wait for the others."""
+def _setup(barrier, methods, warmup_cases, time_limit, cores=None) -> None:
+    """Pool initializer: one thread per library and a CPU of its own (from the queue
+    ``cores``, as the package's own worker pools do), compile, warm up, then wait for the
+    others."""
     global _BARRIER
     from ipgsim import executors
 
-    executors.worker_setup("")
+    executors.worker_setup("", core=None if cores is None else cores.get(timeout=5))
     from ipgsim import scenarios
     from ipgsim.sim import SimConfig, run
 
@@ -108,8 +110,15 @@ def main() -> None:
             log(f"{k + 1}/{len(items)} done")
     else:
         ctx = mp.get_context("spawn")
+        from ipgsim.executors import worker_cores
+
         barrier = ctx.Barrier(args.jobs)
-        init = (barrier, methods, args.warmup_cases, args.time_limit)
+        cores = None
+        if worker_cores(args.jobs):
+            cores = ctx.Queue()
+            for c in worker_cores(args.jobs):
+                cores.put(c)
+        init = (barrier, methods, args.warmup_cases, args.time_limit, cores)
         with ctx.Pool(args.jobs, initializer=_setup, initargs=init) as pool:
             for k, o in enumerate(pool.imap_unordered(_task, items)):
                 outs.append(o)

@@ -60,9 +60,62 @@ def worker_env(cache: str | None = None) -> dict[str, str]:
     return env
 
 
-def worker_setup(cache: str | None = None, threads: bool = True) -> None:
-    """Prepare this process to run tasks (idempotent): one thread per library (``threads``;
-    effective for XLA only while its backend is not yet started) and the persistent
+def _affinity() -> set[int] | None:
+    """This process's allowed CPUs (``None`` where the OS does not say, e.g. macOS)."""
+    try:
+        return set(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
+
+
+def _set_affinity_all_threads(cpus: set[int]) -> None:
+    """``sched_setaffinity`` of one thread id sets that thread only (Linux): set every one."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(tid, cpus)
+
+
+def _start_cpu_backend(core: int | None) -> None:
+    """Start JAX's CPU backend with a thread pool of one thread.
+
+    XLA sizes the pool that runs every computation by the CPUs this process may use. With
+    two or more, consecutive small computations of a step hop between pool threads on
+    different cores; measured on 2 cores (5 narrow-way IPG episodes), that made the run
+    1.2-1.4x slower than one thread. So the backend starts while this thread may use one CPU
+    only; afterwards the process gets its CPUs back, unless ``core`` pins it to that CPU
+    (a local worker with a core of its own: no migration, no sharing).
+    """
+    import jax
+    from jax._src import xla_bridge
+
+    cpus = _affinity()
+    if not cpus or xla_bridge.backends_are_initialized():
+        if cpus and core is not None:
+            _set_affinity_all_threads({core})
+        return
+    first = core if core is not None and core in cpus else min(cpus)
+    try:
+        os.sched_setaffinity(0, {first})
+        jax.devices()
+    finally:
+        _set_affinity_all_threads({first} if core is not None else cpus)
+
+
+def worker_cores(n: int) -> list[int]:
+    """A distinct allowed CPU id for each of ``n`` local workers; empty when there are fewer
+    CPUs than workers (they then share all CPUs) or the OS does not report affinity."""
+    cpus = sorted(_affinity() or ())
+    return cpus[:n] if n <= len(cpus) else []
+
+
+def worker_setup(cache: str | None = None, threads: bool = True, core: int | None = None) -> None:
+    """Prepare this process to run tasks (idempotent): one thread per library (``threads``:
+    the environment variables, and JAX's CPU pool when its backend is not yet started, see
+    :func:`_start_cpu_backend`), pinned to CPU ``core`` if given, and the persistent
     compilation cache (``cache``; default :func:`default_cache`)."""
     global _SETUP_DONE
     cache = default_cache() if cache is None else cache
@@ -81,12 +134,35 @@ def worker_setup(cache: str | None = None, threads: bool = True) -> None:
     if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    if threads and jax.config.jax_platforms in (None, "", "cpu"):
+        _start_cpu_backend(core)
     _SETUP_DONE = cache
 
 
-def _call(job: tuple[int, Callable, Any, str | None]) -> tuple[int, Any]:
-    i, fn, item, cache = job
-    worker_setup(cache)
+def _pool_init(cache: str, cores) -> None:
+    """Pool initializer: each worker takes a CPU of its own from the queue ``cores``."""
+    core = None
+    if cores is not None:
+        with contextlib.suppress(Exception):
+            core = cores.get(timeout=5)
+    worker_setup(cache, core=core)
+
+
+def _dask_local_core() -> int | None:
+    """The CPU of a ``LocalCluster`` worker: its name is its index 0..J-1."""
+    try:
+        from distributed import get_worker
+
+        name = get_worker().name
+    except Exception:
+        return None
+    cores = worker_cores(name + 1) if isinstance(name, int) and name >= 0 else []
+    return cores[-1] if cores else None
+
+
+def _call(job: tuple[int, Callable, Any, str | None, bool]) -> tuple[int, Any]:
+    i, fn, item, cache, pin = job
+    worker_setup(cache, core=_dask_local_core() if pin else None)
     return i, fn(item)
 
 
@@ -157,13 +233,19 @@ class PoolExecutor(Executor):
         self.workers = jobs
         self.cache = default_cache() if cache is None else cache
         ctx = mp.get_context("spawn")
+        cores = worker_cores(jobs)
+        queue = None
+        if cores:
+            queue = ctx.Queue()
+            for c in cores:
+                queue.put(c)
         # workers inherit the environment at start: set it only while they are started
         with _environ(worker_env(self.cache)):
-            self._pool = ctx.Pool(jobs, initializer=worker_setup, initargs=(self.cache,))
+            self._pool = ctx.Pool(jobs, initializer=_pool_init, initargs=(self.cache, queue))
         self._closed = False
 
     def map_unordered(self, fn, items):
-        jobs = [(i, fn, item, self.cache) for i, item in enumerate(items)]
+        jobs = [(i, fn, item, self.cache, False) for i, item in enumerate(items)]
         try:
             yield from self._pool.imap_unordered(_call, jobs, chunksize=1)
         except BaseException:
@@ -207,12 +289,15 @@ class DaskExecutor(Executor):
                     dashboard_address=None,
                     env=env,
                 )
+            # local workers get a CPU each when there are enough (see _start_cpu_backend)
+            self._pin = bool(worker_cores(jobs))
             self._client = Client(self._cluster)
         else:
             # remote workers use their own IPGSIM_CACHE unless the caller names one, and
             # return what they computed instead of writing files (no shared disk assumed)
             self.cache = cache
             self.shared_fs = False
+            self._pin = False  # someone else's machines: their owner decides placement
             self._client = Client(address)
         info = self._client.scheduler_info()
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
@@ -223,7 +308,7 @@ class DaskExecutor(Executor):
         tag = uuid.uuid4().hex[:8]
         futures = [
             self._client.submit(
-                _call, (i, fn, item, self.cache), pure=False, key=f"ipgsim-{tag}-{i:06d}"
+                _call, (i, fn, item, self.cache, self._pin), pure=False, key=f"ipgsim-{tag}-{i:06d}"
             )
             for i, item in enumerate(items)
         ]
