@@ -27,10 +27,12 @@ is one JSON object:
   and ``batched.choose_engine(B)``;
 * ``targets``: each target and whether it was met; ``meta``: versions, devices, load average.
 
-Every measurement runs single-threaded per process (``executors.worker_setup``), as the
-workers do; on a machine shared with other jobs the figures are lower than on an idle one
-(``meta.load_avg``). Measured wall time of ``--quick`` on 2 cores shared with another job
-(load average ~5.5): 401 s, most of it executor starts, warm-ups and the 16-agent steps.
+Every measurement runs single-threaded per process (``executors.worker_setup``: one thread
+in XLA's CPU pool), as the workers do; local pool and Dask workers also get a CPU each, the
+in-process ``jobs1`` run does not (it is not pinned). On a machine shared with other jobs the
+figures are lower than on an idle one (``meta.load_avg``). Measured wall time of ``--quick``
+on 2 cores shared with another job (load average ~5.5): 401 s, most of it executor starts,
+warm-ups and the 16-agent steps.
 """
 
 from __future__ import annotations

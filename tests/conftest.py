@@ -15,6 +15,7 @@ import pytest
 
 import ipgsim  # noqa: F401  (enables float64)
 from ipgsim.agents import AgentParams
+from ipgsim.executors import worker_setup
 from ipgsim.world import Circle, World
 
 _HERE = Path(__file__).resolve().parent
@@ -35,6 +36,8 @@ def _reference_dirs() -> list[Path]:
 
 def pytest_configure(config: pytest.Config) -> None:
     assert jax.config.jax_enable_x64, "ipgsim must switch JAX to float64"
+    # the settings every worker and CLI run uses (one XLA thread), no persistent cache
+    worker_setup("")
 
 
 @pytest.fixture(scope="session")

@@ -22,13 +22,15 @@ def test_serial_in_order():
 
 
 def test_pool_runs_every_task_once_with_one_thread(tmp_path):
+    before = {k: os.environ.get(k) for k in ("XLA_FLAGS", "IPGSIM_CACHE")}
     with PoolExecutor(2, cache=str(tmp_path)) as ex:
         got = dict(ex.map_unordered(operator.neg, range(7)))
         env = dict(ex.map_unordered(os.getenv, ["OMP_NUM_THREADS", "XLA_FLAGS", "IPGSIM_CACHE"]))
     assert got == {i: -i for i in range(7)}
     assert env[0] == "1" and "intra_op_parallelism_threads=1" in env[1]
     assert env[2] == str(tmp_path)
-    assert "XLA_FLAGS" not in os.environ or os.environ["XLA_FLAGS"] != env[1]
+    # the workers' environment was set only while they started
+    assert {k: os.environ.get(k) for k in before} == before
 
 
 def test_make_executor_kinds():

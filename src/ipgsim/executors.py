@@ -17,7 +17,9 @@ for XLA, OpenMP, MKL and OpenBLAS (so ``J`` workers on ``J`` cores do not oversu
 and JAX's persistent compilation cache in ``IPGSIM_CACHE`` (default ``~/.cache/ipgsim/jax``;
 an empty value switches it off), the directory the CLI uses, so each worker compiles a solver
 shape once per machine, not once per process. The parent's ``IPGSIM_CACHE`` is passed on to
-local workers.
+local workers. Local workers (the pool's, a ``LocalCluster``'s) are each pinned to a CPU of
+their own when there are at least as many CPUs as workers; workers of a remote scheduler are
+not pinned.
 
 This module imports neither JAX nor Dask at import time.
 """
