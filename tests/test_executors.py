@@ -27,7 +27,8 @@ def test_pool_runs_every_task_once_with_one_thread(tmp_path):
         got = dict(ex.map_unordered(operator.neg, range(7)))
         env = dict(ex.map_unordered(os.getenv, ["OMP_NUM_THREADS", "XLA_FLAGS", "IPGSIM_CACHE"]))
     assert got == {i: -i for i in range(7)}
-    assert env[0] == "1" and "intra_op_parallelism_threads=1" in env[1]
+    assert env[0] == "1" and "xla_cpu_multi_thread_eigen=false" in env[1]
+    assert "xla_cpu_small_while_loop_byte_threshold" in env[1]
     assert env[2] == str(tmp_path)
     # the workers' environment was set only while they started
     assert {k: os.environ.get(k) for k in before} == before
