@@ -84,13 +84,12 @@ def _staged(out: Path):
 
 
 def _setup() -> None:
-    # A persistent compilation cache makes every run after the first start in seconds.
-    cache = os.environ.get("IPGSIM_CACHE", str(Path.home() / ".cache" / "ipgsim" / "jax"))
-    import jax
+    # The workers' settings in this process too: one XLA thread and whole-compiled solver
+    # loops (faster at these sizes), and the persistent compilation cache, which makes every
+    # run after the first start in seconds.
+    from ipgsim.executors import worker_setup
 
-    if cache:
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    worker_setup()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 
