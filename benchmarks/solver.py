@@ -58,15 +58,21 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+from ipgsim.executors import worker_setup
 
-import ipgsim  # noqa: F401  (switches JAX to float64)
-from ipgsim.agents import AgentParams, centralized_pairs
-from ipgsim.dynamics import unicycle_step
-from ipgsim.game import GAME, GameOptions, GameParams, centralized_game, solve_game
-from ipgsim.ilqr import (
+# the settings every worker and CLI run uses (one XLA thread, whole-compiled loops); no
+# persistent cache, so the compile times are cold ones
+worker_setup("")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import ipgsim  # noqa: E402,F401  (switches JAX to float64)
+from ipgsim.agents import AgentParams, centralized_pairs  # noqa: E402
+from ipgsim.dynamics import unicycle_step  # noqa: E402
+from ipgsim.game import GAME, GameOptions, GameParams, centralized_game, solve_game  # noqa: E402
+from ipgsim.ilqr import (  # noqa: E402
     SolverConfig,
     init_duals,
     max_violation,
@@ -74,8 +80,8 @@ from ipgsim.ilqr import (
     rollout,
     shift_warm_start,
 )
-from ipgsim.planners import CLOSED_LOOP_SOLVER
-from ipgsim.world import Circle, World
+from ipgsim.planners import CLOSED_LOOP_SOLVER  # noqa: E402
+from ipgsim.world import Circle, World  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES_NAME = "shared/reference/narrow_way_paper_cases.json"
