@@ -7,9 +7,9 @@ is one JSON object:
 * ``episodes_per_min``: ``jobs1`` (in this process), ``jobs2`` (a pool of 2 spawned processes)
   and ``dask2`` (a Dask ``LocalCluster`` of 2 workers) computing the same narrow-way IPG dataset
   (:func:`ipgsim.dataset.generate`, one case per shard) into a temporary folder; executor start
-  and the workers' first compile are excluded (each executor first runs a small warm-up dataset,
-  its workers load the solver from the persistent compilation cache of
-  :func:`ipgsim.executors.default_cache`, filled by this process's warm-up);
+  and the workers' compiles are excluded (each executor first runs a warm-up dataset of three
+  whole episodes per worker on other cases; its workers load the solver from the persistent
+  compilation cache of :func:`ipgsim.executors.default_cache`, filled by this process);
 * ``speedup_2_workers`` = jobs2 / jobs1 (target >= 1.7), ``dask_speedup_2_workers`` = dask2 /
   jobs1 (target >= 1.6);
 * ``step_ms_by_n``: wall ms per closed-loop step of the un-jittered all-IPG circle swap
@@ -72,8 +72,11 @@ def dataset_throughput(kind: str, count: int, time_limit: float, seed: int) -> d
     start_s = time.perf_counter() - t0
     try:
         with tempfile.TemporaryDirectory(prefix="ipgsim-scale-") as tmp:
-            # warm-up: two small shards per worker, so every worker has loaded the solver
-            warm = DatasetSpec("narrow_way", 2 * jobs, seed + 1, ("ipg",), 1, time_limit=0.3)
+            # warm-up: three whole episodes per worker (other cases than the timed ones), so
+            # every worker has compiled (or loaded) the solver, and most of the rarer shapes
+            # too (rescue solves of one or two rows): without, the first timed case of every
+            # worker spent 3-5 s compiling, once in jobs1 but in each worker of jobs2 / dask2
+            warm = DatasetSpec("narrow_way", 3 * jobs, seed + 1, ("ipg",), 1, time_limit=time_limit)
             t0 = time.perf_counter()
             mw = generate(warm, os.path.join(tmp, "warm"), executor=ex)
             warm_s = time.perf_counter() - t0
