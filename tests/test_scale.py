@@ -90,7 +90,7 @@ def test_sixteen_agent_counterflow_finishes_without_collision():
     """The built-in ``counterflow_16``: 16 IPG agents (default settings, 5-agent games) in
     four rows 2 m apart; in each row two walk east and two west, so every agent passes two
     oncoming agents while the rows beside it do the same. The whole run: every agent reaches
-    its goal (measured: 6.9 s of the 15 s limit, ~1.3 s of wall time per step on 2 cores),
+    its goal (measured: 6.9 s of the 15 s limit, ~0.7 s of wall time per step on 2 cores),
     every state and control stays finite, no two bodies ever touch (measured: >= 0.11 m
     apart), no ego's game holds more than ``max_neighbors`` others, and the agents do
     interact: oncoming agents step aside to pass (straight lines would overlap)."""
