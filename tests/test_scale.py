@@ -43,6 +43,39 @@ def test_lockstep_equals_sim_run_case_by_case():
         np.testing.assert_array_equal(ep_b.visible, ep_l.visible)
 
 
+def test_row_solves_map_equals_vmap():
+    """A step's stacked games solved one row after another (``row_solves="map"``, the CPU
+    default) or vectorised (``"vmap"``) give the same closed loop up to rounding: 2 s of a
+    narrow-way IPG case, and the first 0.3 s of the 8-agent circle swap (8 rows of 5-agent
+    games, one step with a rescue), with equal step counts and iterations and states within
+    1e-6 m. (Measured: 1.8e-14 m, then 2.6e-9 m after the rescue step. Later the swap's
+    solves stop at the 30-iteration cap, unconverged, and such differences grow to mm.)"""
+    from dataclasses import replace
+
+    narrow = get_family("narrow_way").case(5, 1)
+    for sc, t in ((narrow, 2.0), (load_scenario("circle_swap_8"), 0.3)):
+        eps = {
+            mode: run(sc, SimConfig(max_time=t, planner=replace(PlannerConfig(), row_solves=mode)))
+            for mode in ("map", "vmap")
+        }
+        a, b = eps["map"], eps["vmap"]
+        assert a.n_steps == b.n_steps
+        np.testing.assert_array_equal(a.iterations, b.iterations)
+        np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-6)
+
+
+def test_row_solves_auto_is_map_on_cpu_and_checked():
+    import jax
+
+    from ipgsim.planners import row_mode
+
+    expect = "map" if jax.default_backend() == "cpu" else "vmap"
+    assert row_mode(PlannerConfig()) == expect
+    assert row_mode(PlannerConfig(row_solves="vmap")) == "vmap"
+    with pytest.raises(ValueError, match="row_solves"):
+        row_mode(PlannerConfig(row_solves="loop"))  # type: ignore[arg-type]
+
+
 # ---------------------------------------------------------------------------------------------
 # (c) neighbour limit
 

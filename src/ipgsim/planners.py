@@ -78,6 +78,14 @@ class PlannerConfig:
         max_neighbors: an IPG ego's imagined game holds itself and at most this many other
             agents, the nearest it sees, so its solve cost stays bounded as crowds grow
             (``None``: everyone). Default 4: a 5-agent game.
+        row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
+            (vectorised: every row runs until the slowest is done), ``"map"`` (one row after
+            another inside the same compiled call, each to its own stop) or ``"auto"``
+            (``"map"`` on CPU, ``"vmap"`` on an accelerator). Measured on 2 CPU cores: per
+            row, a vmapped iteration of a 2-agent game cost 0.13 ms at 2 rows and 0.30 ms at
+            16 against 0.12 ms alone, so ``"map"`` made narrow-way IPG steps ~1.4x and
+            16-agent circle-swap steps ~1.9x faster. The two give the same solutions up to
+            rounding.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -91,6 +99,20 @@ class PlannerConfig:
     stall_speed: float = 0.05
     stall_distance: float = 1.0
     max_neighbors: int | None = 4
+    row_solves: Literal["auto", "vmap", "map"] = "auto"
+
+
+ROW_SOLVES = ("auto", "vmap", "map")
+
+
+def row_mode(config: PlannerConfig) -> str:
+    """``"vmap"`` or ``"map"``: ``config.row_solves`` with ``"auto"`` resolved for the default
+    JAX backend."""
+    if config.row_solves not in ROW_SOLVES:
+        raise ValueError(f"row_solves must be one of {ROW_SOLVES}, not {config.row_solves!r}")
+    if config.row_solves == "auto":
+        return "map" if jax.default_backend() == "cpu" else "vmap"
+    return config.row_solves
 
 
 @dataclass(frozen=True)
@@ -163,8 +185,10 @@ def _fresh_start(p: GameParams, x0: jax.Array, U: jax.Array, cfg: ilqr.SolverCon
 
 
 @functools.cache
-def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
-    """Jitted, batched (``vmap``) pieces of a planning step, compiled once per shape.
+def _batched(cfg: ilqr.SolverConfig, warm_duals: bool, rows: str = "vmap"):
+    """Jitted, batched pieces of a planning step, compiled once per shape. ``rows``:
+    ``"vmap"`` or ``"map"``, how ``solve`` goes through its rows (see
+    :attr:`PlannerConfig.row_solves`); the others are vmapped.
 
     ``prepare``: the warm start of each row (its previous solution shifted by one step, with
     its multipliers if ``warm_duals``; zeros and fresh multipliers at the first step).
@@ -199,9 +223,15 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool):
     def fresh(p: GameParams, x0, U):
         return _fresh_start(p, x0, U, cfg)
 
+    if rows == "map":
+
+        def solve_rows_(p, x0, U0, duals0, reg0, max_iter):
+            return jax.lax.map(lambda a: solve(*a, max_iter), (p, x0, U0, duals0, reg0))
+    else:
+        solve_rows_ = jax.vmap(solve, (0, 0, 0, 0, 0, None))
     return (
         jax.jit(jax.vmap(prepare)),
-        jax.jit(jax.vmap(solve, (0, 0, 0, 0, 0, None))),
+        jax.jit(solve_rows_),
         jax.jit(jax.vmap(fresh)),
     )
 
@@ -253,7 +283,7 @@ def solve_rows(
     multipliers, or else the least violating. Returns ``(solution, violation (E,),
     rescued (E,))``.
     """
-    prepare, solve, fresh = _batched(config.solver, config.warm_duals)
+    prepare, solve, fresh = _batched(config.solver, config.warm_duals, row_mode(config))
     U0, duals0, reg0 = prepare(params, x0, memory)
     sol, viol = solve(params, x0, U0, duals0, reg0, config.solver.max_iter)
     viol = np.asarray(viol)
@@ -751,7 +781,9 @@ class SinglePlanner(Planner):
         collides = viol > self.config.plan_tol
         cold = None
         if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():
-            _, solve, fresh = _batched(self.config.solver, self.config.warm_duals)
+            _, solve, fresh = _batched(
+                self.config.solver, self.config.warm_duals, row_mode(self.config)
+            )
             Uc, dc = fresh(params, x0, memory.U)
             cold = solve(
                 params,
