@@ -44,8 +44,8 @@ def test_lockstep_equals_sim_run_case_by_case():
 
 
 def test_row_solves_map_equals_vmap():
-    """A step's stacked games solved one row after another (``row_solves="map"``, the CPU
-    default) or vectorised (``"vmap"``) give the same closed loop up to rounding: 2 s of a
+    """A step's stacked games solved one row after another (``row_solves="map"``) or
+    vectorised (``"vmap"``, the default) give the same closed loop up to rounding: 2 s of a
     narrow-way IPG case, and the first 0.3 s of the 8-agent circle swap (8 rows of 5-agent
     games, one step with a rescue), with equal step counts and iterations and states within
     1e-6 m. (Measured: 1.8e-14 m, then 2.6e-9 m after the rescue step. Later the swap's
@@ -64,14 +64,15 @@ def test_row_solves_map_equals_vmap():
         np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-6)
 
 
-def test_row_solves_auto_is_map_on_cpu_and_checked():
+def test_row_solves_default_vmap_auto_is_map_on_cpu_and_checked():
     import jax
 
     from ipgsim.planners import row_mode
 
+    assert row_mode(PlannerConfig()) == "vmap"
     expect = "map" if jax.default_backend() == "cpu" else "vmap"
-    assert row_mode(PlannerConfig()) == expect
-    assert row_mode(PlannerConfig(row_solves="vmap")) == "vmap"
+    assert row_mode(PlannerConfig(row_solves="auto")) == expect
+    assert row_mode(PlannerConfig(row_solves="map")) == "map"
     with pytest.raises(ValueError, match="row_solves"):
         row_mode(PlannerConfig(row_solves="loop"))  # type: ignore[arg-type]
 

@@ -79,13 +79,15 @@ class PlannerConfig:
             agents, the nearest it sees, so its solve cost stays bounded as crowds grow
             (``None``: everyone). Default 4: a 5-agent game.
         row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
-            (vectorised: every row runs until the slowest is done), ``"map"`` (one row after
+            (vectorised: every row runs until the slowest is done; the default, with which
+            every published figure of this project was measured), ``"map"`` (one row after
             another inside the same compiled call, each to its own stop) or ``"auto"``
             (``"map"`` on CPU, ``"vmap"`` on an accelerator). Measured on 2 CPU cores: per
             row, a vmapped iteration of a 2-agent game cost 0.13 ms at 2 rows and 0.30 ms at
             16 against 0.12 ms alone, so ``"map"`` made narrow-way IPG steps ~1.4x and
-            16-agent circle-swap steps ~1.9x faster. The two give the same solutions up to
-            rounding.
+            16-agent circle-swap steps ~1.9x faster. Each step's solutions agree to rounding
+            (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge: see
+            the README ("Benchmarks") for the tables it gives.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -99,7 +101,7 @@ class PlannerConfig:
     stall_speed: float = 0.05
     stall_distance: float = 1.0
     max_neighbors: int | None = 4
-    row_solves: Literal["auto", "vmap", "map"] = "auto"
+    row_solves: Literal["auto", "vmap", "map"] = "vmap"
 
 
 ROW_SOLVES = ("auto", "vmap", "map")
