@@ -135,6 +135,13 @@ def bench(
         Path | None,
         typer.Option(help="Also write a Markdown report with figures into this folder."),
     ] = None,
+    row_solves: Annotated[
+        str,
+        typer.Option(
+            help="How a step's games are solved: 'vmap' (vectorised, the default of the "
+            "documented tables), 'map' (row after row: faster on CPU) or 'auto'."
+        ),
+    ] = "vmap",
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
@@ -178,11 +185,12 @@ def bench(
         raise UsageError(f"--terminal must be 'constraint' or 'cost', not {terminal!r}")
     import dataclasses
 
-    from ipgsim.planners import PlannerConfig
+    from ipgsim.planners import ROW_SOLVES, PlannerConfig
 
-    config = SimConfig(
-        max_time=max_time, planner=dataclasses.replace(PlannerConfig(), terminal=terminal)
-    )
+    if row_solves not in ROW_SOLVES:
+        raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
+    planner = dataclasses.replace(PlannerConfig(), terminal=terminal, row_solves=row_solves)
+    config = SimConfig(max_time=max_time, planner=planner)
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
     if runs_path:
@@ -195,6 +203,7 @@ def bench(
             "time_limit": time_limit,
             "max_time": max_time,
             "terminal": terminal,
+            "row_solves": row_solves,
             "case_digest": _case_digest(case_list),
         }
         done = _bench_log(runs_path, settings, resume)
@@ -231,6 +240,7 @@ def bench(
             "time_limit": time_limit,
             "max_time": max_time,
             "terminal": terminal,
+            "row_solves": row_solves,
             "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in limits},
             "runs": [r.to_dict() for r in results],
