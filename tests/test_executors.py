@@ -54,14 +54,25 @@ def _placement(_: int) -> tuple[int, list[int], int]:
     return os.getpid(), sorted(os.sched_getaffinity(0)), sum(n.startswith("tf_XLA") for n in names)
 
 
-@pytest.mark.skipif(
+_LINUX_2CPUS = pytest.mark.skipif(
     not hasattr(os, "sched_getaffinity")
     or len(os.sched_getaffinity(0)) < 2
     or not os.path.isdir("/proc/self/task"),
     reason="needs Linux and at least 2 CPUs",
 )
-def test_pool_workers_get_a_cpu_each_and_one_xla_thread(tmp_path):
-    with PoolExecutor(2, cache=str(tmp_path)) as ex:
+
+
+@_LINUX_2CPUS
+@pytest.mark.parametrize("kind", ["pool", "dask"])
+def test_local_workers_get_a_cpu_each_and_one_xla_thread(tmp_path, kind):
+    from ipgsim.executors import DaskExecutor
+
+    ex = (
+        PoolExecutor(2, cache=str(tmp_path))
+        if kind == "pool"
+        else DaskExecutor("local", 2, cache=str(tmp_path))
+    )
+    with ex:
         got = [r for _, r in ex.map_unordered(_placement, range(6))]
     cpus = {pid: tuple(c) for pid, c, _ in got}
     assert len(cpus) == 2  # both workers took tasks
@@ -75,20 +86,3 @@ def test_worker_cores_are_distinct_or_none():
     cores = worker_cores(n)
     assert len(set(cores)) == len(cores) == n
     assert worker_cores(n + 1) == []
-
-
-@pytest.mark.skipif(
-    not hasattr(os, "sched_getaffinity")
-    or len(os.sched_getaffinity(0)) < 2
-    or not os.path.isdir("/proc/self/task"),
-    reason="needs Linux and at least 2 CPUs",
-)
-def test_dask_local_workers_get_a_cpu_each_and_one_xla_thread(tmp_path):
-    from ipgsim.executors import DaskExecutor
-
-    with DaskExecutor("local", 2, cache=str(tmp_path)) as ex:
-        got = [r for _, r in ex.map_unordered(_placement, range(6))]
-    cpus = {pid: tuple(c) for pid, c, _ in got}
-    assert len(cpus) == 2 and all(len(c) == 1 for c in cpus.values())
-    assert len(set(cpus.values())) == 2
-    assert {n for *_, n in got} == {1}
