@@ -7,6 +7,7 @@ subprocesses and Dask workers share one persistent compilation cache (the test s
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -113,6 +114,30 @@ def test_existing_dataset_needs_resume_or_force(reference, tmp_path):
         generate(other, reference, resume=True)
     m = generate(SPEC, reference, resume=True)  # nothing left to do
     assert m["complete"] and len(m["shards"]) == 5
+
+
+def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
+    """Manifests written before ``PlannerConfig.row_solves`` existed lack it in their
+    definition; they were computed vmapped, so they resume under the default and not under
+    ``"map"``."""
+    import shutil
+
+    from ipgsim.dataset import MANIFEST
+    from ipgsim.planners import PlannerConfig
+    from ipgsim.sim import SimConfig
+
+    out = tmp_path / "old"
+    shutil.copytree(reference, out)
+    m = json.loads((out / MANIFEST).read_text())
+    del m["definition"]["sim"]["planner"]["row_solves"]
+    (out / MANIFEST).write_text(json.dumps(m))
+    assert generate(SPEC, out, resume=True)["complete"]
+    mapped = dataclasses.replace(
+        SPEC, sim=dataclasses.replace(SPEC.sim, planner=PlannerConfig(row_solves="map"))
+    )
+    assert isinstance(mapped.sim, SimConfig)
+    with pytest.raises(DatasetError, match="sim"):
+        generate(mapped, out, resume=True)
 
 
 def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path, jax_cache, monkeypatch):

@@ -444,6 +444,7 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         (["bench", "--time-limit", "-1", "--json", "b.json"], "error: --time-limit must be"),
         (["bench", "--cases", "some", "--json", "b.json"], "error: --cases must be 'paper'"),
         (["bench", "--row-solves", "loop", "--json", "b.json"], "error: --row-solves must be"),
+        (["generate", "narrow_way", "--row-solves", "x", "--out", "g"], "error: --row-solves"),
     ):
         code, out, err = _main(monkeypatch, capsys, *args)
         assert code == 2 and err.startswith(message), (args, err)

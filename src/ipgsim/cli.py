@@ -458,14 +458,31 @@ def generate(
     engine: Annotated[
         str, typer.Option(help="loop, lockstep (batched episodes) or auto (lockstep on GPU).")
     ] = "auto",
+    row_solves: Annotated[
+        str,
+        typer.Option(
+            help="How a step's games are solved: 'vmap' (vectorised, default), 'map' (row "
+            "after row: faster on CPU) or 'auto'."
+        ),
+    ] = "vmap",
 ) -> None:
     """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset)."""
     _setup()
-    from ipgsim import dataset
+    import dataclasses
 
+    from ipgsim import dataset
+    from ipgsim.planners import ROW_SOLVES, PlannerConfig
+    from ipgsim.sim import SimConfig
+
+    if row_solves not in ROW_SOLVES:
+        raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
+    sim = SimConfig(
+        record_plans=False,
+        planner=dataclasses.replace(PlannerConfig(), row_solves=row_solves),
+    )
     try:
         spec = dataset.spec_from_options(
-            scenario, count, seed, methods, batch, agents, jitter, time_limit, engine
+            scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
         )
         dataset.check_out(spec, out, resume, force)
         with _progress() as prog, dataset.open_executor(jobs, dask) as ex:

@@ -470,7 +470,7 @@ def check_out(
         raise DatasetError(
             f"{out} already holds a dataset; pass --resume to complete it or --force to replace it"
         )
-    mine, theirs = spec.definition(), dict(old.get("definition", {}))
+    mine, theirs = spec.definition(), _upgraded(dict(old.get("definition", {})))
     diff = [k for k in mine if k != "count" and mine[k] != theirs.get(k)]
     if diff:
         raise DatasetError(
@@ -478,6 +478,18 @@ def check_out(
             "or --force"
         )
     return old
+
+
+def _upgraded(definition: dict[str, Any]) -> dict[str, Any]:
+    """A definition written by an earlier version, with the settings added since at the
+    values those versions used: ``sim.planner.row_solves`` (before it existed every step's
+    games were vmapped)."""
+    planner = (definition.get("sim") or {}).get("planner")
+    if isinstance(planner, dict) and "row_solves" not in planner:
+        sim = dict(definition["sim"])
+        sim["planner"] = {**planner, "row_solves": "vmap"}
+        definition = {**definition, "sim": sim}
+    return definition
 
 
 def generate(
