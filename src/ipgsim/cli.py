@@ -393,6 +393,7 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
         raise UsageError(
             f"{runs_path} has no settings line (an older ipgsim wrote it); delete it to start over"
         )
+    old = {"row_solves": "vmap", **old}  # logs from before the option were vmapped
     diff = [
         f"{k} {_show(old.get(k))}, not {_show(v)}" for k, v in settings.items() if old.get(k) != v
     ]
