@@ -93,6 +93,24 @@ def _setup() -> None:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 
+RowSolvesOption = Annotated[
+    str,
+    typer.Option(
+        help="How a step's games are solved: 'vmap' (vectorised; the default, that of the "
+        "documented tables), 'map' (row after row: faster on CPU) or 'auto'."
+    ),
+]
+
+
+def _planner(row_solves: str):
+    """Default planner settings with ``--row-solves`` (checked)."""
+    from ipgsim.planners import ROW_SOLVES, PlannerConfig
+
+    if row_solves not in ROW_SOLVES:
+        raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
+    return PlannerConfig(row_solves=row_solves)  # type: ignore[arg-type]
+
+
 def _progress() -> Progress:
     return Progress(
         TextColumn("{task.description}"),
@@ -135,13 +153,7 @@ def bench(
         Path | None,
         typer.Option(help="Also write a Markdown report with figures into this folder."),
     ] = None,
-    row_solves: Annotated[
-        str,
-        typer.Option(
-            help="How a step's games are solved: 'vmap' (vectorised, the default of the "
-            "documented tables), 'map' (row after row: faster on CPU) or 'auto'."
-        ),
-    ] = "vmap",
+    row_solves: RowSolvesOption = "vmap",
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
@@ -185,11 +197,7 @@ def bench(
         raise UsageError(f"--terminal must be 'constraint' or 'cost', not {terminal!r}")
     import dataclasses
 
-    from ipgsim.planners import ROW_SOLVES, PlannerConfig
-
-    if row_solves not in ROW_SOLVES:
-        raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
-    planner = dataclasses.replace(PlannerConfig(), terminal=terminal, row_solves=row_solves)
+    planner = dataclasses.replace(_planner(row_solves), terminal=terminal)
     config = SimConfig(max_time=max_time, planner=planner)
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
@@ -459,28 +467,14 @@ def generate(
     engine: Annotated[
         str, typer.Option(help="loop, lockstep (batched episodes) or auto (lockstep on GPU).")
     ] = "auto",
-    row_solves: Annotated[
-        str,
-        typer.Option(
-            help="How a step's games are solved: 'vmap' (vectorised, default), 'map' (row "
-            "after row: faster on CPU) or 'auto'."
-        ),
-    ] = "vmap",
+    row_solves: RowSolvesOption = "vmap",
 ) -> None:
     """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset)."""
     _setup()
-    import dataclasses
-
     from ipgsim import dataset
-    from ipgsim.planners import ROW_SOLVES, PlannerConfig
     from ipgsim.sim import SimConfig
 
-    if row_solves not in ROW_SOLVES:
-        raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
-    sim = SimConfig(
-        record_plans=False,
-        planner=dataclasses.replace(PlannerConfig(), row_solves=row_solves),
-    )
+    sim = SimConfig(record_plans=False, planner=_planner(row_solves))
     try:
         spec = dataset.spec_from_options(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim

@@ -171,7 +171,8 @@ def _dask_local_core() -> int | None:
 
 def _call(job: tuple[int, Callable, Any, str | None, bool]) -> tuple[int, Any]:
     i, fn, item, cache, pin = job
-    worker_setup(cache, core=_dask_local_core() if pin else None)
+    if (default_cache() if cache is None else cache) != _SETUP_DONE:  # first task here
+        worker_setup(cache, core=_dask_local_core() if pin else None)
     return i, fn(item)
 
 
