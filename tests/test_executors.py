@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import inspect
 import operator
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -39,8 +42,23 @@ def test_make_executor_kinds():
     assert worker_env("x")["IPGSIM_CACHE"] == "x"
 
 
-def _placement(_: int) -> tuple[int, list[int], int]:
-    """A worker's pid, allowed CPUs and number of XLA pool threads after one computation."""
+def _realloc_faults(n: int = 200) -> int:
+    """Page faults of ``n`` allocations and frees of 1 MiB: about 256 each when glibc maps
+    and unmaps every such block, ~0 when it reuses its heap."""
+    import resource
+
+    b = bytearray(4 << 20)  # one large free first: lets glibc's dynamic threshold rise
+    del b
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(n):
+        b = bytearray(1 << 20)
+        del b
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+
+
+def _placement(_: int) -> tuple[int, list[int], int, int]:
+    """A worker's pid, allowed CPUs, number of XLA pool threads after one computation, and
+    page faults of reallocating 1 MiB blocks."""
     import time
 
     import jax.numpy as jnp
@@ -51,7 +69,8 @@ def _placement(_: int) -> tuple[int, list[int], int]:
     for t in os.listdir("/proc/self/task"):
         with open(f"/proc/self/task/{t}/comm") as f:
             names.append(f.read().strip())
-    return os.getpid(), sorted(os.sched_getaffinity(0)), sum(n.startswith("tf_XLA") for n in names)
+    xla = sum(n.startswith("tf_XLA") for n in names)
+    return os.getpid(), sorted(os.sched_getaffinity(0)), xla, _realloc_faults()
 
 
 _LINUX_2CPUS = pytest.mark.skipif(
@@ -74,11 +93,30 @@ def test_local_workers_get_a_cpu_each_and_one_xla_thread(tmp_path, kind):
     )
     with ex:
         got = [r for _, r in ex.map_unordered(_placement, range(6))]
-    cpus = {pid: tuple(c) for pid, c, _ in got}
+    cpus = {pid: tuple(c) for pid, c, *_ in got}
     assert len(cpus) == 2  # both workers took tasks
     assert all(len(c) == 1 for c in cpus.values())
     assert len(set(cpus.values())) == 2  # ... each on a CPU of its own
-    assert {n for *_, n in got} == {1}  # XLA's pool has one thread
+    assert {n for _, _, n, _ in got} == {1}  # XLA's pool has one thread
+    # large blocks are reused, not mapped anew each time (Dask's nannies fix glibc's trim
+    # threshold, which froze its mmap threshold: 200 x 256 faults)
+    assert max(f for *_, f in got) < 2000
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc")
+def test_fixed_trim_threshold_is_undone_in_workers():
+    code = inspect.getsource(_realloc_faults) + (
+        "import ipgsim.executors as e\n"
+        "a = _realloc_faults()\n"
+        "print(a, e._restore_malloc_thresholds(), _realloc_faults())"
+    )
+    env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    before, ok, after = out.stdout.split()
+    assert int(before) > 20000  # the variable alone: every 1 MiB block mapped and faulted in
+    assert ok == "True" and int(after) < 2000
 
 
 def test_worker_cores_are_distinct_or_none():

@@ -114,6 +114,37 @@ def _start_cpu_backend(core: int | None) -> None:
         _set_affinity_all_threads({first} if core is not None else cpus)
 
 
+# glibc ``mallopt`` parameters (malloc.h) and the values restored where a fixed trim threshold
+# was imposed: the largest mmap threshold glibc accepts on 64-bit, and twice that for trimming
+# (what its dynamic rule converges to for a process that frees large blocks).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD = 32 << 20
+_TRIM_THRESHOLD = 64 << 20
+
+
+def _restore_malloc_thresholds() -> bool:
+    """Undo a fixed ``MALLOC_TRIM_THRESHOLD_`` (Dask's nannies set 64 KiB) in this process.
+
+    glibc normally raises its mmap threshold once large blocks are freed, so the buffers of
+    repeated computations are reused from the heap. Fixing the trim threshold by environment
+    variable also freezes the mmap threshold at 128 KiB: every solver call then maps and
+    unmaps its larger buffers and page-faults them in again. Measured on 2 cores, Dask
+    workers spent 27 % more CPU than pool workers in XLA's compute thread on the same
+    narrow-way episodes; with the variable unset they were within 5-10 %. Returns whether
+    the thresholds were changed (glibc only; elsewhere nothing is done).
+    """
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ and "MALLOC_MMAP_THRESHOLD_" not in os.environ:
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        ok = libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD) == 1
+        return bool(ok and libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD) == 1)
+    except (OSError, AttributeError):
+        return False
+
+
 def worker_cores(n: int) -> list[int]:
     """A distinct allowed CPU id for each of ``n`` local workers; empty when there are fewer
     CPUs than workers (they then share all CPUs) or the OS does not report affinity."""
@@ -145,6 +176,8 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     if threads and jax.config.jax_platforms in (None, "", "cpu"):
         _start_cpu_backend(core)
+    if threads:
+        _restore_malloc_thresholds()
     _SETUP_DONE = cache
 
 
