@@ -45,9 +45,37 @@ def collision(p_i: jax.Array, p_j: jax.Array, d_safe: jax.Array, D: jax.Array) -
     return D * gap * gap
 
 
+def collision_derivatives(
+    p_i: jax.Array, p_j: jax.Array, d_safe: jax.Array, D: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Gradient ``(2,)`` and Hessian ``(2, 2)`` of :func:`collision` with respect to ``p_i``
+    (those for ``p_j`` are their negatives and the same Hessian; the cross block is minus it).
+
+    With ``n = (p_i - p_j) / d``: ``2 D g' gap n`` and ``2 D (g'^2 n n^T + g' gap (I - n n^T) /
+    d)``, where ``g'`` is the derivative of ``min(d - d_safe, 0)`` (1 inside, 0 outside and,
+    as JAX differentiates ``minimum``, 1/2 at the tie).
+    """
+    delta = p_i - p_j
+    d = safe_norm(delta)
+    a = d - d_safe
+    gap = jnp.minimum(a, 0.0)
+    gp = jnp.where(a < 0, 1.0, jnp.where(a == 0, 0.5, 0.0))
+    n = delta / d
+    nn = n[:, None] * n[None, :]
+    grad = 2.0 * D * gp * gap * n
+    hess = 2.0 * D * (gp * gp * nn + gp * gap * (jnp.eye(2) - nn) / d)
+    return grad, hess
+
+
 def reverse(v: jax.Array, B: jax.Array) -> jax.Array:
     """Reverse-driving cost ``B |v|`` for ``v < 0`` (m/s), else 0."""
     return B * jnp.maximum(-v, 0.0)
+
+
+def reverse_slope(v: jax.Array, B: jax.Array) -> jax.Array:
+    """``d reverse / dv``: ``-B`` for ``v < 0``, 0 for ``v > 0`` and, as JAX differentiates
+    ``maximum``, ``-B / 2`` at ``v = 0``. (Its second derivative is 0.)"""
+    return B * jnp.where(-v > 0, -1.0, jnp.where(-v == 0, -0.5, 0.0))
 
 
 def goal_terminal(x: jax.Array, goal: jax.Array, Qf: jax.Array) -> jax.Array:

@@ -42,7 +42,7 @@ from ipgsim.agents import (
 )
 from ipgsim.dynamics import joint_step
 from ipgsim.ilqr import Problem, SolverConfig, make_solver
-from ipgsim.world import World, WorldArrays
+from ipgsim.world import World, WorldArrays, obstacle_sdf_grad, safe_norm
 
 TerminalMode = Literal["cost", "constraint"]
 INACTIVE = -1.0  # value given to switched-off inequality constraints (comfortably satisfied)
@@ -190,6 +190,165 @@ def terminal_eq(x: jax.Array, p: GameParams) -> jax.Array:
     return (on * jax.vmap(costs.goal_equality)(xs, p.goal)).reshape(-1)
 
 
+def _pair_incidence(n: int) -> np.ndarray:
+    """``E (N(N-1)/2, N)``: +1 at pair p's first agent, -1 at its second."""
+    i, j = _pairs(n)
+    E = np.zeros((len(i), n))
+    E[np.arange(len(i)), i] = 1.0
+    E[np.arange(len(i)), j] = -1.0
+    return E
+
+
+def _state_constraint_jacobian(xs: jax.Array, k: jax.Array, p: GameParams) -> jax.Array:
+    """Jacobian of :func:`_state_constraints` with respect to the joint state, transposed:
+    ``(4N, nc)`` in the same constraint order. Gated-off entries (held at ``INACTIVE``) have
+    zero rows, as their ``where`` gives them."""
+    n = xs.shape[0]
+    pos = xs[:, :2]
+    act = p.active > 0
+    dt = xs.dtype
+    vel_g = (act & (k >= 1)).astype(dt)
+    pos_g = (act & (k >= 2)).astype(dt)
+    eye = np.eye(n)
+    # velocity bounds [v_min - v, v - v_max]: d/dv = -1, +1
+    c_vb = np.zeros((n, 4, n, 2))
+    c_vb[:, 3, :, 0], c_vb[:, 3, :, 1] = -eye, eye
+    # boundary: radius - [px - x0, py - y0, x1 - px, y1 - py]
+    c_bd = np.zeros((n, 4, n, 4))
+    c_bd[:, 0, :, 0], c_bd[:, 1, :, 1], c_bd[:, 0, :, 2], c_bd[:, 1, :, 3] = -eye, -eye, eye, eye
+    parts = [
+        (jnp.asarray(c_vb) * vel_g[None, None, :, None]).reshape(4 * n, 2 * n),
+        (jnp.asarray(c_bd) * pos_g[None, None, :, None]).reshape(4 * n, 4 * n),
+    ]
+
+    def own_block(grad: jax.Array, gate: jax.Array) -> jax.Array:
+        """``grad (N, K, 2)`` of constraints of agent b on its own position -> ``(4N, N K)``."""
+        K = grad.shape[1]
+        g = jnp.pad(-grad * gate[..., None], ((0, 0), (0, 0), (0, 2)))  # c = r - (...)
+        return (eye[:, None, :, None] * jnp.transpose(g, (2, 0, 1))[None]).reshape(4 * n, n * K)
+
+    n_ob = p.world.circles.shape[0] + p.world.edges_a.shape[0]
+    if n_ob:
+        g = jax.vmap(obstacle_sdf_grad, (None, 0))(p.world, pos)  # (N, M, 2)
+        parts.append(own_block(g, jnp.broadcast_to(pos_g[:, None], g.shape[:2])))
+    i, j = _pairs(n)
+    if len(i):
+        delta = pos[i] - pos[j]
+        nrm = delta / safe_norm(delta)[:, None]  # d(r_i + r_j - d) / dp_i = -nrm
+        on = (((p.active[i] * p.active[j]) > 0) & (k >= 2)).astype(dt)
+        E = jnp.asarray(_pair_incidence(n))
+        jp = -E[:, :, None] * (nrm * on[:, None])[:, None, :]  # (pairs, N, 2)
+        jp = jnp.pad(jp, ((0, 0), (0, 0), (0, 2)))
+        parts.append(jnp.transpose(jp, (1, 2, 0)).reshape(4 * n, len(i)))
+    if p.ext_traj.shape[1]:
+        ext = p.ext_traj[k][:, :2]
+        delta = pos[:, None, :] - ext[None, :, :]  # (N, P, 2)
+        g = delta / safe_norm(delta)[..., None]  # d(d) / dp; c = r_i + r_q - d
+        gate = (((p.ext_on * p.active[:, None]) > 0) & (k >= 2)).astype(dt)
+        parts.append(own_block(g, gate))
+    return jnp.concatenate(parts, axis=1)
+
+
+def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
+    """Closed-form derivatives of one stage, what :mod:`ipgsim.ilqr` would get by autodiff
+    (including JAX's convention at kinks; tests compare the two): gradient ``(nz,)`` and
+    Hessian ``(nz, nz)`` of :func:`stage_cost` in ``z = (x, u)``, the constraints ``(nc,)``
+    and their transposed Jacobian ``(nz, nc)``, and the transposed dynamics Jacobian
+    ``(nz, 4N)``. ``nz = 6N``.
+
+    Autodiff builds these from ``nz`` forward passes through the whole stage; written out,
+    they are a few small arrays, which made the solver's iterations ~1.5x cheaper.
+    """
+    n = n_agents(p)
+    xs, us = x.reshape(n, 4), u.reshape(n, 2)
+    dt = x.dtype
+    act = (p.active > 0).astype(dt)
+    pos = xs[:, :2]
+    # own terms: tracking and reverse driving (inactive agents: input cost only)
+    e = xs - p.goal
+    rev = jax.vmap(costs.reverse_slope)(xs[:, 3], p.B)
+    gx = act[:, None] * (2.0 * p.Q * e + jnp.stack([0 * rev, 0 * rev, 0 * rev, rev], axis=1))
+    hx = act[:, None] * 2.0 * p.Q
+    gu = 2.0 * p.R * us
+    hu = 2.0 * p.R
+    g_pos = jnp.zeros((n, 2), dt)
+    H_pos = jnp.zeros((n, 2, n, 2), dt)
+    i, j = _pairs(n)
+    if len(i):
+        on = p.active[i] * p.active[j]
+        gp, hp = jax.vmap(costs.collision_derivatives)(pos[i], pos[j], p.d_safe, p.D)
+        gp, hp = on[:, None] * gp, on[:, None, None] * hp
+        E = jnp.asarray(_pair_incidence(n))
+        g_pos = g_pos + jnp.einsum("pa,px->ax", E, gp)
+        H_pos = H_pos + jnp.einsum("pa,pb,pxy->axby", E, E, hp)
+    if p.ext_traj.shape[1]:
+        ext = p.ext_traj[k][:, :2]
+        ge, he = jax.vmap(
+            lambda pi, ds, dw: jax.vmap(costs.collision_derivatives, (None, 0, 0, 0))(
+                pi, ext, ds, dw
+            )
+        )(pos, p.ext_d_safe, p.ext_D)  # (N, P, 2), (N, P, 2, 2)
+        w = p.ext_on * p.active[:, None]
+        g_pos = g_pos + jnp.sum(w[..., None] * ge, axis=1)
+        he = jnp.sum(w[..., None, None] * he, axis=1)  # (N, 2, 2)
+        H_pos = H_pos + np.eye(n)[:, None, :, None] * jnp.transpose(he, (1, 0, 2))[None]
+    gx = gx + jnp.pad(g_pos, ((0, 0), (0, 2)))
+    g = jnp.concatenate([gx.reshape(-1), gu.reshape(-1)])
+    Hxx = jnp.pad(H_pos, ((0, 0), (0, 2), (0, 0), (0, 2))).reshape(4 * n, 4 * n)
+    Hxx = Hxx + jnp.diag(hx.reshape(-1))
+    H = jnp.block(
+        [
+            [Hxx, jnp.zeros((4 * n, 2 * n), dt)],
+            [jnp.zeros((2 * n, 4 * n), dt), jnp.diag(hu.reshape(-1))],
+        ]
+    )
+    c = _state_constraints(xs, k, p)
+    Jt = jnp.concatenate([_state_constraint_jacobian(xs, k, p), jnp.zeros((2 * n, c.shape[0]), dt)])
+    return g, H, c, Jt, _dynamics_jacobian_t(xs, p.ts)
+
+
+def _dynamics_jacobian_t(xs: jax.Array, ts: jax.Array) -> jax.Array:
+    """``[A B]^T (6N, 4N)`` of :func:`ipgsim.dynamics.joint_step` at states ``xs (N, 4)``."""
+    n = xs.shape[0]
+    th, v = xs[:, 2], xs[:, 3]
+    one, zero = jnp.ones_like(th), jnp.zeros_like(th)
+    tv = ts * v
+    # A^T per agent: row = input component (px, py, theta, v), column = output component
+    At = jnp.stack(
+        [
+            jnp.stack([one, zero, zero, zero], -1),
+            jnp.stack([zero, one, zero, zero], -1),
+            jnp.stack([-tv * jnp.sin(th), tv * jnp.cos(th), one, zero], -1),
+            jnp.stack([ts * jnp.cos(th), ts * jnp.sin(th), zero, one], -1),
+        ],
+        1,
+    )  # (N, 4, 4)
+    Bt = np.zeros((2, 4))
+    Bt[0, 3], Bt[1, 2] = 1.0, 1.0
+    eye = np.eye(n)[:, None, :, None]
+    Fx = (eye * jnp.transpose(At, (1, 0, 2))[None]).reshape(4 * n, 4 * n)
+    Fu = (eye * (ts * jnp.asarray(Bt))[None, :, None, :]).reshape(2 * n, 4 * n)
+    return jnp.concatenate([Fx, Fu])
+
+
+def terminal_derivatives(x: jax.Array, p: GameParams):
+    """Closed-form terminal derivatives: gradient ``(4N,)`` and Hessian ``(4N, 4N)`` of
+    :func:`terminal_cost`, the terminal inequalities ``(nct,)`` with their transposed
+    Jacobian ``(4N, nct)``, and the terminal equality ``(4N,)`` with its ``(4N, 4N)``."""
+    xs = x.reshape(-1, 4)
+    k = jnp.asarray(p.ext_traj.shape[0] - 1)
+    w = p.active[:, None] * p.Qf
+    on = jnp.repeat(p.eq_on * p.active, 4)
+    return (
+        (2.0 * w * (xs - p.goal)).reshape(-1),
+        jnp.diag(2.0 * w.reshape(-1)),
+        _state_constraints(xs, k, p),
+        _state_constraint_jacobian(xs, k, p),
+        terminal_eq(x, p),
+        jnp.diag(on),
+    )
+
+
 GAME = Problem(
     dynamics=_dyn,
     stage_cost=stage_cost,
@@ -198,6 +357,8 @@ GAME = Problem(
     terminal_ineq=terminal_ineq,
     terminal_eq=terminal_eq,
     control_bounds=control_bounds,
+    stage_derivatives=stage_derivatives,
+    terminal_derivatives=terminal_derivatives,
 )
 
 

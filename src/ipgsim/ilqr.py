@@ -147,6 +147,12 @@ class Problem:
         control_bounds: ``params -> (u_lo (m,), u_hi (m,))`` box on every control (optional).
             Boxes are kept exactly: the forward pass projects onto them and the backward pass
             solves for the free controls only (the clamped set of Tassa et al. 2014).
+        stage_derivatives: optional closed form of what the solver otherwise takes by
+            autodiff, ``(x, u, k, params) -> (g (n+m,), H (n+m, n+m), c (nc,), Jc^T (n+m,
+            nc), [A B]^T (n+m, n))``: gradient and Hessian of the stage cost in ``z = (x,
+            u)``, the stage constraints and their Jacobian, the dynamics Jacobian.
+        terminal_derivatives: likewise ``(x, params) -> (g (n,), H (n, n), c_T, Jc_T^T (n,
+            nct), h_T, Jh_T^T (n, neq))``. Both or neither.
     """
 
     dynamics: Dynamics
@@ -156,6 +162,8 @@ class Problem:
     terminal_ineq: TerminalFn | None = None
     terminal_eq: TerminalFn | None = None
     control_bounds: Callable[[PyTree], tuple[jax.Array, jax.Array]] | None = None
+    stage_derivatives: Callable[..., tuple] | None = None
+    terminal_derivatives: Callable[..., tuple] | None = None
 
 
 # Largest broadcast intermediate (elements) for which a small matrix product is written as a
@@ -432,11 +440,16 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
             g = jax.grad(lambda z: problem.stage_cost(z[:n], z[n:], k, params))(z)
             return g, fns.stage_ineq(x, u, k, params), problem.dynamics(x, u, params)
 
-        Z = jnp.concatenate([X[:-1], U], axis=1)
-        # the Hessian is symmetric: its tangent-major form serves as it is
-        (g, c, _), (H, Jt, Ft) = jax.vmap(lambda z, k: _jacobians_t(lambda z: stage_z(z, k), z))(
-            Z, ks
-        )
+        if problem.stage_derivatives is not None:
+            g, H, c, Jt, Ft = jax.vmap(problem.stage_derivatives, (0, 0, 0, None))(
+                X[:-1], U, ks, params
+            )
+        else:
+            Z = jnp.concatenate([X[:-1], U], axis=1)
+            # the Hessian is symmetric: its tangent-major form serves as it is
+            (g, c, _), (H, Jt, Ft) = jax.vmap(
+                lambda z, k: _jacobians_t(lambda z: stage_z(z, k), z)
+            )(Z, ks)
         if c.shape[1]:
             force = jnp.maximum(0.0, duals.lam + duals.mu * c)
             w = jnp.where(force > 0, duals.mu, 0.0)
@@ -447,7 +460,10 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
             vx = jax.grad(problem.terminal_cost)(x, params)
             return vx, fns.terminal_ineq(x, params), fns.terminal_eq(x, params)
 
-        (vx, ct, h), (vxx, Jtt, Jht) = _jacobians_t(terminal, X[-1])
+        if problem.terminal_derivatives is not None:
+            vx, vxx, ct, Jtt, h, Jht = problem.terminal_derivatives(X[-1], params)
+        else:
+            (vx, ct, h), (vxx, Jtt, Jht) = _jacobians_t(terminal, X[-1])
         if ct.shape[0]:
             force = jnp.maximum(0.0, duals.lam_t + duals.mu_t * ct)
             w = jnp.where(force > 0, duals.mu_t, 0.0)

@@ -161,6 +161,48 @@ def polygon_sdf(p: jax.Array, ea: jax.Array, eb: jax.Array, on: jax.Array) -> ja
     return jnp.where(inside_val > 0, outside_dist, inside_val)
 
 
+def _tie_split(vals: jax.Array, best: jax.Array, grads: jax.Array) -> jax.Array:
+    """Gradient of a min/max reduction ``best`` of ``vals (..., K)`` with gradients ``grads
+    (..., K, 2)``: the mean over the ``K`` entries equal to it, as JAX differentiates it."""
+    hit = (vals == best[..., None]).astype(grads.dtype)
+    return jnp.sum(hit[..., None] * grads, axis=-2) / jnp.sum(hit, axis=-1)[..., None]
+
+
+def polygon_sdf_grad(p: jax.Array, ea: jax.Array, eb: jax.Array, on: jax.Array) -> jax.Array:
+    """Gradients ``(P, 2)`` of :func:`polygon_sdf` at ``p (2,)``, the derivative JAX takes of
+    it (ties of the nearest edge, and of ``clip`` at a segment end, are split evenly)."""
+    d = eb - ea
+    len2 = jnp.sum(d * d, axis=-1) + _EPS
+    t_raw = jnp.sum((p - ea) * d, axis=-1) / len2
+    t = jnp.clip(t_raw, 0.0, 1.0)
+    dt = jnp.where((t_raw > 0.0) & (t_raw < 1.0), 1.0, 0.0)
+    dt = jnp.where((t_raw == 0.0) | (t_raw == 1.0), 0.5, dt)
+    w = p - (ea + t[..., None] * d)
+    seg = safe_norm(w)
+    # d seg / dp = (I - (dt / len2) d d^T) w / seg
+    g_seg = (w - (dt / len2 * jnp.sum(d * w, axis=-1))[..., None] * d) / seg[..., None]
+    seg = jnp.where(on > 0, seg, jnp.inf)
+    normal = jnp.stack([d[..., 1], -d[..., 0]], axis=-1) / jnp.sqrt(len2)[..., None]
+    plane = jnp.where(on > 0, jnp.sum((p - ea) * normal, axis=-1), -jnp.inf)
+    outside, inside = jnp.min(seg, axis=-1), jnp.max(plane, axis=-1)
+    g_out = _tie_split(seg, outside, g_seg)
+    g_in = _tie_split(plane, inside, normal)
+    return jnp.where((inside > 0)[:, None], g_out, g_in)
+
+
+def obstacle_sdf_grad(w: WorldArrays, p: jax.Array) -> jax.Array:
+    """Gradients ``(M, 2)`` of :func:`obstacle_sdf` with respect to ``p (2,)``."""
+    parts = []
+    if w.circles.shape[0]:
+        delta = p[None, :] - w.circles[:, :2]
+        parts.append(delta / safe_norm(delta)[:, None])
+    if w.edges_a.shape[0]:
+        parts.append(polygon_sdf_grad(p, w.edges_a, w.edges_b, w.edge_on))
+    if not parts:
+        return jnp.zeros((0, 2), dtype=p.dtype)
+    return jnp.concatenate(parts)
+
+
 def obstacle_sdf(w: WorldArrays, p: jax.Array) -> jax.Array:
     """Signed distances from ``p (2,)`` to every obstacle: circles first, then polygons."""
     parts = []
