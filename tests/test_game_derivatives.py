@@ -156,6 +156,9 @@ def test_stage_derivatives_equal_autodiff(name, p):
         for k in (0, 1, 2, T - 1):
             got = closed(jnp.asarray(x), jnp.asarray(u), jnp.asarray(k), p)
             want = auto(jnp.asarray(x), jnp.asarray(u), jnp.asarray(k), p)
+            n_x = 4 * n  # the closed form gives the constraint Jacobian for the state only
+            assert not np.asarray(want[3])[n_x:].any()
+            want = (*want[:3], want[3][:n_x], want[4])
             for label, a, b in zip(("g", "H", "c", "Jc", "F"), got, want, strict=True):
                 np.testing.assert_allclose(
                     np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-10, err_msg=f"{label} k={k}"

@@ -253,8 +253,8 @@ def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
     """Closed-form derivatives of one stage, what :mod:`ipgsim.ilqr` would get by autodiff
     (including JAX's convention at kinks; tests compare the two): gradient ``(nz,)`` and
     Hessian ``(nz, nz)`` of :func:`stage_cost` in ``z = (x, u)``, the constraints ``(nc,)``
-    and their transposed Jacobian ``(nz, nc)``, and the transposed dynamics Jacobian
-    ``(nz, 4N)``. ``nz = 6N``.
+    and their transposed Jacobian for the state, ``(4N, nc)`` (they do not depend on ``u``),
+    and the transposed dynamics Jacobian ``(nz, 4N)``. ``nz = 6N``.
 
     Autodiff builds these from ``nz`` forward passes through the whole stage; written out,
     they are a few small arrays, which made the solver's iterations ~1.5x cheaper.
@@ -303,8 +303,8 @@ def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
         ]
     )
     c = _state_constraints(xs, k, p)
-    Jt = jnp.concatenate([_state_constraint_jacobian(xs, k, p), jnp.zeros((2 * n, c.shape[0]), dt)])
-    return g, H, c, Jt, _dynamics_jacobian_t(xs, p.ts)
+    # the constraints depend on the state only: their Jacobian is given for x alone
+    return g, H, c, _state_constraint_jacobian(xs, k, p), _dynamics_jacobian_t(xs, p.ts)
 
 
 def _dynamics_jacobian_t(xs: jax.Array, ts: jax.Array) -> jax.Array:

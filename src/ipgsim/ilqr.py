@@ -150,7 +150,8 @@ class Problem:
         stage_derivatives: optional closed form of what the solver otherwise takes by
             autodiff, ``(x, u, k, params) -> (g (n+m,), H (n+m, n+m), c (nc,), Jc^T (n+m,
             nc), [A B]^T (n+m, n))``: gradient and Hessian of the stage cost in ``z = (x,
-            u)``, the stage constraints and their Jacobian, the dynamics Jacobian.
+            u)``, the stage constraints and their Jacobian, the dynamics Jacobian. Where the
+            constraints depend on the state only, ``Jc^T`` may be ``(n, nc)``.
         terminal_derivatives: likewise ``(x, params) -> (g (n,), H (n, n), c_T, Jc_T^T (n,
             nct), h_T, Jh_T^T (n, neq))``. Both or neither.
     """
@@ -453,8 +454,11 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
         if c.shape[1]:
             force = jnp.maximum(0.0, duals.lam + duals.mu * c)
             w = jnp.where(force > 0, duals.mu, 0.0)
-            g = g + jnp.einsum("tzc,tc->tz", Jt, force)
-            H = H + _gram(Jt, w)
+            # a closed form may give the Jacobian for the state only (rows of u all zero):
+            # then only the state block of the Gauss-Newton term is formed
+            k = Jt.shape[1]
+            g = g.at[:, :k].add(jnp.einsum("tzc,tc->tz", Jt, force))
+            H = H.at[:, :k, :k].add(_gram(Jt, w))
 
         def terminal(x):
             vx = jax.grad(problem.terminal_cost)(x, params)
