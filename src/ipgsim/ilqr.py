@@ -7,7 +7,8 @@ The problem is
 
 with user functions of a parameter pytree ``params`` (any pytree; it is traced, so problems of
 equal shape share one compiled solver and can be ``vmap``-ed). Derivatives come from
-``jax`` autodiff, so user-defined cost terms need no hand-written derivatives.
+``jax`` autodiff, so user-defined cost terms need no hand-written derivatives; a problem may
+give closed forms instead (``Problem.stage_derivatives``), as the potential game does.
 
 Method (see google/trajax and ALTRO for the same structure):
 
