@@ -306,7 +306,7 @@ def solve_rows(
     E = need.shape[0]
     size = min(E, 1 << int(len(idx) - 1).bit_length())
     sel = np.concatenate([idx, np.full(size - len(idx), idx[0])])
-    rows = jnp.asarray(sel)
+    rows = sel
     take = functools.partial(_take, rows=rows)
     slot = np.zeros(E, int) if ego_slot is None else np.asarray(ego_slot)
     st = None if stalled is None else stalled[sel]
@@ -325,7 +325,7 @@ def solve_rows(
         slot[sel],
     )
     n = len(idx)
-    sol = _put(sol, best, jnp.asarray(idx))
+    sol = _put(sol, best, idx)
     viol = viol.copy()
     viol[idx] = vbest[:n]
     return sol, viol, need
@@ -342,7 +342,7 @@ def _rescue(solve, fresh, config, params, x0, sol, viol, mem_U, duals0, reg0, st
         ts = float(np.asarray(params.ts).reshape(-1)[0])
         for turn in (1.0, -1.0):
             Ud = _detour(np.asarray(Uc), slot, turn, ts)
-            det, v_det = solve(params, x0, jnp.asarray(Ud), dc, reg0, config.rescue_iter)
+            det, v_det = solve(params, x0, Ud, dc, reg0, config.rescue_iter)
             v_det = np.where(stalled, np.asarray(v_det), np.inf)
             cands.append((det, v_det))
     merits = [np.asarray(_batched_merit(params, c.X, c.U, duals0)) for c, _ in cands]
@@ -520,9 +520,10 @@ class GamePlanner(Planner):
         slots = self._slots(ctx)
         active = self._active(ctx, slots)
         memory = _follow_slots(memory, slots)
-        params = _gather_slots(self.full, self.pair_d, self.pair_w, jnp.asarray(slots))
-        params = params._replace(active=jnp.asarray(active, float))
-        x0 = jnp.asarray(ctx.states[slots].reshape(self.n_solves, 4 * S))
+        # numpy arrays go straight into the jitted calls (no eager jnp.asarray: ~25 us each)
+        params = _gather_slots(self.full, self.pair_d, self.pair_w, slots)
+        params = params._replace(active=np.asarray(active, float))
+        x0 = ctx.states[slots].reshape(self.n_solves, 4 * S)
         t0 = time.perf_counter()
         ego_slot = np.array(
             [
@@ -765,7 +766,7 @@ class SinglePlanner(Planner):
         n, T, ts = self.scenario.n_agents, self.scenario.horizon, self.scenario.ts
         E = len(self.egos)
         params = self.params
-        preds = np.asarray(constant_velocity(jnp.asarray(ctx.states), T, ts))  # (T+1, N, 4)
+        preds = np.asarray(constant_velocity(ctx.states, T, ts))  # (T+1, N, 4)
         if self.uses_predictions and n > 1:
             ext = np.stack([preds[:, others] for others in self.others])
             on = np.stack(
@@ -774,8 +775,8 @@ class SinglePlanner(Planner):
                     for ego, others in zip(self.egos, self.others, strict=True)
                 ]
             )[:, None, :]
-            params = params._replace(ext_traj=jnp.asarray(ext), ext_on=jnp.asarray(on, float))
-        x0 = jnp.asarray(ctx.states[list(self.egos)])
+            params = params._replace(ext_traj=ext, ext_on=np.asarray(on, float))
+        x0 = ctx.states[list(self.egos)]
         t0 = time.perf_counter()
         # single-agent baselines get the collision rescue but not the standoff one: standing
         # still is how their deadlocks look, and their definition says what they do then
@@ -808,7 +809,7 @@ class SinglePlanner(Planner):
             Ue, fell = self._choose(
                 e, x, U[e], prev_U[e], bool(has_prev[e]), bool(collides[e]), cold
             )
-            plan = X[e] if not fell else np.asarray(rollout(jnp.asarray(x), jnp.asarray(Ue), ts))
+            plan = X[e] if not fell else np.asarray(rollout(x, np.asarray(Ue), ts))
             pred = _nan_predictions(T, n)
             if self.uses_predictions:
                 seen = ctx.visible[ego].copy()

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ipgsim.dynamics import unicycle_step
@@ -131,7 +130,9 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
     }
     t_start = time.perf_counter()
     for k in range(n_steps):
-        vis = np.asarray(visibility(jnp.asarray(x), jnp.asarray(radii), wa, scenario.perception))
+        # numpy arrays go straight into the jitted calls: that transfer is ~6 us, while
+        # jnp.asarray first is an eager conversion of ~25 us each
+        vis = np.asarray(visibility(x, radii, wa, scenario.perception))
         ctx = StepContext(k, x, vis)
         outs = []
         for pi, planner in enumerate(planners):
@@ -143,7 +144,7 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
         streak = np.where(fault, streak + 1, 0)
         last_plan = np.concatenate([last_plan[:, 1:], last_plan[:, -1:]], axis=1)
         u = np.clip(u, u_lo, u_hi)
-        x = np.asarray(_step(jnp.asarray(x), jnp.asarray(u), ts))
+        x = np.asarray(_step(x, u, ts))
         states.append(x)
         rec["controls"].append(u)
         rec["visible"].append(vis)
