@@ -152,7 +152,10 @@ class Problem:
             autodiff, ``(x, u, k, params) -> (g (n+m,), H (n+m, n+m), c (nc,), Jc^T (n+m,
             nc), [A B]^T (n+m, n))``: gradient and Hessian of the stage cost in ``z = (x,
             u)``, the stage constraints and their Jacobian, the dynamics Jacobian. Where the
-            constraints depend on the state only, ``Jc^T`` may be ``(n, nc)``.
+            constraints depend on the state only, ``Jc^T`` may be ``(n, nc)``. A problem
+            derived from another with ``dataclasses.replace`` keeps these: set them to
+            ``None`` when replacing a cost or constraint function, so that autodiff follows
+            the new one.
         terminal_derivatives: likewise ``(x, params) -> (g (n,), H (n, n), c_T, Jc_T^T (n,
             nct), h_T, Jh_T^T (n, neq))``. Both or neither.
     """
