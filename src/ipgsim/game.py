@@ -257,7 +257,8 @@ def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
     and the transposed dynamics Jacobian ``(nz, 4N)``. ``nz = 6N``.
 
     Autodiff builds these from ``nz`` forward passes through the whole stage; written out,
-    they are a few small arrays, which made the solver's iterations ~1.5x cheaper.
+    they are a few small arrays (2 agents, 40 stages: 21 us instead of 53 us; README,
+    "Benchmarks").
     """
     n = n_agents(p)
     xs, us = x.reshape(n, 4), u.reshape(n, 2)
@@ -267,7 +268,7 @@ def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
     # own terms: tracking and reverse driving (inactive agents: input cost only)
     e = xs - p.goal
     rev = jax.vmap(costs.reverse_slope)(xs[:, 3], p.B)
-    gx = act[:, None] * (2.0 * p.Q * e + jnp.stack([0 * rev, 0 * rev, 0 * rev, rev], axis=1))
+    gx = act[:, None] * (2.0 * p.Q * e + jnp.pad(rev[:, None], ((0, 0), (3, 0))))
     hx = act[:, None] * 2.0 * p.Q
     gu = 2.0 * p.R * us
     hu = 2.0 * p.R

@@ -460,9 +460,9 @@ def make_solver(problem: Problem, config: SolverConfig = SolverConfig()):
             w = jnp.where(force > 0, duals.mu, 0.0)
             # a closed form may give the Jacobian for the state only (rows of u all zero):
             # then only the state block of the Gauss-Newton term is formed
-            k = Jt.shape[1]
-            g = g.at[:, :k].add(jnp.einsum("tzc,tc->tz", Jt, force))
-            H = H.at[:, :k, :k].add(_gram(Jt, w))
+            rows = Jt.shape[1]
+            g = g.at[:, :rows].add(jnp.einsum("tzc,tc->tz", Jt, force))
+            H = H.at[:, :rows, :rows].add(_gram(Jt, w))
 
         def terminal(x):
             vx = jax.grad(problem.terminal_cost)(x, params)
