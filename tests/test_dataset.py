@@ -117,9 +117,10 @@ def test_existing_dataset_needs_resume_or_force(reference, tmp_path):
 
 
 def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
-    """Manifests written before ``PlannerConfig.row_solves`` existed lack it in their
-    definition; they were computed vmapped, so they resume under the default and not under
-    ``"map"``."""
+    """Manifests written before ``PlannerConfig.row_solves`` and ``max_obstacle_agents``
+    existed lack them in their definition; they were computed vmapped and without obstacle
+    agents, so they resume under the defaults and not under ``"map"`` or 2 obstacle
+    agents."""
     import shutil
 
     from ipgsim.dataset import MANIFEST
@@ -130,14 +131,14 @@ def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
     shutil.copytree(reference, out)
     m = json.loads((out / MANIFEST).read_text())
     del m["definition"]["sim"]["planner"]["row_solves"]
+    del m["definition"]["sim"]["planner"]["max_obstacle_agents"]
     (out / MANIFEST).write_text(json.dumps(m))
     assert generate(SPEC, out, resume=True)["complete"]
-    mapped = dataclasses.replace(
-        SPEC, sim=dataclasses.replace(SPEC.sim, planner=PlannerConfig(row_solves="map"))
-    )
-    assert isinstance(mapped.sim, SimConfig)
-    with pytest.raises(DatasetError, match="sim"):
-        generate(mapped, out, resume=True)
+    for other in (PlannerConfig(row_solves="map"), PlannerConfig(max_obstacle_agents=2)):
+        changed = dataclasses.replace(SPEC, sim=dataclasses.replace(SPEC.sim, planner=other))
+        assert isinstance(changed.sim, SimConfig)
+        with pytest.raises(DatasetError, match="sim"):
+            generate(changed, out, resume=True)
 
 
 def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path, jax_cache, monkeypatch):

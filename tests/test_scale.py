@@ -102,8 +102,10 @@ def test_ipg_game_size_is_bounded_by_max_neighbors():
         # the four chosen are the four nearest (ties broken by index order are allowed)
         assert d[row[1:]].max() <= np.sort(d)[3] + 1e-12
 
-    # the same bound in a closed-loop run: at most 4 agents predicted per ego and step
-    ep = run(sc, SimConfig(max_time=0.4))
+    # the same bound in a closed-loop run, with max_obstacle_agents=0: exactly 4 agents
+    # predicted per ego and step
+    ignore = SimConfig(max_time=0.4, planner=PlannerConfig(max_obstacle_agents=0))
+    ep = run(sc, ignore)
     assert ep.n_steps == 4
     predicted = np.isfinite(ep.predictions[..., 0]).all(axis=-1)  # (K, N, N)
     seen = ep.visible & ~np.eye(8, dtype=bool)
@@ -152,12 +154,123 @@ def test_sixteen_agent_counterflow_finishes_without_collision():
 @pytest.mark.skipif(
     not os.environ.get("IPGSIM_SLOW_TESTS"), reason="minutes of wall time; IPGSIM_SLOW_TESTS=1"
 )
-@pytest.mark.xfail(strict=True, reason="measured: collides at 2.3 s")
 def test_sixteen_agent_circle_swap_full_run():
-    """The full 25 s run of the dense circle swap collides (measured: at 2.3 s, bodies
-    overlapping by 0.21 m; at 2.2 s with the earlier multiplier budget). The 16-agent scenario
-    that finishes is ``counterflow_16``."""
+    """The dense circle swap: 16 IPG agents rush (up to 3.6 m/s) to the antipodes through the
+    centre. With every seen agent beyond an ego's 4 nearest as a moving obstacle
+    (``max_obstacle_agents=None``) every agent arrives without a collision (measured: all by
+    9.2 s, closest bodies 0.12 m into each other, under the 0.15 m rule; ~6 minutes of wall
+    time on 2 cores). With the default (``0``) it collides at 2.4 s: two agents first enter
+    each other's game 2 m apart, 0.3 s before contact."""
     sc = load_scenario("circle_swap_16")
-    ep = run(sc, SimConfig(record_plans=False))
+    ep = run(sc, SimConfig(record_plans=False, planner=PlannerConfig(max_obstacle_agents=None)))
     assert np.isfinite(ep.states).all()
-    assert ep.outcome().status == "success"
+    out = ep.outcome()
+    assert out.status == "success", out
+    radii = np.array([a.radius for a in sc.params])
+    worst = max(overlaps(x, radii, sc.world)["pairs"].max() for x in ep.states)
+    assert worst <= 0.15
+
+
+# ---------------------------------------------------------------------------------------------
+# (d) agents beyond the neighbour limit
+
+
+def _three_lanes():
+    """Ego 0 drives east on y = 0; agent 1 drives beside it 1.2 m to the north (its nearest
+    agent); agent 2, 4.5 m ahead and 0.3 m to the south, drives west."""
+    from ipgsim.scenarios import scenario_from_dict
+
+    return scenario_from_dict(
+        {
+            "name": "three_lanes",
+            "world": {"boundary": [-6.0, -4.0, 6.0, 4.0]},
+            "agent_defaults": {"radius": 0.4, "planner": "ipg"},
+            "agents": [
+                {"start": [-3.0, 0.0, 0.0, 1.0], "goal": [3.0, 0.0, 0.0, 1.0], "safety": 1.0},
+                {"start": [-3.0, 1.2, 0.0, 1.0], "goal": [3.0, 1.2, 0.0, 1.0], "safety": 1.0},
+                {"start": [1.5, -0.3, 3.141593, 1.0], "goal": [-3.0, -0.3, 3.141593, 1.0]},
+            ],
+        }
+    )
+
+
+def test_agents_beyond_the_neighbour_limit_are_moving_obstacles_of_the_ego():
+    """With ``max_neighbors=1`` ego 0's game holds itself and agent 1 (the nearest); agent 2
+    comes head-on. With ``max_obstacle_agents=4`` the ego's prediction of agent 2 is its
+    constant-velocity rollout, the game gives only slot 0 (the ego) the constraint to keep
+    clear of it, with the ego's own safety distance, and the ego's plan keeps the bodies apart
+    along that prediction (measured: 0.04 m clear). With ``0`` (the default) the plan drives
+    straight through it (measured: the bodies overlap by 0.48 m on the horizon)."""
+    from dataclasses import replace
+
+    from ipgsim.dynamics import constant_velocity
+    from ipgsim.planners import _gather_slots
+
+    sc = _three_lanes()
+    T = sc.horizon
+    cv = np.asarray(constant_velocity(sc.starts, T, sc.ts))  # (T+1, 3, 4)
+    overlap = {}
+    for mode in ("predict", "ignore"):
+        m = 4 if mode == "predict" else 0
+        cfg = replace(PlannerConfig(), max_neighbors=1, max_obstacle_agents=m)
+        (planner,) = make_planners(sc, cfg)
+        ctx = StepContext(0, sc.starts, np.ones((3, 3), bool))
+        slots = planner._slots(ctx)
+        assert slots[0].tolist() == [0, 1]
+        ext = planner.externals(ctx, slots)
+        p = _gather_slots(planner.full, planner.pair_d, planner.pair_w, slots, *ext)
+        if mode == "predict":
+            assert ext.idx[0].tolist() == [2] and ext.seen[0].tolist() == [1.0]
+            np.testing.assert_allclose(ext.traj[0, :, 0], cv[:, 2], atol=1e-12)
+            # slot 0 (ego 0) keeps s_0/2 + r_2 = 0.5 + 0.4 from agent 2; slot 1 nothing
+            np.testing.assert_allclose(np.asarray(p.ext_d_safe[0]), [[0.9], [0.0]])
+            np.testing.assert_allclose(np.asarray(p.ext_on[0]), [[1.0], [0.0]])
+        else:
+            assert ext.idx.shape == (3, 0)
+        ep = run(sc, SimConfig(max_time=0.1, planner=cfg))
+        plan = ep.plans[0, 0]  # ego 0's plan at step 0, (T+1, 4)
+        gap = np.linalg.norm(plan[2:, :2] - cv[2:, 2, :2], axis=1) - 0.8
+        overlap[mode] = -gap.min()
+        pred = ep.predictions[0, 0, 2]
+        if mode == "predict":
+            np.testing.assert_allclose(pred, cv[:, 2], atol=1e-12)
+        else:
+            assert np.isnan(pred).all()
+    assert overlap["predict"] <= 0.02, overlap
+    assert overlap["ignore"] > 0.3, overlap
+
+
+def test_obstacle_agents_are_the_nearest_seen_outside_the_game_and_reset_multipliers():
+    """In the 8-agent circle swap each ego's game holds its 4 nearest; with
+    ``max_obstacle_agents=1`` its one obstacle agent is the nearest of the 3 others it sees
+    (an unseen one only when it sees none of them). A row whose obstacle agent changes gets
+    fresh multipliers (they belong to the old constraint), the other rows keep theirs."""
+    from dataclasses import replace
+
+    from ipgsim.planners import _follow_slots
+
+    sc = load_scenario("circle_swap_8")
+    (planner,) = make_planners(sc, replace(PlannerConfig(), max_obstacle_agents=1))
+    assert planner.n_external == 1
+    vis = np.ones((8, 8), bool)
+    vis[0, 4] = False  # ego 0 does not see agent 4 (its antipode)
+    states = sc.starts.copy()
+    states[4, :2] = states[0, :2] * 0.2  # ... which is now the nearest agent outside its game
+    ctx = StepContext(3, states, vis)
+    slots = planner._slots(ctx)
+    ext = planner.externals(ctx, slots)
+    p = states[:, :2]
+    for r, ego in enumerate(planner.egos):
+        outside = [j for j in range(8) if j not in slots[r]]
+        seen = [j for j in outside if vis[ego, j]]
+        d = {j: np.linalg.norm(p[j] - p[ego]) for j in outside}
+        assert ext.idx[r, 0] == min(seen, key=d.get), (r, ext.idx[r])
+        assert ext.seen[r, 0] == 1.0
+    assert 4 not in slots[0] and ext.idx[0, 0] != 4  # unseen, though nearest
+    memory = planner.init_memory()._replace(dual_ok=np.ones(8, bool))
+    memory = memory._replace(slots=np.concatenate([slots, ext.idx], axis=1))
+    moved = ext.idx.copy()
+    moved[2, 0] = [j for j in range(8) if j not in slots[2] and j != ext.idx[2, 0]][0]
+    kept = _follow_slots(memory, slots, moved)
+    assert np.asarray(kept.dual_ok).tolist() == [r != 2 for r in range(8)]
+    assert _follow_slots(memory, slots, ext.idx) is memory

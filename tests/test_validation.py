@@ -445,6 +445,11 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         (["bench", "--cases", "some", "--json", "b.json"], "error: --cases must be 'paper'"),
         (["bench", "--row-solves", "loop", "--json", "b.json"], "error: --row-solves must be"),
         (["generate", "narrow_way", "--row-solves", "x", "--out", "g"], "error: --row-solves"),
+        (["run", "narrow_way", "--obstacle-agents", "-2"], "error: --obstacle-agents must be"),
+        (
+            ["generate", "narrow_way", "--obstacle-agents", "some", "--out", "g"],
+            "error: --obstacle-agents must be a whole number >= 0 or 'all', not 'some'",
+        ),
     ):
         code, out, err = _main(monkeypatch, capsys, *args)
         assert code == 2 and err.startswith(message), (args, err)

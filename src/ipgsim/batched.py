@@ -44,6 +44,7 @@ from ipgsim.dynamics import unicycle_step
 from ipgsim.metrics import collision_at, is_success
 from ipgsim.perception import visibility
 from ipgsim.planners import (
+    Externals,
     GamePlanner,
     Memory,
     PlanOutput,
@@ -119,6 +120,10 @@ class _GameGroup:
         stalled = np.zeros(B * r, bool)
         ego_slot = np.zeros(B * r, int)
         src = np.arange(B * r)
+        P = p0.n_external
+        ext = Externals(
+            np.zeros((B * r, P), int), np.zeros((B * r, T + 1, P, 4)), np.zeros((B * r, P))
+        )
         for e in range(B):
             rows = slice(e * r, (e + 1) * r)
             if ctxs[e] is None:
@@ -129,6 +134,8 @@ class _GameGroup:
             sl = p._slots(ctx)
             slots[rows] = sl
             active[rows] = p._active(ctx, sl)
+            for part, val in zip(ext, p.externals(ctx, sl), strict=True):
+                part[rows] = val
             x0[rows] = ctx.states[sl].reshape(r, 4 * S)
             stalled[rows] = p._stalled(ctx)
             ego_slot[rows] = np.array(
@@ -139,10 +146,11 @@ class _GameGroup:
             slots, active, x0, stalled, ego_slot = (
                 a[src] for a in (slots, active, x0, stalled, ego_slot)
             )
+            ext = Externals(*(a[src] for a in ext))
             full, pair_d, pair_w = _take(full, src), pair_d[src], pair_w[src]
             memory = _take(memory._replace(slots=None), src)._replace(slots=memory.slots[src])
-        memory = _follow_slots(memory, slots)
-        params = _gather_slots(full, pair_d, pair_w, jnp.asarray(slots))
+        memory = _follow_slots(memory, slots, ext.idx)
+        params = _gather_slots(full, pair_d, pair_w, slots, *ext)
         params = params._replace(active=jnp.asarray(active, float))
         t0 = time.perf_counter()
         sol, viol, _ = solve_rows(params, jnp.asarray(x0), memory, self.config, stalled, ego_slot)
@@ -159,7 +167,7 @@ class _GameGroup:
         )
         stats = (its, conv, viol, cost)
         return {
-            e: self.planners[e].outputs(X, U, slots, active, stats, ms, first_row=e * r)
+            e: self.planners[e].outputs(X, U, slots, active, stats, ms, first_row=e * r, ext=ext)
             for e in live
         }
 

@@ -102,13 +102,33 @@ RowSolvesOption = Annotated[
 ]
 
 
-def _planner(row_solves: str):
-    """Default planner settings with ``--row-solves`` (checked)."""
+ObstacleAgentsOption = Annotated[
+    str,
+    typer.Option(
+        help="IPG in crowds: how many more seen agents, beyond the 4 nearest in its game, each "
+        "ego keeps clear of as constant-velocity obstacles: a number or 'all' (default 0)."
+    ),
+]
+
+
+def _planner(row_solves: str, obstacle_agents: str = "0"):
+    """Default planner settings with ``--row-solves`` and ``--obstacle-agents`` (checked)."""
     from ipgsim.planners import ROW_SOLVES, PlannerConfig
 
     if row_solves not in ROW_SOLVES:
         raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
-    return PlannerConfig(row_solves=row_solves)  # type: ignore[arg-type]
+    if obstacle_agents.strip().lower() == "all":
+        m = None
+    else:
+        try:
+            m = int(obstacle_agents)
+        except ValueError:
+            m = -1
+        if m < 0:
+            raise UsageError(
+                f"--obstacle-agents must be a whole number >= 0 or 'all', not {obstacle_agents!r}"
+            )
+    return PlannerConfig(row_solves=row_solves, max_obstacle_agents=m)  # type: ignore[arg-type]
 
 
 def _progress() -> Progress:
@@ -468,13 +488,14 @@ def generate(
         str, typer.Option(help="loop, lockstep (batched episodes) or auto (lockstep on GPU).")
     ] = "auto",
     row_solves: RowSolvesOption = "vmap",
+    obstacle_agents: ObstacleAgentsOption = "0",
 ) -> None:
     """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset)."""
     _setup()
     from ipgsim import dataset
     from ipgsim.sim import SimConfig
 
-    sim = SimConfig(record_plans=False, planner=_planner(row_solves))
+    sim = SimConfig(record_plans=False, planner=_planner(row_solves, obstacle_agents))
     try:
         spec = dataset.spec_from_options(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
@@ -611,20 +632,24 @@ def run_cmd(
     force: Annotated[
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
+    obstacle_agents: ObstacleAgentsOption = "0",
 ) -> None:
     """Simulate one scenario and write a figure, an animation, summary.json and the
     trajectory data into a folder."""
     _setup()
     from ipgsim import io
-    from ipgsim.sim import run
+    from ipgsim.sim import SimConfig, run
 
+    planner = _planner("vmap", obstacle_agents)
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
     _check_out(out, force)
     with console.status(f"simulating {sc.name} ({label}; the first run compiles)..."):
-        ep = run(sc)
+        ep = run(sc, SimConfig(planner=planner))
     ep.info.update(method=label, seed=seed)
+    if planner.max_obstacle_agents != 0:
+        ep.info.update(obstacle_agents=obstacle_agents)
     with _staged(out) as stage:
         files = _write_outputs(ep, stage, label, seed, animation)
     o = ep.outcome()

@@ -480,14 +480,18 @@ def check_out(
     return old
 
 
+# Planner settings added after datasets were first written, at the values that earlier
+# versions used: every step's games were vmapped, and no ego avoided agents outside its game.
+_SINCE = {"row_solves": "vmap", "max_obstacle_agents": 0}
+
+
 def _upgraded(definition: dict[str, Any]) -> dict[str, Any]:
-    """A definition written by an earlier version, with the settings added since at the
-    values those versions used: ``sim.planner.row_solves`` (before it existed every step's
-    games were vmapped)."""
+    """A definition written by an earlier version, with the settings added since
+    (:data:`_SINCE`) at the values those versions used."""
     planner = (definition.get("sim") or {}).get("planner")
-    if isinstance(planner, dict) and "row_solves" not in planner:
+    if isinstance(planner, dict) and any(k not in planner for k in _SINCE):
         sim = dict(definition["sim"])
-        sim["planner"] = {**planner, "row_solves": "vmap"}
+        sim["planner"] = {**_SINCE, **planner}
         definition = {**definition, "sim": sim}
     return definition
 

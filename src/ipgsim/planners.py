@@ -78,6 +78,15 @@ class PlannerConfig:
         max_neighbors: an IPG ego's imagined game holds itself and at most this many other
             agents, the nearest it sees, so its solve cost stays bounded as crowds grow
             (``None``: everyone). Default 4: a 5-agent game.
+        max_obstacle_agents: an IPG ego also keeps clear of at most this many more agents,
+            the nearest it sees beyond its ``max_neighbors``, as moving obstacles on
+            constant-velocity predictions (as the single-agent baselines treat everyone);
+            ``0`` (default, as every documented figure was measured): it leaves them out;
+            ``None``: all it sees. Only the ego avoids them (its imagined players do not), so
+            each adds one constraint per stage. Dense crowds are where it matters: in
+            16-agent circle swaps (agents rushing to the centre at up to 3.6 m/s) with ``0``
+            two agents first enter each other's game 2 m apart, 0.3 s before they collide;
+            see the README ("Crowds") for what ``None`` and ``4`` gave, and at what cost.
         row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
             (vectorised: every row runs until the slowest is done; the default, with which
             every published figure of this project was measured), ``"map"`` (one row after
@@ -101,6 +110,7 @@ class PlannerConfig:
     stall_speed: float = 0.05
     stall_distance: float = 1.0
     max_neighbors: int | None = 4
+    max_obstacle_agents: int | None = 0
     row_solves: Literal["auto", "vmap", "map"] = "vmap"
 
 
@@ -125,6 +135,21 @@ class StepContext:
     step: int
     states: np.ndarray
     visible: np.ndarray
+
+
+class Externals(NamedTuple):
+    """Agents outside a game's slots that its ego keeps clear of as moving obstacles.
+
+    Attributes:
+        idx: ``(rows, P)`` agent index of each external slot (the agents not in the row's
+            slots, in index order).
+        traj: ``(rows, T+1, P, 4)`` their constant-velocity predictions.
+        seen: ``(rows, P)`` 1 where the row's ego sees the agent (else it is switched off).
+    """
+
+    idx: np.ndarray
+    traj: np.ndarray
+    seen: np.ndarray
 
 
 class PlanOutput(NamedTuple):
@@ -164,7 +189,7 @@ class Memory(NamedTuple):
     has_prev: jax.Array
     started: jax.Array
     dual_ok: jax.Array  # the stored multipliers still match the game's layout
-    slots: np.ndarray  # (rows, S): which agent each game slot held at the last solve
+    slots: np.ndarray  # (rows, S + P): which agent each game slot, then each external, held
 
 
 def _stack(trees: Sequence[Any]) -> Any:
@@ -481,6 +506,7 @@ class GamePlanner(Planner):
         self.full = _stack(self._templates())  # every agent, pairs in triu order
         self.n_solves = int(self.full.goal.shape[0])
         self.n_slots = self._n_slots()
+        self.n_external = self._n_external()
         i, j = np.triu_indices(n, 1)
         d = np.zeros((self.n_solves, n, n))
         w = np.zeros((self.n_solves, n, n))
@@ -497,16 +523,16 @@ class GamePlanner(Planner):
         return np.tile(np.arange(self.scenario.n_agents), (self.n_solves, 1))
 
     def init_memory(self) -> Memory:
-        params = _gather_slots(
-            self.full, self.pair_d, self.pair_w, jnp.asarray(self._initial_slots())
-        )
+        slots = self._initial_slots()
+        ext = self.externals(None, slots)
+        params = _gather_slots(self.full, self.pair_d, self.pair_w, slots, *ext)
         return _init_memory(
             params,
             self.n_solves,
             self.n_slots,
             self.scenario.horizon,
             self.config.solver,
-            self._initial_slots(),
+            _layout(slots, ext.idx),
         )
 
     def _initial_slots(self) -> np.ndarray:
@@ -515,13 +541,47 @@ class GamePlanner(Planner):
     def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def _n_external(self) -> int:
+        return 0
+
+    def externals(self, ctx: StepContext | None, slots: np.ndarray) -> Externals:
+        """The ``n_external`` agents outside each row's ``slots (rows, S)`` that the row's ego
+        (slot 0) keeps clear of, the nearest it sees (then the nearest unseen, switched off),
+        in index order, and what it knows of them at ``ctx`` (``None``: before the first
+        step: the first by index, all switched off)."""
+        n, T = self.scenario.n_agents, self.scenario.horizon
+        P = self.n_external
+        rows = slots.shape[0]
+        if P == 0:
+            return Externals(
+                np.zeros((rows, 0), int), np.zeros((rows, T + 1, 0, 4)), np.zeros((rows, 0))
+            )
+        outside = np.ones((rows, n), bool)
+        np.put_along_axis(outside, slots, False, axis=1)
+        if ctx is None:
+            idx = np.stack([np.flatnonzero(o)[:P] for o in outside])
+            return Externals(idx, np.zeros((rows, T + 1, P, 4)), np.zeros((rows, P)))
+        p = ctx.states[:, :2]
+        picks = []
+        for r in range(rows):
+            ego = slots[r, 0]
+            d = np.linalg.norm(p - p[ego], axis=1)
+            order = [j for j in np.lexsort((d, ~ctx.visible[ego])) if outside[r, j]]
+            picks.append(np.sort(order[:P]))
+        idx = np.stack(picks)  # (rows, P)
+        preds = np.asarray(constant_velocity(ctx.states, T, self.scenario.ts))  # (T+1, N, 4)
+        traj = np.transpose(preds[:, idx], (1, 0, 2, 3))
+        seen = np.take_along_axis(ctx.visible[slots[:, 0]], idx, axis=1)
+        return Externals(idx, traj, seen.astype(float))
+
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
         T, S = self.scenario.horizon, self.n_slots
         slots = self._slots(ctx)
         active = self._active(ctx, slots)
-        memory = _follow_slots(memory, slots)
+        ext = self.externals(ctx, slots)
+        memory = _follow_slots(memory, slots, ext.idx)
         # numpy arrays go straight into the jitted calls (no eager jnp.asarray: ~25 us each)
-        params = _gather_slots(self.full, self.pair_d, self.pair_w, slots)
+        params = _gather_slots(self.full, self.pair_d, self.pair_w, slots, *ext)
         params = params._replace(active=np.asarray(active, float))
         x0 = ctx.states[slots].reshape(self.n_solves, 4 * S)
         t0 = time.perf_counter()
@@ -536,7 +596,7 @@ class GamePlanner(Planner):
         U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
         ms = (time.perf_counter() - t0) * 1e3
         stats = jax.tree.map(np.asarray, (sol.iterations, sol.converged, viol, sol.cost))
-        out = self.outputs(X, U, slots, active, stats, ms)
+        out = self.outputs(X, U, slots, active, stats, ms, ext=ext)
         new = memory._replace(
             U=sol.U,
             duals=sol.duals,
@@ -549,10 +609,21 @@ class GamePlanner(Planner):
     def _row_of(self, e: int) -> int:
         return e
 
-    def outputs(self, X, U, slots, active, stats, ms: float, first_row: int = 0):
+    def outputs(
+        self,
+        X,
+        U,
+        slots,
+        active,
+        stats,
+        ms: float,
+        first_row: int = 0,
+        ext: Externals | None = None,
+    ):
         """Each ego's :class:`PlanOutput` from solved rows ``X (rows, T+1, S, 4)``,
         ``U (rows, T, S, 2)`` (this planner's rows start at ``first_row``); ``stats``:
-        per-row iterations, converged, violation, cost."""
+        per-row iterations, converged, violation, cost; ``ext``: the rows' external agents,
+        whose predictions are the ego's too."""
         n, T = self.scenario.n_agents, self.scenario.horizon
         out = []
         for e, ego in enumerate(self.egos):
@@ -562,6 +633,10 @@ class GamePlanner(Planner):
             for s_, agent in enumerate(slots[r]):
                 if active[r, s_] > 0 and agent != ego:
                     pred[:, agent] = X[r, :, s_]
+            if ext is not None:
+                for q, agent in enumerate(ext.idx[r]):
+                    if ext.seen[r, q] > 0:
+                        pred[:, agent] = ext.traj[r, :, q]
             out.append(
                 PlanOutput(
                     U[r, 0, me].copy(),
@@ -597,22 +672,51 @@ _PER_AGENT = (
 
 @jax.jit
 def _gather_slots(
-    full: GameParams, pair_d: jax.Array, pair_w: jax.Array, slots: jax.Array
+    full: GameParams,
+    pair_d: jax.Array,
+    pair_w: jax.Array,
+    slots: jax.Array,
+    ext_idx: jax.Array,
+    ext_traj: jax.Array,
+    ext_seen: jax.Array,
 ) -> GameParams:
-    """Game parameters of each row's slots: per-agent arrays gathered, pairs re-indexed."""
+    """Game parameters of each row's slots: per-agent arrays gathered, pairs re-indexed, and
+    the external agents (:class:`Externals`) as moving obstacles of slot 0, the ego, with
+    the parameters the row believes they have."""
     S = slots.shape[1]
     a, b = np.triu_indices(S, 1)
+    ego_only = np.zeros((S, 1))
+    ego_only[0] = 1.0
 
-    def row(p, d, w, idx):
+    def row(p, d, w, idx, eidx, etraj, eseen):
         fields = {f: getattr(p, f)[idx] for f in _PER_AGENT}
-        return p._replace(d_safe=d[idx[a], idx[b]], D=w[idx[a], idx[b]], **fields)
+        return p._replace(
+            d_safe=d[idx[a], idx[b]],
+            D=w[idx[a], idx[b]],
+            ext_traj=etraj,
+            ext_radius=p.radius[eidx],
+            ext_d_safe=ego_only * d[idx[0], eidx][None],
+            ext_D=ego_only * w[idx[0], eidx][None],
+            ext_on=ego_only * eseen[None],
+            **fields,
+        )
 
-    return jax.vmap(row)(full, pair_d, pair_w, slots)
+    return jax.vmap(row)(full, pair_d, pair_w, slots, ext_idx, ext_traj, ext_seen)
 
 
-def _follow_slots(memory: Memory, slots: np.ndarray) -> Memory:
-    """Move each agent's warm-start controls to its new slot; zeros for newcomers."""
-    if memory.slots is not None and np.array_equal(memory.slots, slots):
+def _layout(slots: np.ndarray, ext_idx: np.ndarray | None = None) -> np.ndarray:
+    """``(rows, S + P)``: the agents of each row's game slots, then its external agents."""
+    if ext_idx is None or ext_idx.shape[1] == 0:
+        return slots
+    return np.concatenate([slots, ext_idx], axis=1)
+
+
+def _follow_slots(memory: Memory, slots: np.ndarray, ext_idx: np.ndarray | None = None) -> Memory:
+    """Move each agent's warm-start controls to its new slot; zeros for newcomers. The
+    multipliers restart in a row whose slots or external agents (``ext_idx (rows, P)``)
+    changed: they belong to the constraints of the old layout."""
+    layout = _layout(slots, ext_idx)
+    if memory.slots is not None and np.array_equal(memory.slots, layout):
         return memory
     old = memory.slots
     U = np.asarray(memory.U)
@@ -623,14 +727,14 @@ def _follow_slots(memory: Memory, slots: np.ndarray) -> Memory:
     same = np.ones(rows, bool)
     for r in range(rows):
         for s_, agent in enumerate(slots[r]):
-            hit = np.flatnonzero(old[r] == agent)
+            hit = np.flatnonzero(old[r, :S] == agent)
             if len(hit):
                 Un[r, :, s_] = Uo[r, :, hit[0]]
-        same[r] = np.array_equal(old[r], slots[r])
+        same[r] = np.array_equal(old[r], layout[r])
     return memory._replace(
         U=jnp.asarray(Un.reshape(rows, T, 2 * S)),
         dual_ok=jnp.asarray(np.asarray(memory.dual_ok) & same),
-        slots=slots.copy(),
+        slots=layout.copy(),
     )
 
 
@@ -660,6 +764,13 @@ class IPGPlanner(GamePlanner):
         k = self.config.max_neighbors
         n = self.scenario.n_agents
         return n if k is None else min(n, k + 1)
+
+    def _n_external(self) -> int:
+        m = self.config.max_obstacle_agents
+        if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 0):
+            raise ValueError(f"max_obstacle_agents must be an integer >= 0 or None, not {m!r}")
+        rest = self.scenario.n_agents - self.n_slots
+        return rest if m is None else min(m, rest)
 
     def _initial_slots(self) -> np.ndarray:
         if self.n_slots == self.scenario.n_agents:
