@@ -274,3 +274,29 @@ def test_obstacle_agents_are_the_nearest_seen_outside_the_game_and_reset_multipl
     kept = _follow_slots(memory, slots, moved)
     assert np.asarray(kept.dual_ok).tolist() == [r != 2 for r in range(8)]
     assert _follow_slots(memory, slots, ext.idx) is memory
+
+
+def test_lockstep_with_obstacle_agents_equals_sim_run():
+    """The lockstep engine gathers each episode's obstacle agents as ``sim.run`` does: two
+    jittered 7-agent circle swaps (5-agent games, 2 obstacle agents per ego), 0.2 s, equal
+    outcomes, step counts and visibility, states and predictions within 1e-8 m. (Only two
+    steps: crowd solves stop unconverged at the iteration cap, and rounding differences
+    between batch shapes grow fast there, with or without obstacle agents; measured on
+    these cases: < 1e-9 m over 3 steps, up to 1.6e-2 m at step 4 without them.)"""
+    from ipgsim.families import circle_swap
+
+    cases = [circle_swap(7, np.random.default_rng(k), name=f"cs7_{k}") for k in (3, 4)]
+    config = SimConfig(max_time=0.2, planner=PlannerConfig(max_obstacle_agents=2))
+    (planner,) = make_planners(cases[0], config.planner)
+    assert planner.n_external == 2
+    for sc, ep_b in zip(cases, run_lockstep(cases, config), strict=True):
+        ep_l = run(sc, config)
+        assert ep_b.n_steps == ep_l.n_steps == 2
+        assert ep_b.outcome(0.2).status == ep_l.outcome(0.2).status
+        np.testing.assert_array_equal(ep_b.visible, ep_l.visible)
+        np.testing.assert_allclose(ep_b.states, ep_l.states, rtol=0, atol=1e-8)
+        pb, pl = ep_b.predictions, ep_l.predictions
+        np.testing.assert_array_equal(np.isnan(pb), np.isnan(pl))
+        np.testing.assert_allclose(np.nan_to_num(pb), np.nan_to_num(pl), rtol=0, atol=1e-8)
+        # every ego predicts its 4 players and its 2 obstacle agents (it sees everyone here)
+        assert (np.isfinite(pl[..., 0, 0]).sum(-1) == 6).all()

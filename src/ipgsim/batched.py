@@ -13,8 +13,11 @@ handling, clipping, dynamics and stopping rules, and each episode's rows are com
 same row-wise functions, so every episode comes out as it does from ``sim.run`` up to
 floating-point rounding: XLA compiles a different kernel for each batch size, and the states
 differ in the last bits, which the closed loop can amplify a little (measured: up to 1.7e-8 m
-within 2 s of IPG narrow way; the test suite checks 1e-6 m and equal outcomes). So a dataset
-records its engine, and equal seeds give identical shards for equal engines.
+within 2 s of IPG narrow way; the test suite checks 1e-6 m and equal outcomes). Crowds
+amplify faster, since their solves stop unconverged at the iteration cap: two jittered
+7-agent circle swaps agreed to 1e-9 m over 3 steps and differed by up to 1.6e-2 m at the
+4th. So a dataset records its engine, and equal seeds give identical shards for equal
+engines.
 
 An episode that has ended stays in the batch as a copy of a running one (its rows are not
 used), so the batch shape, and with it the compiled solver, never changes.
