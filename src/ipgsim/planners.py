@@ -141,8 +141,8 @@ class Externals(NamedTuple):
     """Agents outside a game's slots that its ego keeps clear of as moving obstacles.
 
     Attributes:
-        idx: ``(rows, P)`` agent index of each external slot (the agents not in the row's
-            slots, in index order).
+        idx: ``(rows, P)`` agent index of each external slot (agents outside the row's game
+            slots, chosen by :meth:`GamePlanner.externals`; in index order).
         traj: ``(rows, T+1, P, 4)`` their constant-velocity predictions.
         seen: ``(rows, P)`` 1 where the row's ego sees the agent (else it is switched off).
     """
