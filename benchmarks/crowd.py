@@ -9,7 +9,8 @@ to stderr; the last line of stdout is one JSON object:
   closest two bodies came (centre distance, m), the wall time and the fraction of steps with a
   rescue;
 * ``step_ms``: for each setting, wall ms per step over the first ``--cost-time`` seconds of the
-  un-jittered ``circle_swap(N)``, N = 8 and 16, after a warm-up (in the worker that ran it);
+  un-jittered ``circle_swap(N)``, N = 8 and 16: the second of two identical runs in one
+  worker (the first compiles the shapes it meets, rescues included; ``first_run_ms``);
 * ``meta``: versions, load average, the settings.
 
 Each (setting, case) runs whole (up to the scenario's 25 s limit, ``--time`` to change it) in a
@@ -97,9 +98,16 @@ def _step_ms(task: tuple[str, int, float]) -> dict:
     """Wall ms per step of the un-jittered swap of ``n`` agents over ``sim_time`` s."""
     setting, n, sim_time = task
     sc = _scenario("plain", n)
-    _run(sc, _config(setting, 0.2))  # compiles this shape
+    # the first run compiles every shape it meets (rescues of 1, 2, 4... rows included);
+    # the second, identical run is the one timed
+    first = _run(sc, _config(setting, sim_time))
     ep = _run(sc, _config(setting, sim_time))
-    return {"setting": setting, "n": n, "ms": round(1e3 * ep.wall_s / ep.n_steps, 1)}
+    return {
+        "setting": setting,
+        "n": n,
+        "ms": round(1e3 * ep.wall_s / ep.n_steps, 1),
+        "first_run_ms": round(1e3 * first.wall_s / first.n_steps, 1),
+    }
 
 
 def _run(sc, config):
@@ -115,6 +123,7 @@ def main() -> None:
     ap.add_argument("--time", type=float, help="run length (s); default the scenario's limit")
     ap.add_argument("--cost-time", type=float, default=2.0, help="simulated s of step cost")
     ap.add_argument("--quick", action="store_true", help="1 s runs and 0.3 s of step cost")
+    ap.add_argument("--parts", default="outcomes,cost", help="comma list: outcomes, cost")
     args = ap.parse_args()
     settings = [s.strip() for s in args.settings.split(",") if s.strip()]
     for s in settings:
@@ -122,8 +131,9 @@ def main() -> None:
             ap.error(f"--settings: {s!r} is neither a whole number nor 'all'")
     max_time = 1.0 if args.quick else args.time
     cost_time = 0.3 if args.quick else args.cost_time
-    runs = [(s, c, max_time) for s in settings for c in CASES]
-    costs = [(s, n, cost_time) for s in settings for n in SIZES]
+    parts = {p.strip() for p in args.parts.split(",")}
+    runs = [(s, c, max_time) for s in settings for c in CASES] if "outcomes" in parts else []
+    costs = [(s, n, cost_time) for s in settings for n in SIZES] if "cost" in parts else []
     t0 = time.perf_counter()
     with mp.get_context("spawn").Pool(args.jobs, initializer=_init) as pool:
         outs = []
@@ -139,6 +149,10 @@ def main() -> None:
         "outcomes": {s: {o["case"]: o for o in outs if o["setting"] == s} for s in settings},
         "step_ms": {
             s: {str(r["n"]): r["ms"] for r in steps if r["setting"] == s} for s in settings
+        },
+        "first_run_ms": {
+            s: {str(r["n"]): r["first_run_ms"] for r in steps if r["setting"] == s}
+            for s in settings
         },
         "meta": {
             "ipgsim": ipgsim.__version__,
