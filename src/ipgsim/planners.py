@@ -561,12 +561,9 @@ class GamePlanner(Planner):
         if ctx is None:
             idx = np.stack([np.flatnonzero(o)[:P] for o in outside])
             return Externals(idx, np.zeros((rows, T + 1, P, 4)), np.zeros((rows, P)))
-        p = ctx.states[:, :2]
         picks = []
         for r in range(rows):
-            ego = slots[r, 0]
-            d = np.linalg.norm(p - p[ego], axis=1)
-            order = [j for j in np.lexsort((d, ~ctx.visible[ego])) if outside[r, j]]
+            order = [j for j in _nearest_seen_first(ctx, slots[r, 0]) if outside[r, j]]
             picks.append(np.sort(order[:P]))
         idx = np.stack(picks)  # (rows, P)
         preds = np.asarray(constant_velocity(ctx.states, T, self.scenario.ts))  # (T+1, N, 4)
@@ -704,6 +701,14 @@ def _gather_slots(
     return jax.vmap(row)(full, pair_d, pair_w, slots, ext_idx, ext_traj, ext_seen)
 
 
+def _nearest_seen_first(ctx: StepContext, ego: int) -> np.ndarray:
+    """Every agent ranked for ``ego``: the ones it sees by distance, then the unseen by
+    distance (ties by index). Fills game slots and picks obstacle agents."""
+    p = ctx.states[:, :2]
+    d = np.linalg.norm(p - p[ego], axis=1)
+    return np.lexsort((d, ~ctx.visible[ego]))
+
+
 def _layout(slots: np.ndarray, ext_idx: np.ndarray | None = None) -> np.ndarray:
     """``(rows, S + P)``: the agents of each row's game slots, then its external agents."""
     if ext_idx is None or ext_idx.shape[1] == 0:
@@ -788,11 +793,9 @@ class IPGPlanner(GamePlanner):
         n = self.scenario.n_agents
         if self.n_slots == n:
             return super()._slots(ctx)
-        p = ctx.states[:, :2]
         rows = []
         for ego in self.egos:
-            d = np.linalg.norm(p - p[ego], axis=1)
-            others = [j for j in np.lexsort((d, ~ctx.visible[ego])) if j != ego]
+            others = [j for j in _nearest_seen_first(ctx, ego) if j != ego]
             rows.append([ego] + others[: self.n_slots - 1])
         return np.asarray(rows)
 
