@@ -457,6 +457,29 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
     assert list(work.iterdir()) == []
 
 
+def test_usage_errors_are_one_line_with_the_command_to_ask(monkeypatch, capsys, tmp_path):
+    """Unknown options and commands, values of the wrong type, a missing argument: the errors
+    of the command-line parser itself are usage errors (exit 2), not internal errors."""
+    monkeypatch.chdir(tmp_path)
+    for args, line in (
+        (["run", "narrow_way", "--bogus"], "error: No such option: --bogus"),
+        (["bogus"], "error: No such command 'bogus'."),
+        (["run", "narrow_way", "--time-limit", "abc"], "error: Invalid value for '--time-limit'"),
+        (["generate", "narrow_way", "--count", "x", "--out", "g"], "error: Invalid value for"),
+        (["run"], "error: Missing argument 'scenario'."),
+    ):
+        code, out, err = _main(monkeypatch, capsys, *args)
+        assert code == 2, (args, err)
+        assert err.startswith(line) and err.count("\n") == 1, (args, err)
+        assert "internal error" not in err and "Traceback" not in err
+        assert err.rstrip().endswith("--help')"), err
+    assert list(tmp_path.iterdir()) == []
+    r = _ipgsim("run", "narrow_way", "--bogus", cwd=tmp_path)  # the real console script
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: No such option: --bogus") and r.stderr.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_existing_outputs_are_not_overwritten_without_force(monkeypatch, capsys, tmp_path):
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "out"

@@ -847,6 +847,14 @@ def validate(
         raise UsageError(f"{what} ({total} problem{'s' if total != 1 else ''})")
 
 
+def _is_click_error(e: BaseException) -> bool:
+    """Whether ``e`` is a click ``ClickException`` (a usage error): by class name, since
+    newer typer releases (0.29 here) raise those of their own copy of click."""
+    return any(c.__name__ == "ClickException" for c in type(e).__mro__) and hasattr(
+        e, "format_message"
+    )
+
+
 def _print_error(text: str) -> None:
     err.print(text, highlight=False, markup=False, soft_wrap=True)
 
@@ -869,16 +877,16 @@ def main() -> None:
         _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
         sys.exit(130)
     except Exception as e:  # noqa: BLE001 - the CLI reports, --debug shows the traceback
-        import click
-
-        if isinstance(e, click.exceptions.Exit):
+        if isinstance(e, typer.Exit):
             sys.exit(e.exit_code)
-        if isinstance(e, click.exceptions.Abort):
+        if isinstance(e, typer.Abort):
             _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
             sys.exit(130)
-        if isinstance(e, click.ClickException):
-            e.show()
-            sys.exit(2)
+        if _is_click_error(e):  # an unknown option or command, a value of the wrong type
+            ctx = getattr(e, "ctx", None)
+            path = getattr(ctx, "command_path", "") or "ipgsim"
+            _print_error(f"error: {e.format_message()} (see '{path} --help')")
+            sys.exit(e.exit_code if isinstance(e.exit_code, int) and e.exit_code else 2)
         from ipgsim.scenarios import ScenarioError
 
         if isinstance(e, ScenarioError):
