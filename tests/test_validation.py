@@ -480,6 +480,13 @@ def test_usage_errors_are_one_line_with_the_command_to_ask(monkeypatch, capsys, 
     assert list(tmp_path.iterdir()) == []
 
 
+def test_version(monkeypatch, capsys):
+    import ipgsim
+
+    code, out, err = _main(monkeypatch, capsys, "--version")
+    assert (code, out, err) == (0, f"ipgsim {ipgsim.__version__}\n", "")
+
+
 def test_existing_outputs_are_not_overwritten_without_force(monkeypatch, capsys, tmp_path):
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "out"

@@ -26,6 +26,27 @@ app = typer.Typer(
 console = Console()
 err = Console(stderr=True)
 
+
+def _show_version(value: bool) -> None:
+    if value:
+        from ipgsim import __version__
+
+        console.print(f"ipgsim {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_show_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Multi-agent navigation interactions with Imagined Potential Games."""
+
+
 PAPER_TABLE = {
     "vanilla": {"success": 13, "deadlock": 2, "collision": 5, "aet_s": 2.054},
     "brake": {"success": 12, "deadlock": 8, "collision": 0, "aet_s": 2.308},
