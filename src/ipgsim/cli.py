@@ -320,8 +320,9 @@ def report(
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
 ) -> None:
-    """Build the Markdown report (Table I, outcome bars, extra-time distribution) of a saved
-    bench result."""
+    """Build the Markdown report of a saved bench result.
+
+    Table I, outcome bars and the distribution of extra times."""
     from ipgsim import report as rep
 
     _check_out(out, force)
@@ -550,8 +551,9 @@ def demo(
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
 ) -> None:
-    """Run the narrow-way interaction with IPG agents; write a figure, an animation and the
-    trajectory data into OUT."""
+    """Run the narrow way with IPG agents: figure, animation and data into OUT.
+
+    The trajectory data go in the formats of `ipgsim run`."""
     t0 = time.perf_counter()
     _check_out(out, force)
     _setup()
@@ -655,8 +657,7 @@ def run_cmd(
     ] = False,
     obstacle_agents: ObstacleAgentsOption = "0",
 ) -> None:
-    """Simulate one scenario and write a figure, an animation, summary.json and the
-    trajectory data into a folder."""
+    """Simulate one scenario: figure, animation, summary.json and data into a folder."""
     _setup()
     from ipgsim import io
     from ipgsim.sim import SimConfig, run
@@ -727,8 +728,10 @@ def sweep(
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
 ) -> None:
-    """Vary one parameter of one agent and overlay the resulting paths (the paper's
-    parameter-effect figure): sweep.png, sweep.json and, per value, the run's data."""
+    """Vary one parameter of one agent and overlay the resulting paths.
+
+    The paper's parameter-effect figure: sweep.png, sweep.json and, per value, the run's
+    data."""
     import dataclasses
 
     if param not in SWEEP_PARAMS:
