@@ -1020,11 +1020,14 @@ PLANNERS: dict[str, type[Planner]] = {
 assert set(PLANNERS) == set(PLANNER_NAMES)
 
 
-def make_planners(scenario: Scenario, config: PlannerConfig) -> list[Planner]:
-    """One planner per method present in the scenario, each driving its agents."""
+def make_planners(
+    scenario: Scenario, config: PlannerConfig, exclude: Sequence[int] = ()
+) -> list[Planner]:
+    """One planner per method present in the scenario, each driving its agents (except
+    those in ``exclude``, controlled from outside)."""
     out = []
     for name in PLANNER_NAMES:
-        egos = [i for i, p in enumerate(scenario.planners) if p == name]
+        egos = [i for i, p in enumerate(scenario.planners) if p == name and i not in exclude]
         if egos:
             out.append(PLANNERS[name](scenario, egos, config))
     return out

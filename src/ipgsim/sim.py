@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -104,75 +105,121 @@ class Episode:
         return o
 
 
-def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
-    """Simulate ``scenario`` in closed loop and record the episode."""
-    config = config or SimConfig()
-    n, T, ts = scenario.n_agents, scenario.horizon, scenario.ts
-    max_time = scenario.time_limit if config.max_time is None else config.max_time
-    n_steps = int(round(max_time / ts))
-    planners = make_planners(scenario, config.planner)
-    memories: list[Memory] = [p.init_memory() for p in planners]
-    radii = np.array([a.radius for a in scenario.params])
-    goals = scenario.goals
-    u_lo = np.array([a.u_min for a in scenario.params])
-    u_hi = np.array([a.u_max for a in scenario.params])
-    wa = scenario.world.arrays()
+class ClosedLoop:
+    """One closed-loop run, a step at a time: what :func:`run` does, and what the
+    environments of :mod:`ipgsim.env` drive.
 
-    x = scenario.starts.copy()
-    states = [x]
-    last_plan = np.zeros((n, T, 2))  # each agent's last good planned controls, shifted
-    has_plan = np.zeros(n, bool)
-    streak = np.zeros(n, int)
-    failure = None
-    names = STEP_STATS
-    rec: dict[str, list] = {
-        k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *names)
-    }
-    t_start = time.perf_counter()
-    for k in range(n_steps):
+    Agents listed in ``external`` get no planner: their controls ``(2,)`` come with each
+    :meth:`step` (``[accel m/s^2, yaw_rate rad/s]``, clipped to their bounds like every
+    other agent's). The others plan as in :func:`run`, and see the external agents through
+    perception like anyone else.
+
+    Attributes:
+        x: the current joint state ``(N, 4)``; ``k``: steps taken; ``vis``: who saw whom
+            at the last step ``(N, N)`` (before the first step: who sees whom now).
+        stop: why the run ended (``"collision"``, ``"success"``, ``"failure"``) or None.
+    """
+
+    def __init__(
+        self, scenario: Scenario, config: SimConfig | None = None, external: Sequence[int] = ()
+    ) -> None:
+        self.scenario = scenario
+        self.config = config = config or SimConfig()
+        n, T = scenario.n_agents, scenario.horizon
+        self.external = tuple(sorted(set(int(i) for i in external)))
+        if any(not 0 <= i < n for i in self.external):
+            raise ValueError(f"external agents must be in 0..{n - 1}, not {list(external)}")
+        self.planners = make_planners(scenario, config.planner, exclude=self.external)
+        self.memories: list[Memory] = [p.init_memory() for p in self.planners]
+        self.radii = np.array([a.radius for a in scenario.params])
+        self.u_lo = np.array([a.u_min for a in scenario.params])
+        self.u_hi = np.array([a.u_max for a in scenario.params])
+        self.wa = scenario.world.arrays()
+        self.x = scenario.starts.copy()
+        self.states = [self.x]
+        self.k = 0
+        self.vis = np.asarray(visibility(self.x, self.radii, self.wa, scenario.perception))
+        self.last_plan = np.zeros((n, T, 2))  # each agent's last good planned controls, shifted
+        self.has_plan = np.zeros(n, bool)
+        self.streak = np.zeros(n, int)
+        self.failure: str | None = None
+        self.stop: str | None = None
+        self.rec: dict[str, list] = {
+            k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *STEP_STATS)
+        }
+
+    def step(self, external_u: Mapping[int, Sequence[float]] | None = None) -> str | None:
+        """Advance one step of ``scenario.ts`` seconds; returns :attr:`stop`."""
+        sc, config, ts = self.scenario, self.config, self.scenario.ts
+        external_u = external_u or {}
+        missing = [i for i in self.external if i not in external_u]
+        if missing:
+            raise ValueError(f"no control given for external agent(s) {missing}")
+        x = self.x
         # numpy arrays go straight into the jitted calls: that transfer is ~6 us, while
         # jnp.asarray first is an eager conversion of ~25 us each
-        vis = np.asarray(visibility(x, radii, wa, scenario.perception))
-        ctx = StepContext(k, x, vis)
+        vis = np.asarray(visibility(x, self.radii, self.wa, sc.perception))
+        ctx = StepContext(self.k, x, vis)
         outs = []
-        for pi, planner in enumerate(planners):
-            out, memories[pi] = planner.plan(ctx, memories[pi])
+        for pi, planner in enumerate(self.planners):
+            out, self.memories[pi] = planner.plan(ctx, self.memories[pi])
             outs.append(out)
         u, plans, preds, stats, fault = gather_outputs(
-            planners, outs, x, last_plan, has_plan, scenario
+            self.planners, outs, x, self.last_plan, self.has_plan, sc
         )
-        streak = np.where(fault, streak + 1, 0)
-        last_plan = np.concatenate([last_plan[:, 1:], last_plan[:, -1:]], axis=1)
-        u = np.clip(u, u_lo, u_hi)
+        for i in self.external:
+            u[i] = np.asarray(external_u[i], float).reshape(2)
+        if not np.isfinite(u[list(self.external)]).all():
+            raise ValueError("external controls must be finite numbers")
+        self.streak = np.where(fault, self.streak + 1, 0)
+        self.last_plan = np.concatenate([self.last_plan[:, 1:], self.last_plan[:, -1:]], axis=1)
+        u = np.clip(u, self.u_lo, self.u_hi)
         x = np.asarray(_step(x, u, ts))
-        states.append(x)
+        self.x, self.vis, self.k = x, vis, self.k + 1
+        self.states.append(x)
+        rec = self.rec
         rec["controls"].append(u)
         rec["visible"].append(vis)
         rec["faults"].append(fault)
         if config.record_plans:
             rec["plans"].append(plans)
             rec["predictions"].append(preds)
-        for name, row in zip(names, stats, strict=True):
+        for name, row in zip(STEP_STATS, stats, strict=True):
             rec[name].append(row)
-        if (streak >= config.max_consecutive_faults).any():
-            i = int(np.argmax(streak))
-            failure = (
-                f"agent {i} ({scenario.planners[i]}): non-finite plan for "
-                f"{int(streak[i])} consecutive steps"
+        if (self.streak >= config.max_consecutive_faults).any():
+            i = int(np.argmax(self.streak))
+            self.failure = (
+                f"agent {i} ({sc.planners[i]}): non-finite plan for "
+                f"{int(self.streak[i])} consecutive steps"
             )
-            log.warning("%s: %s", scenario.name, failure)
-            break
-        if config.stop_on_collision and collision_at(
-            x, radii, scenario.world, config.rules.collision_tol
+            log.warning("%s: %s", sc.name, self.failure)
+            self.stop = "failure"
+        elif config.stop_on_collision and collision_at(
+            x, self.radii, sc.world, config.rules.collision_tol
         ):
-            log.info("%s: collision at step %d", scenario.name, k + 1)
-            break
-        if is_success(x[None], goals, config.rules)[0]:
-            log.info("%s: success at %.1f s", scenario.name, (k + 1) * ts)
-            break
-    wall = time.perf_counter() - t_start
+            log.info("%s: collision at step %d", sc.name, self.k)
+            self.stop = "collision"
+        elif is_success(x[None], sc.goals, config.rules)[0]:
+            log.info("%s: success at %.1f s", sc.name, self.k * ts)
+            self.stop = "success"
+        return self.stop
 
-    return build_episode(scenario, states, rec, config, failure, wall)
+    def episode(self, wall: float = 0.0) -> Episode:
+        """The :class:`Episode` recorded so far."""
+        return build_episode(self.scenario, self.states, self.rec, self.config, self.failure, wall)
+
+
+def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
+    """Simulate ``scenario`` in closed loop and record the episode."""
+    config = config or SimConfig()
+    max_time = scenario.time_limit if config.max_time is None else config.max_time
+    n_steps = int(round(max_time / scenario.ts))
+    loop = ClosedLoop(scenario, config)
+    t_start = time.perf_counter()
+    for _ in range(n_steps):
+        if loop.step() is not None:
+            break
+    return loop.episode(time.perf_counter() - t_start)
 
 
 def build_episode(

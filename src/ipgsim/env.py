@@ -1,0 +1,350 @@
+"""ipgsim as a test bed: Gymnasium and PettingZoo environments around the closed loop.
+
+Your policy drives some agents; every other agent of the scenario plans with its own method
+(IPG, centralized, vanilla, brake or ignore) and sees yours through perception like anyone
+else, so a learned or hand-written navigation policy meets agents that react to it.
+
+* :class:`NavEnv` (``gymnasium.Env``): one agent, ``agent`` (default 0), is yours.
+* :class:`ParallelNavEnv` (``pettingzoo.ParallelEnv``): the agents in ``controlled``
+  (default all) are yours, named ``agent_<index>``.
+
+Action of an agent: ``[accel (m/s^2), yaw_rate (rad/s)]``, a ``Box`` between its ``u_min``
+and ``u_max``. Observation of an agent (float32, ``8 + 5 (N-1)``): its own state
+``[px, py, theta, v]`` (m, m, rad, m/s), its goal state, then for every other agent in index
+order ``[px, py, theta, v, seen]``: zeros and ``seen = 0`` where perception hides it (blind
+area, occlusion; :mod:`ipgsim.perception`), as the planners would not see it either.
+
+Reward of an agent per step: the metres it came closer to its goal position, minus
+``collision_penalty`` when the step ends in a collision it is part of, plus
+``arrival_bonus`` on the step it arrives (within ``OutcomeRules.arrive_tol`` of its goal).
+An episode ends (``terminated``) at any collision (the run stops there, as in
+:func:`ipgsim.sim.run`) and, for an agent, when it arrives; it is ``truncated`` at the
+scenario's time limit. In :class:`ParallelNavEnv` an arrived agent leaves ``env.agents``
+and brakes to a stop where it is; the episode ends when all yours have arrived, at a
+collision or at the time limit.
+
+``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario` or a
+function ``rng -> Scenario`` (e.g. ``scenarios.NarrowWaySampler().sample``) that ``reset``
+calls with the environment's seeded generator for a fresh case each episode; every case must
+have the same number of agents (the spaces depend on it).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from ipgsim.metrics import goal_distances, overlaps
+from ipgsim.planners import brake_accel
+from ipgsim.scenarios import Scenario, load_scenario
+from ipgsim.sim import ClosedLoop, SimConfig
+
+ScenarioSource = Scenario | str | Callable[[np.random.Generator], Scenario]
+
+
+def _resolve(source: ScenarioSource, rng: np.random.Generator | None) -> Scenario:
+    if isinstance(source, Scenario):
+        return source
+    if isinstance(source, str):
+        return load_scenario(source)
+    if rng is None:
+        rng = np.random.default_rng()
+    sc = source(rng)
+    if not isinstance(sc, Scenario):
+        raise TypeError(f"the scenario function returned {type(sc).__name__}, not a Scenario")
+    return sc
+
+
+def observation(x: np.ndarray, goals: np.ndarray, seen: np.ndarray, i: int) -> np.ndarray:
+    """Agent ``i``'s observation ``(8 + 5 (N-1),)`` from the joint state ``x (N, 4)``, the
+    goals ``(N, 4)`` and ``seen (N,)`` (whom agent ``i`` sees); see the module docstring."""
+    others = [j for j in range(len(x)) if j != i]
+    rows = [np.concatenate([x[j], [1.0]]) if seen[j] else np.zeros(5) for j in others]
+    return np.concatenate([x[i], goals[i], *rows]).astype(np.float32)
+
+
+def _observation_space(n: int) -> spaces.Box:
+    return spaces.Box(-np.inf, np.inf, shape=(8 + 5 * (n - 1),), dtype=np.float32)
+
+
+def _action_space(scenario: Scenario, i: int) -> spaces.Box:
+    p = scenario.params[i]
+    return spaces.Box(
+        np.asarray(p.u_min, np.float32), np.asarray(p.u_max, np.float32), dtype=np.float32
+    )
+
+
+def _frame(loop: ClosedLoop, ego: int | None) -> np.ndarray:
+    """The current state drawn as the figures are (RGB ``(H, W, 3)`` uint8)."""
+    import matplotlib.pyplot as plt
+
+    from ipgsim import viz
+
+    ep = loop.episode()
+    fig = viz.snapshot(ep, times=[loop.k * loop.scenario.ts], ego=ego, dpi=80)
+    try:
+        fig.canvas.draw()
+        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    finally:
+        plt.close(fig)
+
+
+class _Episode:
+    """The closed loop of one episode plus what the rewards need."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: SimConfig,
+        mine: Sequence[int],
+        collision_penalty: float,
+        arrival_bonus: float,
+    ) -> None:
+        self.scenario = scenario
+        self.mine = list(mine)
+        self.loop = ClosedLoop(scenario, config, external=mine)
+        self.rules = config.rules
+        self.collision_penalty = collision_penalty
+        self.arrival_bonus = arrival_bonus
+        self.dist = goal_distances(self.loop.x, scenario.goals)
+        self.arrived = self.dist < self.rules.arrive_tol
+        limit = scenario.time_limit if config.max_time is None else config.max_time
+        self.n_steps = int(round(limit / scenario.ts))
+        self.stopped = False  # the run ended: a collision or a solver failure
+
+    def obs(self, i: int) -> np.ndarray:
+        return observation(self.loop.x, self.scenario.goals, self.loop.vis[i], i)
+
+    def step(self, controls: dict[int, np.ndarray]) -> tuple[dict[int, float], np.ndarray]:
+        """Advance; returns each of my agents' reward and who is in a collision ``(N,)``."""
+        stop = self.loop.step(controls)
+        x = self.loop.x
+        dist = goal_distances(x, self.scenario.goals)
+        o = overlaps(x, self.loop.radii, self.scenario.world)
+        tol = self.rules.collision_tol
+        hit = (o["pairs"] > tol).any(1) | (o["boundary"] > tol)
+        if o["obstacles"].size:
+            hit = hit | (o["obstacles"] > tol).any(1)
+        newly = (dist < self.rules.arrive_tol) & ~self.arrived
+        self.arrived = self.arrived | newly
+        rewards = {}
+        for i in self.mine:
+            r = float(self.dist[i] - dist[i])
+            r -= self.collision_penalty * float(hit[i])
+            r += self.arrival_bonus * float(newly[i])
+            rewards[i] = r
+        self.dist = dist
+        self.stopped = stop is not None and stop != "success"
+        return rewards, hit
+
+
+class NavEnv(gymnasium.Env):
+    """One agent of a scenario driven by your policy; see the module docstring.
+
+    Args:
+        scenario: a built-in name, a YAML file, a Scenario, or ``rng -> Scenario``.
+        agent: the index of your agent.
+        config: closed-loop settings of the other agents (planner settings, outcome rules).
+        collision_penalty, arrival_bonus: reward terms.
+        render_mode: ``None`` or ``"rgb_array"`` (the paper-style figure of the current step;
+            ``ego`` = your agent, so its view of the others' plans is drawn).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: ScenarioSource = "narrow_way",
+        agent: int = 0,
+        config: SimConfig | None = None,
+        collision_penalty: float = 10.0,
+        arrival_bonus: float = 10.0,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
+        self.source = scenario
+        self.config = config or SimConfig()
+        self.render_mode = render_mode
+        self.collision_penalty = float(collision_penalty)
+        self.arrival_bonus = float(arrival_bonus)
+        first = _resolve(scenario, np.random.default_rng(0))
+        if not 0 <= agent < first.n_agents:
+            raise ValueError(f"agent must be in 0..{first.n_agents - 1}, not {agent}")
+        self.agent = int(agent)
+        self.n_agents = first.n_agents
+        self.observation_space = _observation_space(first.n_agents)
+        self.action_space = _action_space(first, agent)
+        self._scenario = first
+        self._ep: _Episode | None = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        sc = _resolve(self.source, self.np_random)
+        if sc.n_agents != self.n_agents:
+            raise ValueError(f"every case must have {self.n_agents} agents, not {sc.n_agents}")
+        self._scenario = sc
+        self._ep = _Episode(
+            sc, self.config, [self.agent], self.collision_penalty, self.arrival_bonus
+        )
+        return self._ep.obs(self.agent), self._info()
+
+    def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._ep is None:
+            raise RuntimeError("call reset() before step()")
+        ep, i = self._ep, self.agent
+        rewards, hit = ep.step({i: np.asarray(action, float)})
+        terminated = bool(ep.stopped or ep.arrived[i])
+        truncated = (not terminated) and ep.loop.k >= ep.n_steps
+        return ep.obs(i), rewards[i], terminated, bool(truncated), self._info(hit)
+
+    def _info(self, hit: np.ndarray | None = None) -> dict[str, Any]:
+        ep = self._ep
+        return {
+            "time_s": ep.loop.k * ep.scenario.ts,
+            "distance_to_goal_m": float(ep.dist[self.agent]),
+            "collision": bool(hit is not None and hit.any()),
+            "arrived": bool(ep.arrived[self.agent]),
+            "scenario": ep.scenario.name,
+        }
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self._ep is None:
+            return None
+        return _frame(self._ep.loop, self.agent)
+
+    def episode(self):
+        """The :class:`~ipgsim.sim.Episode` recorded so far (plans, predictions, outcome),
+        for the figures, animations and trajectory files of :mod:`ipgsim.viz` and
+        :mod:`ipgsim.io`."""
+        if self._ep is None:
+            raise RuntimeError("call reset() first")
+        return self._ep.loop.episode()
+
+
+class ParallelNavEnv(ParallelEnv):
+    """Several agents of a scenario driven by your policies; see the module docstring.
+
+    Args:
+        scenario: a built-in name, a YAML file, a Scenario, or ``rng -> Scenario``.
+        controlled: indices of your agents (default: all); the others plan with their method.
+        config, collision_penalty, arrival_bonus, render_mode: as in :class:`NavEnv`.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "name": "ipgsim_nav_v0"}
+
+    def __init__(
+        self,
+        scenario: ScenarioSource = "narrow_way",
+        controlled: Sequence[int] | None = None,
+        config: SimConfig | None = None,
+        collision_penalty: float = 10.0,
+        arrival_bonus: float = 10.0,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
+        self.source = scenario
+        self.config = config or SimConfig()
+        self.render_mode = render_mode
+        self.collision_penalty = float(collision_penalty)
+        self.arrival_bonus = float(arrival_bonus)
+        first = _resolve(scenario, np.random.default_rng(0))
+        n = first.n_agents
+        mine = list(range(n)) if controlled is None else sorted(set(int(i) for i in controlled))
+        if not mine or any(not 0 <= i < n for i in mine):
+            raise ValueError(f"controlled must name agents in 0..{n - 1}, not {controlled}")
+        self.n_agents = n
+        self._index = {f"agent_{i}": i for i in mine}
+        self.possible_agents = list(self._index)
+        self.agents: list[str] = []
+        self._first = first
+        self._ep: _Episode | None = None
+        self._rng = np.random.default_rng()
+
+    @functools.cache  # noqa: B019 - PettingZoo wants the same object each call
+    def observation_space(self, agent: str) -> spaces.Box:
+        return _observation_space(self.n_agents)
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return _action_space(self._first, self._index[agent])
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        sc = _resolve(self.source, self._rng)
+        if sc.n_agents != self.n_agents:
+            raise ValueError(f"every case must have {self.n_agents} agents, not {sc.n_agents}")
+        self._ep = _Episode(
+            sc, self.config, list(self._index.values()), self.collision_penalty, self.arrival_bonus
+        )
+        self.agents = [a for a in self.possible_agents if not self._ep.arrived[self._index[a]]]
+        obs = {a: self._ep.obs(self._index[a]) for a in self.agents}
+        return obs, {a: self._info(a) for a in self.agents}
+
+    def step(self, actions: dict[str, Any]):
+        if self._ep is None:
+            raise RuntimeError("call reset() before step()")
+        ep = self._ep
+        controls = {}
+        for name, i in self._index.items():
+            if name in self.agents:
+                if name not in actions:
+                    raise ValueError(f"no action for {name}")
+                controls[i] = np.asarray(actions[name], float)
+            else:  # arrived: brake to a stop where it is
+                p = ep.scenario.params[i]
+                controls[i] = np.array([brake_accel(ep.loop.x[i, 3], p, ep.scenario.ts), 0.0])
+        rewards, hit = ep.step(controls)
+        over = ep.loop.k >= ep.n_steps
+        live = self.agents
+        obs = {a: ep.obs(self._index[a]) for a in live}
+        rew = {a: rewards[self._index[a]] for a in live}
+        term = {a: bool(ep.stopped or ep.arrived[self._index[a]]) for a in live}
+        trunc = {a: bool(over and not term[a]) for a in live}
+        infos = {a: self._info(a, hit) for a in live}
+        self.agents = [a for a in live if not (term[a] or trunc[a])]
+        return obs, rew, term, trunc, infos
+
+    def _info(self, agent: str, hit: np.ndarray | None = None) -> dict[str, Any]:
+        ep, i = self._ep, self._index[agent]
+        return {
+            "time_s": ep.loop.k * ep.scenario.ts,
+            "distance_to_goal_m": float(ep.dist[i]),
+            "collision": bool(hit is not None and hit[i]),
+            "arrived": bool(ep.arrived[i]),
+        }
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self._ep is None:
+            return None
+        return _frame(self._ep.loop, None)
+
+    def episode(self):
+        """The :class:`~ipgsim.sim.Episode` recorded so far."""
+        if self._ep is None:
+            raise RuntimeError("call reset() first")
+        return self._ep.loop.episode()
+
+    def close(self) -> None:
+        self._ep = None
+
+
+def _register() -> None:
+    """``gymnasium.make("ipgsim/Nav-v0", scenario=..., agent=...)``."""
+    if "ipgsim/Nav-v0" not in gymnasium.registry:
+        gymnasium.register(id="ipgsim/Nav-v0", entry_point="ipgsim.env:NavEnv")
+
+
+_register()

@@ -1,0 +1,147 @@
+"""The Gymnasium and PettingZoo environments: the ecosystems' own checkers, and behaviour
+against the closed loop run by :func:`ipgsim.sim.run`."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+from ipgsim import scenarios
+from ipgsim.env import NavEnv, ParallelNavEnv, observation
+from ipgsim.scenarios import load_scenario, scenario_from_dict
+from ipgsim.sim import run
+
+
+def test_gymnasium_checker_passes_and_make_works():
+    env = NavEnv("hetero_vanilla", agent=1, render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # advice on unbounded / unnormalised boxes
+        check_env(env, skip_render_check=False)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    made = gymnasium.make("ipgsim/Nav-v0", scenario="hetero_vanilla", agent=1)
+    obs, _ = made.reset(seed=0)
+    assert made.observation_space.contains(obs) and obs.shape == (13,)
+
+
+def test_pettingzoo_checker_passes_with_planning_agents_around():
+    parallel_api_test(ParallelNavEnv("narrow_way"), num_cycles=20)  # both agents yours
+    env = ParallelNavEnv("hetero_vanilla", controlled=[1])  # the IPG agent plans around you
+    parallel_api_test(env, num_cycles=20)
+    assert env.possible_agents == ["agent_1"]
+
+
+def test_replaying_the_closed_loops_controls_reproduces_it():
+    """Your agent replays what the vanilla agent did in ``sim.run``: the IPG agent, which
+    plans in both from the same states, does exactly what it did there."""
+    sc = load_scenario("hetero_vanilla")
+    ep = run(sc)
+    env = NavEnv(sc, agent=1)
+    obs, _ = env.reset(seed=0)
+    total = 0.0
+    for k in range(ep.n_steps):
+        np.testing.assert_array_equal(obs[:4], ep.states[k, 1].astype(np.float32))
+        obs, r, terminated, truncated, info = env.step(ep.controls[k, 1])
+        total += r
+        if terminated or truncated:
+            break
+    mine = env.episode()
+    np.testing.assert_array_equal(mine.states, ep.states[: len(mine.states)])
+    np.testing.assert_array_equal(mine.plans[:, 0], ep.plans[: mine.n_steps, 0])
+    assert np.isnan(mine.plans[:, 1]).all()  # your agent made no plan
+    # the rewards add up to the progress made, plus the arrival bonus if it arrived
+    d0 = np.linalg.norm(sc.starts[1, :2] - sc.goals[1, :2])
+    d1 = np.linalg.norm(mine.states[-1, 1, :2] - sc.goals[1, :2])
+    assert total == pytest.approx(d0 - d1 + 10.0 * info["arrived"], abs=1e-9)
+
+
+def test_the_planning_agent_keeps_clear_of_a_policy_that_ignores_it():
+    """Your agent drives straight for its goal at 1 m/s, blind to the IPG agent crossing its
+    path; the IPG agent gets out of its way: no collision, and it still arrives."""
+    env = NavEnv("hetero_ignore", agent=1)
+    obs, _ = env.reset(seed=0)
+    closest = np.inf
+    for _ in range(150):
+        v = obs[3]
+        obs, r, terminated, truncated, info = env.step([np.clip(1.0 - v, -2, 2) / 0.1, 0.0])
+        closest = min(closest, float(np.linalg.norm(obs[:2] - env.episode().states[-1, 0, :2])))
+        if terminated or truncated:
+            break
+    ep = env.episode()
+    assert terminated and info["arrived"] and not info["collision"]
+    o = ep.outcome(30.0)
+    assert o.collision is None and o.arrival_times[0] is not None  # the IPG agent arrived too
+    assert closest > 0.8 - 0.15  # two radii of 0.4 m, less the collision tolerance
+    assert ep.states[:, 1, 3].max() <= 1.0 + 1e-6  # yours kept to the policy's 1 m/s
+    assert ep.states[:, 0, 3].min() < 0.05  # the IPG agent waited for it
+
+
+def test_actions_are_applied_through_the_unicycle_step_and_clipped():
+    env = NavEnv("hetero_ignore", agent=1)
+    obs, _ = env.reset(seed=0)
+    x = obs[:4].astype(float)  # [-4, 0, 0, 0]
+    obs, *_ = env.step([10.0, 0.5])  # accel above its 2 m/s^2 limit
+    ts = 0.1
+    expect = x + ts * np.array([x[3] * np.cos(x[2]), x[3] * np.sin(x[2]), 0.5, 2.0])
+    np.testing.assert_allclose(obs[:4], expect, atol=1e-6)
+    x = env.episode().states[-1, 1]
+    obs, *_ = env.step([-1.0, -3.0])  # yaw rate below its -pi/2 rad/s limit
+    expect = x + ts * np.array([x[3] * np.cos(x[2]), x[3] * np.sin(x[2]), -np.pi / 2, -1.0])
+    np.testing.assert_allclose(obs[:4], expect, atol=1e-6)
+
+
+def _blind_area_case() -> dict:
+    """Agent 1 sits 3 m behind agent 0 (heading +x): in its blind area (sensing range 1.5 m)."""
+    return {
+        "name": "blind",
+        "world": {"boundary": [-10, -10, 10, 10]},
+        "agents": [
+            {"start": [0, 0, 0, 0], "goal": [5, 0, 0, 0], "planner": "ipg"},
+            {"start": [-3, 0, 0, 0], "goal": [-6, 0, 3.14159, 0], "planner": "ipg"},
+        ],
+    }
+
+
+def test_observations_hide_what_perception_hides():
+    sc = scenario_from_dict(_blind_area_case())
+    penv = ParallelNavEnv(sc)
+    obs, _ = penv.reset(seed=0)
+    # agent 0 does not see agent 1 behind it: zeros and seen = 0
+    np.testing.assert_array_equal(obs["agent_0"][:8], [0, 0, 0, 0, 5, 0, 0, 0])
+    np.testing.assert_array_equal(obs["agent_0"][8:], np.zeros(5))
+    # agent 1 faces +x too, so agent 0 is 3 m ahead of it: seen
+    np.testing.assert_allclose(obs["agent_1"][8:], [0, 0, 0, 0, 1])
+    x = np.array([[1.0, 2.0, 0.5, 1.5], [3.0, 4.0, -0.5, 0.0], [5.0, 6.0, 1.0, 2.0]])
+    g = np.arange(12.0).reshape(3, 4)
+    o = observation(x, g, np.array([True, False, True]), 0)
+    np.testing.assert_array_equal(o, [1, 2, 0.5, 1.5, 0, 1, 2, 3, 0, 0, 0, 0, 0, 5, 6, 1, 2, 1])
+
+
+def test_sampled_cases_follow_the_seed():
+    sampler = scenarios.NarrowWaySampler()
+    env = NavEnv(sampler.sample)
+    a, _ = env.reset(seed=3)
+    b, _ = env.reset(seed=3)
+    c, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="agent must be in 0..1"):
+        NavEnv("narrow_way", agent=2)
+    with pytest.raises(ValueError, match="render_mode"):
+        NavEnv("narrow_way", render_mode="human")
+    with pytest.raises(ValueError, match="controlled must name agents"):
+        ParallelNavEnv("narrow_way", controlled=[5])
+    with pytest.raises(RuntimeError, match="reset"):
+        NavEnv("narrow_way").step([0.0, 0.0])
+    env = NavEnv("narrow_way")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step([np.nan, 0.0])
