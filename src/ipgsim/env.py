@@ -188,7 +188,7 @@ class NavEnv(gymnasium.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        sc = _resolve(self.source, self.np_random)
+        sc = _resolve(self.source, self.np_random) if callable(self.source) else self._scenario
         if sc.n_agents != self.n_agents:
             raise ValueError(f"every case must have {self.n_agents} agents, not {sc.n_agents}")
         self._scenario = sc
@@ -283,7 +283,7 @@ class ParallelNavEnv(ParallelEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        sc = _resolve(self.source, self._rng)
+        sc = _resolve(self.source, self._rng) if callable(self.source) else self._first
         if sc.n_agents != self.n_agents:
             raise ValueError(f"every case must have {self.n_agents} agents, not {sc.n_agents}")
         self._ep = _Episode(
