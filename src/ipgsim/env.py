@@ -95,6 +95,18 @@ def _frame(loop: ClosedLoop, ego: int | None) -> np.ndarray:
         plt.close(fig)
 
 
+def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mode) -> Scenario:
+    """Check and store the settings both environments share; returns the first case."""
+    if render_mode not in (None, *env.metadata["render_modes"]):
+        raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
+    env.source = scenario
+    env.config = config or SimConfig()
+    env.render_mode = render_mode
+    env.collision_penalty = float(collision_penalty)
+    env.arrival_bonus = float(arrival_bonus)
+    return _resolve(scenario, np.random.default_rng(0))
+
+
 class _Episode:
     """The closed loop of one episode plus what the rewards need."""
 
@@ -167,14 +179,7 @@ class NavEnv(gymnasium.Env):
         arrival_bonus: float = 10.0,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.source = scenario
-        self.config = config or SimConfig()
-        self.render_mode = render_mode
-        self.collision_penalty = float(collision_penalty)
-        self.arrival_bonus = float(arrival_bonus)
-        first = _resolve(scenario, np.random.default_rng(0))
+        first = _settings(self, scenario, config, collision_penalty, arrival_bonus, render_mode)
         if not 0 <= agent < first.n_agents:
             raise ValueError(f"agent must be in 0..{first.n_agents - 1}, not {agent}")
         self.agent = int(agent)
@@ -250,14 +255,7 @@ class ParallelNavEnv(ParallelEnv):
         arrival_bonus: float = 10.0,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.source = scenario
-        self.config = config or SimConfig()
-        self.render_mode = render_mode
-        self.collision_penalty = float(collision_penalty)
-        self.arrival_bonus = float(arrival_bonus)
-        first = _resolve(scenario, np.random.default_rng(0))
+        first = _settings(self, scenario, config, collision_penalty, arrival_bonus, render_mode)
         n = first.n_agents
         mine = list(range(n)) if controlled is None else sorted(set(int(i) for i in controlled))
         if not mine or any(not 0 <= i < n for i in mine):
