@@ -73,7 +73,7 @@ def test_the_planning_agent_keeps_clear_of_a_policy_that_ignores_it():
         if terminated or truncated:
             break
     ep = env.episode()
-    assert terminated and info["arrived"] and not info["collision"]
+    assert terminated and info["arrived"] and info["is_success"] and not info["collision"]
     o = ep.outcome(30.0)
     assert o.collision is None and o.arrival_times[0] is not None  # the IPG agent arrived too
     assert closest > 0.8 - 0.15  # two radii of 0.4 m, less the collision tolerance

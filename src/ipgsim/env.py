@@ -218,6 +218,7 @@ class NavEnv(gymnasium.Env):
             "distance_to_goal_m": float(ep.dist[self.agent]),
             "collision": bool(hit is not None and hit.any()),
             "arrived": bool(ep.arrived[self.agent]),
+            "is_success": bool(ep.arrived[self.agent]),  # the key Stable-Baselines3 logs
             "scenario": ep.scenario.name,
         }
 
