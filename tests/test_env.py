@@ -73,7 +73,9 @@ def test_the_planning_agent_keeps_clear_of_a_policy_that_ignores_it():
         if terminated or truncated:
             break
     ep = env.episode()
-    assert terminated and info["arrived"] and info["is_success"] and not info["collision"]
+    # the run ends at the success rule (sum of goal distances < 1 m), as sim.run's does
+    assert terminated and info["stop"] == "success" and info["is_success"]
+    assert not info["collision"]
     o = ep.outcome(30.0)
     assert o.collision is None and o.arrival_times[0] is not None  # the IPG agent arrived too
     assert closest > 0.8 - 0.15  # two radii of 0.4 m, less the collision tolerance
@@ -122,6 +124,70 @@ def test_observations_hide_what_perception_hides():
     np.testing.assert_array_equal(o, [1, 2, 0.5, 1.5, 0, 1, 2, 3, 0, 0, 0, 0, 0, 5, 6, 1, 2, 1])
 
 
+def test_seen_flags_are_those_of_the_current_state():
+    """Agent 1 closes in from behind at 2 m/s: agent 0 sees it once the centres are within
+    the 1.5 m sensing range (by hand: 3 m - 0.2 m per step <= 1.5 m from step 8 on), in the
+    observation of that very step."""
+    case = _blind_area_case()
+    case["agents"][1]["start"] = [-3, 0, 0, 2]
+    penv = ParallelNavEnv(scenario_from_dict(case))
+    obs, _ = penv.reset(seed=0)
+    for k in range(1, 12):
+        obs, *_ = penv.step({a: [0.0, 0.0] for a in penv.agents})
+        gap = 3.0 - 0.2 * k
+        assert obs["agent_0"][12] == float(gap <= 1.5 + 1e-9), (k, gap)
+        if gap <= 1.5 + 1e-9:
+            np.testing.assert_allclose(obs["agent_0"][8:10], [-gap, 0.0], atol=1e-5)
+
+
+def test_a_refused_step_changes_nothing_and_a_finished_episode_takes_no_step():
+    """Bad controls are refused before anyone plans, so retrying gives the same run; after
+    the end, NavEnv refuses to step and ParallelNavEnv stands still."""
+    a, b = NavEnv("narrow_way", agent=1), NavEnv("narrow_way", agent=1)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    for _ in range(3):
+        a.step([1.0, 0.0])
+        b.step([1.0, 0.0])
+    for bad in ([np.nan, 0.0], [1.0, 0.0, 5.0], "ab"):
+        with pytest.raises(ValueError, match="control of agent 1"):
+            a.step(bad)
+    for _ in range(3):
+        a.step([1.0, 0.0])
+        b.step([1.0, 0.0])
+    np.testing.assert_array_equal(a.episode().states, b.episode().states)
+    env = NavEnv("narrow_way")  # full throttle into the boundary
+    env.reset(seed=0)
+    for _ in range(100):
+        _, r, terminated, truncated, info = env.step([2.0, 1.5])
+        if terminated or truncated:
+            break
+    assert terminated and info["collision"] and info["stop"] == "collision"
+    assert r < -9.0
+    with pytest.raises(RuntimeError, match="episode is over"):
+        env.step([0.0, 0.0])
+    penv = ParallelNavEnv("narrow_way")
+    penv.reset(seed=0)
+    while penv.agents:
+        penv.step({a: [2.0, 1.5] for a in penv.agents})
+    k = penv.episode().n_steps
+    assert penv.step({}) == ({}, {}, {}, {}, {}) and penv.episode().n_steps == k
+
+
+def test_a_collision_ends_the_episode_even_when_the_loop_runs_on():
+    from ipgsim.sim import SimConfig
+
+    env = NavEnv("narrow_way", config=SimConfig(stop_on_collision=False))
+    env.reset(seed=0)
+    hits = 0
+    for _ in range(100):
+        _, r, terminated, truncated, info = env.step([2.0, 1.5])
+        hits += info["collision"]
+        if terminated or truncated:
+            break
+    assert terminated and hits == 1 and info["stop"] == "collision"
+
+
 def test_sampled_cases_follow_the_seed():
     sampler = scenarios.NarrowWaySampler()
     env = NavEnv(sampler.sample)
@@ -145,3 +211,14 @@ def test_bad_arguments_are_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="finite"):
         env.step([np.nan, 0.0])
+    from ipgsim.sim import ClosedLoop
+
+    sc = load_scenario("narrow_way")
+    with pytest.raises(ValueError, match="indices in 0..1"):
+        ClosedLoop(sc, external=[1.9])
+    loop = ClosedLoop(sc, external=[1])
+    with pytest.raises(ValueError, match=r"agent\(s\) \[0\] are not controlled from outside"):
+        loop.step({1: [0.0, 0.0], 0: [0.0, 0.0]})
+    with pytest.raises(ValueError, match="no control given"):
+        loop.step({})
+    assert loop.k == 0

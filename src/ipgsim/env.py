@@ -17,21 +17,24 @@ area, occlusion; :mod:`ipgsim.perception`), as the planners would not see it eit
 Reward of an agent per step: the metres it came closer to its goal position, minus
 ``collision_penalty`` when the step ends in a collision it is part of, plus
 ``arrival_bonus`` on the step it arrives (within ``OutcomeRules.arrive_tol`` of its goal).
-An episode ends (``terminated``) at any collision (the run stops there, as in
-:func:`ipgsim.sim.run`) and, for an agent, when it arrives; it is ``truncated`` at the
-scenario's time limit. In :class:`ParallelNavEnv` an arrived agent leaves ``env.agents``
-and brakes to a stop where it is; the episode ends when all yours have arrived, at a
-collision or at the time limit.
+An episode ends (``terminated``) for everyone at any collision, when the scenario's success
+rule holds (all agents at their goals) or at a solver failure, as :func:`ipgsim.sim.run`
+ends a run, and for an agent when it arrives; it is ``truncated`` at the time limit
+(``SimConfig.max_time``, default the scenario's). ``info`` says ``collision`` (this agent is
+in one), ``arrived``, ``distance_to_goal_m``, ``time_s`` and ``stop`` (why the run ended,
+else None). In :class:`ParallelNavEnv` an arrived agent leaves ``env.agents`` and brakes to
+a stop where it is, and a step with no agent left changes nothing; :class:`NavEnv` refuses a
+step after the end.
 
 ``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario` or a
 function ``rng -> Scenario`` (e.g. ``scenarios.NarrowWaySampler().sample``) that ``reset``
 calls with the environment's seeded generator for a fresh case each episode; every case must
-have the same number of agents (the spaces depend on it).
+have the same number of agents and the same input bounds for yours (the spaces depend on
+them).
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -78,6 +81,16 @@ def _action_space(scenario: Scenario, i: int) -> spaces.Box:
     return spaces.Box(
         np.asarray(p.u_min, np.float32), np.asarray(p.u_max, np.float32), dtype=np.float32
     )
+
+
+def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box]) -> None:
+    """A case drawn at ``reset`` must fit the spaces fixed at construction."""
+    if sc.n_agents != n:
+        raise ValueError(f"every case must have {n} agents, not {sc.n_agents}")
+    for i, box in action_spaces.items():
+        p = sc.params[i]
+        if not (np.allclose(box.low, p.u_min) and np.allclose(box.high, p.u_max)):
+            raise ValueError(f"agent {i}'s input bounds changed between cases")
 
 
 def _frame(loop: ClosedLoop, ego: int | None) -> np.ndarray:
@@ -128,7 +141,8 @@ class _Episode:
         self.arrived = self.dist < self.rules.arrive_tol
         limit = scenario.time_limit if config.max_time is None else config.max_time
         self.n_steps = int(round(limit / scenario.ts))
-        self.stopped = False  # the run ended: a collision or a solver failure
+        self.over = False  # the run ended for everyone: collision, success or solver failure
+        self.reason: str | None = None
 
     def obs(self, i: int) -> np.ndarray:
         return observation(self.loop.x, self.scenario.goals, self.loop.vis[i], i)
@@ -152,8 +166,19 @@ class _Episode:
             r += self.arrival_bonus * float(newly[i])
             rewards[i] = r
         self.dist = dist
-        self.stopped = stop is not None and stop != "success"
+        # a collision ends the episode even where the closed loop runs on through contacts
+        self.reason = stop or ("collision" if hit.any() else None)
+        self.over = self.reason is not None
         return rewards, hit
+
+    def info(self, i: int, hit: np.ndarray | None) -> dict[str, Any]:
+        return {
+            "time_s": round(self.loop.k * self.scenario.ts, 10),
+            "distance_to_goal_m": float(self.dist[i]),
+            "collision": bool(hit is not None and hit[i]),  # this agent is in one
+            "arrived": bool(self.arrived[i]),
+            "stop": self.reason,  # why the run ended: collision, success, failure (or None)
+        }
 
 
 class NavEnv(gymnasium.Env):
@@ -188,15 +213,16 @@ class NavEnv(gymnasium.Env):
         self.action_space = _action_space(first, agent)
         self._scenario = first
         self._ep: _Episode | None = None
+        self._done = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         sc = _resolve(self.source, self.np_random) if callable(self.source) else self._scenario
-        if sc.n_agents != self.n_agents:
-            raise ValueError(f"every case must have {self.n_agents} agents, not {sc.n_agents}")
+        _check_case(sc, self.n_agents, {self.agent: self.action_space})
         self._scenario = sc
+        self._done = False
         self._ep = _Episode(
             sc, self.config, [self.agent], self.collision_penalty, self.arrival_bonus
         )
@@ -205,22 +231,21 @@ class NavEnv(gymnasium.Env):
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._ep is None:
             raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode is over; call reset()")
         ep, i = self._ep, self.agent
-        rewards, hit = ep.step({i: np.asarray(action, float)})
-        terminated = bool(ep.stopped or ep.arrived[i])
+        rewards, hit = ep.step({i: action})
+        terminated = bool(ep.over or ep.arrived[i])
         truncated = (not terminated) and ep.loop.k >= ep.n_steps
+        self._done = terminated or truncated
         return ep.obs(i), rewards[i], terminated, bool(truncated), self._info(hit)
 
     def _info(self, hit: np.ndarray | None = None) -> dict[str, Any]:
-        ep = self._ep
-        return {
-            "time_s": ep.loop.k * ep.scenario.ts,
-            "distance_to_goal_m": float(ep.dist[self.agent]),
-            "collision": bool(hit is not None and hit.any()),
-            "arrived": bool(ep.arrived[self.agent]),
-            "is_success": bool(ep.arrived[self.agent]),  # the key Stable-Baselines3 logs
-            "scenario": ep.scenario.name,
-        }
+        info = self._ep.info(self.agent, hit)
+        # the key Stable-Baselines3 logs: arrived, or the run ended by the success rule
+        info["is_success"] = info["arrived"] or info["stop"] == "success"
+        info["scenario"] = self._ep.scenario.name
+        return info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
@@ -268,14 +293,15 @@ class ParallelNavEnv(ParallelEnv):
         self._first = first
         self._ep: _Episode | None = None
         self._rng = np.random.default_rng()
+        # one object per agent, as PettingZoo expects of repeated calls
+        self._obs_spaces = {a: _observation_space(n) for a in self.possible_agents}
+        self._act_spaces = {a: _action_space(first, i) for a, i in self._index.items()}
 
-    @functools.cache  # noqa: B019 - PettingZoo wants the same object each call
     def observation_space(self, agent: str) -> spaces.Box:
-        return _observation_space(self.n_agents)
+        return self._obs_spaces[agent]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
-        return _action_space(self._first, self._index[agent])
+        return self._act_spaces[agent]
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -283,8 +309,7 @@ class ParallelNavEnv(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         sc = _resolve(self.source, self._rng) if callable(self.source) else self._first
-        if sc.n_agents != self.n_agents:
-            raise ValueError(f"every case must have {self.n_agents} agents, not {sc.n_agents}")
+        _check_case(sc, self.n_agents, {i: self._act_spaces[a] for a, i in self._index.items()})
         self._ep = _Episode(
             sc, self.config, list(self._index.values()), self.collision_penalty, self.arrival_bonus
         )
@@ -295,13 +320,15 @@ class ParallelNavEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]):
         if self._ep is None:
             raise RuntimeError("call reset() before step()")
+        if not self.agents:  # the episode is over: nothing moves any more
+            return {}, {}, {}, {}, {}
         ep = self._ep
         controls = {}
         for name, i in self._index.items():
             if name in self.agents:
                 if name not in actions:
                     raise ValueError(f"no action for {name}")
-                controls[i] = np.asarray(actions[name], float)
+                controls[i] = actions[name]
             else:  # arrived: brake to a stop where it is
                 p = ep.scenario.params[i]
                 controls[i] = np.array([brake_accel(ep.loop.x[i, 3], p, ep.scenario.ts), 0.0])
@@ -310,20 +337,14 @@ class ParallelNavEnv(ParallelEnv):
         live = self.agents
         obs = {a: ep.obs(self._index[a]) for a in live}
         rew = {a: rewards[self._index[a]] for a in live}
-        term = {a: bool(ep.stopped or ep.arrived[self._index[a]]) for a in live}
+        term = {a: bool(ep.over or ep.arrived[self._index[a]]) for a in live}
         trunc = {a: bool(over and not term[a]) for a in live}
         infos = {a: self._info(a, hit) for a in live}
         self.agents = [a for a in live if not (term[a] or trunc[a])]
         return obs, rew, term, trunc, infos
 
     def _info(self, agent: str, hit: np.ndarray | None = None) -> dict[str, Any]:
-        ep, i = self._ep, self._index[agent]
-        return {
-            "time_s": ep.loop.k * ep.scenario.ts,
-            "distance_to_goal_m": float(ep.dist[i]),
-            "collision": bool(hit is not None and hit[i]),
-            "arrived": bool(ep.arrived[i]),
-        }
+        return self._ep.info(self._index[agent], hit)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:

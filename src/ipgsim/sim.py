@@ -115,9 +115,10 @@ class ClosedLoop:
     perception like anyone else.
 
     Attributes:
-        x: the current joint state ``(N, 4)``; ``k``: steps taken; ``vis``: who saw whom
-            at the last step ``(N, N)`` (before the first step: who sees whom now).
-        stop: why the run ended (``"collision"``, ``"success"``, ``"failure"``) or None.
+        x: the current joint state ``(N, 4)``; ``k``: steps taken; ``vis``: who sees whom
+            in the current state ``(N, N)`` (what the planners will see at the next step).
+        stop: why the run ended (``"collision"``, ``"success"``, ``"failure"``) or None;
+            a run that has ended takes no more steps.
     """
 
     def __init__(
@@ -126,9 +127,10 @@ class ClosedLoop:
         self.scenario = scenario
         self.config = config = config or SimConfig()
         n, T = scenario.n_agents, scenario.horizon
-        self.external = tuple(sorted(set(int(i) for i in external)))
-        if any(not 0 <= i < n for i in self.external):
-            raise ValueError(f"external agents must be in 0..{n - 1}, not {list(external)}")
+        ext = list(external)
+        if any(isinstance(i, bool) or not float(i).is_integer() or not 0 <= i < n for i in ext):
+            raise ValueError(f"external agents must be indices in 0..{n - 1}, not {ext}")
+        self.external = tuple(sorted({int(i) for i in ext}))
         self.planners = make_planners(scenario, config.planner, exclude=self.external)
         self.memories: list[Memory] = [p.init_memory() for p in self.planners]
         self.radii = np.array([a.radius for a in scenario.params])
@@ -138,7 +140,7 @@ class ClosedLoop:
         self.x = scenario.starts.copy()
         self.states = [self.x]
         self.k = 0
-        self.vis = np.asarray(visibility(self.x, self.radii, self.wa, scenario.perception))
+        self.vis = self._visibility(self.x)
         self.last_plan = np.zeros((n, T, 2))  # each agent's last good planned controls, shifted
         self.has_plan = np.zeros(n, bool)
         self.streak = np.zeros(n, int)
@@ -151,14 +153,10 @@ class ClosedLoop:
     def step(self, external_u: Mapping[int, Sequence[float]] | None = None) -> str | None:
         """Advance one step of ``scenario.ts`` seconds; returns :attr:`stop`."""
         sc, config, ts = self.scenario, self.config, self.scenario.ts
-        external_u = external_u or {}
-        missing = [i for i in self.external if i not in external_u]
-        if missing:
-            raise ValueError(f"no control given for external agent(s) {missing}")
-        x = self.x
-        # numpy arrays go straight into the jitted calls: that transfer is ~6 us, while
-        # jnp.asarray first is an eager conversion of ~25 us each
-        vis = np.asarray(visibility(x, self.radii, self.wa, sc.perception))
+        if self.stop is not None:
+            raise RuntimeError(f"the run has ended ({self.stop}) and takes no more steps")
+        given = self._external_controls(external_u or {})  # checked before anything moves
+        x, vis = self.x, self.vis
         ctx = StepContext(self.k, x, vis)
         outs = []
         for pi, planner in enumerate(self.planners):
@@ -167,15 +165,14 @@ class ClosedLoop:
         u, plans, preds, stats, fault = gather_outputs(
             self.planners, outs, x, self.last_plan, self.has_plan, sc
         )
-        for i in self.external:
-            u[i] = np.asarray(external_u[i], float).reshape(2)
-        if not np.isfinite(u[list(self.external)]).all():
-            raise ValueError("external controls must be finite numbers")
+        for i, ui in given.items():
+            u[i] = ui
         self.streak = np.where(fault, self.streak + 1, 0)
         self.last_plan = np.concatenate([self.last_plan[:, 1:], self.last_plan[:, -1:]], axis=1)
         u = np.clip(u, self.u_lo, self.u_hi)
         x = np.asarray(_step(x, u, ts))
-        self.x, self.vis, self.k = x, vis, self.k + 1
+        self.x, self.k = x, self.k + 1
+        self.vis = self._visibility(x)
         self.states.append(x)
         rec = self.rec
         rec["controls"].append(u)
@@ -203,6 +200,32 @@ class ClosedLoop:
             log.info("%s: success at %.1f s", sc.name, self.k * ts)
             self.stop = "success"
         return self.stop
+
+    def _visibility(self, x: np.ndarray) -> np.ndarray:
+        # numpy arrays go straight into the jitted calls: that transfer is ~6 us, while
+        # jnp.asarray first is an eager conversion of ~25 us each
+        return np.asarray(visibility(x, self.radii, self.wa, self.scenario.perception))
+
+    def _external_controls(self, given: Mapping[int, Sequence[float]]) -> dict[int, np.ndarray]:
+        """The controls of the external agents as ``(2,)`` arrays, or a ValueError."""
+        extra = sorted(set(given) - set(self.external))
+        if extra:
+            raise ValueError(f"agent(s) {extra} are not controlled from outside")
+        missing = [i for i in self.external if i not in given]
+        if missing:
+            raise ValueError(f"no control given for external agent(s) {missing}")
+        out = {}
+        for i in self.external:
+            try:
+                ui = np.asarray(given[i], float).reshape(2)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"the control of agent {i} must be 2 numbers [accel, yaw_rate]"
+                ) from None
+            if not np.isfinite(ui).all():
+                raise ValueError(f"the control of agent {i} must be finite numbers, not {ui}")
+            out[i] = ui
+        return out
 
     def episode(self, wall: float = 0.0) -> Episode:
         """The :class:`Episode` recorded so far."""
