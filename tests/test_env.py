@@ -60,6 +60,23 @@ def test_replaying_the_closed_loops_controls_reproduces_it():
     assert total == pytest.approx(d0 - d1 + 10.0 * info["arrived"], abs=1e-9)
 
 
+def test_the_recorded_episode_names_your_agent_external(tmp_path):
+    from ipgsim import io, viz
+
+    env = NavEnv("hetero_vanilla", agent=1)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step([1.0, 0.0])
+    ep = env.episode()
+    assert [ep.planner_of(i) for i in range(2)] == ["ipg", "external"]
+    assert set(io.trajectory_table(ep).column("planner").to_pylist()) == {"ipg", "external"}
+    assert viz.legend_handles(ep)[1].get_label() == "agent 1 (external, s = 1.7 m)"
+    io.write_run(ep, tmp_path / "run")
+    back = io.load_run(tmp_path / "run")
+    assert back.planner_of(1) == "external"
+    np.testing.assert_array_equal(back.states, ep.states)
+
+
 def test_the_planning_agent_keeps_clear_of_a_policy_that_ignores_it():
     """Your agent drives straight for its goal at 1 m/s, blind to the IPG agent crossing its
     path; the IPG agent gets out of its way: no collision, and it still arrives."""

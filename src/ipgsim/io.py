@@ -210,7 +210,7 @@ def trajectory_table(ep: Episode, method: str | None = None, seed: int | None = 
         "step": pa.array(step, pa.int32()),
         "t": pa.array(step * sc.ts, pa.float64()),
         "agent": pa.array(agent, pa.int32()),
-        "planner": pa.array([sc.planners[i] for i in agent], pa.string()),
+        "planner": pa.array([ep.planner_of(int(i)) for i in agent], pa.string()),
         "x": pa.array(flat[:, 0]),
         "y": pa.array(flat[:, 1]),
         "theta": pa.array(flat[:, 2]),

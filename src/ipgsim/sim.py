@@ -90,6 +90,11 @@ class Episode:
     def n_steps(self) -> int:
         return len(self.controls)
 
+    def planner_of(self, i: int) -> str:
+        """What drove agent ``i``: its scenario planner, or ``"external"`` where a policy
+        outside ipgsim did (:class:`ClosedLoop` with ``external``; ``info["external"]``)."""
+        return "external" if i in self.info.get("external", ()) else self.scenario.planners[i]
+
     @property
     def times(self) -> np.ndarray:
         """Time (s) of each recorded state, ``(K+1,)``."""
@@ -229,7 +234,10 @@ class ClosedLoop:
 
     def episode(self, wall: float = 0.0) -> Episode:
         """The :class:`Episode` recorded so far."""
-        return build_episode(self.scenario, self.states, self.rec, self.config, self.failure, wall)
+        ep = build_episode(self.scenario, self.states, self.rec, self.config, self.failure, wall)
+        if self.external:
+            ep.info["external"] = list(self.external)
+        return ep
 
 
 def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:

@@ -316,7 +316,7 @@ def legend_handles(ep: Episode, with_planner: bool = True, ego: int | None = Non
     for i, a in enumerate(ep.scenario.agents):
         label = f"agent {i}"
         if with_planner:
-            label += f" ({a.planner}, s = {a.params.safety:g} m)"
+            label += f" ({ep.planner_of(i)}, s = {a.params.safety:g} m)"
         else:
             label += f" (s = {a.params.safety:g} m)"
         hs.append(Patch(fc=mcolors.to_rgba(agent_color(i), 0.55), ec=agent_color(i), label=label))
