@@ -16,8 +16,10 @@ Method (see google/trajax and ALTRO for the same structure):
   exact Hessians of the stage merit, Gauss-Newton dynamics, Cholesky of ``Q_uu + rho I`` with an
   adaptive regulariser ``rho`` (raised on a failed factorisation or a failed line search,
   lowered after a successful step).
-* The line search tries the step sizes ``1, 1/2, 1/4, ...`` in one batched forward pass and
-  takes the largest that satisfies the Armijo condition; a NaN or inf merit counts as failure.
+* The line search tries the step sizes ``1, 1/2, 1/4, ...`` one forward pass after another
+  and takes the first (largest) that satisfies the Armijo condition; a NaN or inf merit counts
+  as failure. (Pricing all of them in one vmapped pass was slower on CPU: the passes cost in
+  proportion to their width, and most searches accept the first step.)
 * When the inner iLQR stalls (relative decrease below ``rel_tol``) the multipliers are updated
   and penalties raised where a constraint is still violated, until every constraint holds to
   ``constraint_tol`` or ``max_outer`` updates are spent.
