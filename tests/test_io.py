@@ -280,6 +280,7 @@ def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
         "trajectories.parquet", "plans.npz", "eth_ucy.txt", "scenario.yaml", "summary.json",
         "snapshot.png", "animation.gif", "animation.mp4",
     }  # fmt: skip
+    assert names == set(cli.RUN_FILES)  # what --force replaces is what a run writes
     ep = io.load_run(out)
     assert ep.info["seed"] == 4 and ep.info["method"] == "ipg"
     assert ep.n_steps == 5

@@ -100,6 +100,7 @@ def test_report_command(payload, tmp_path, monkeypatch, capsys):
     code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == ["extra_time.png", "outcomes.png", "report.md"]
+    assert sorted(cli.REPORT_FILES) == sorted(p.name for p in out.iterdir())
     code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
     assert code == 2 and "--force" in err  # refuses to overwrite
 

@@ -391,6 +391,11 @@ def test_staged_output_is_all_or_nothing(tmp_path):
     assert (out / "f.txt").read_text() == "2" and (out / "keep.txt").exists()
     assert not (out / "sub" / "g.txt").exists()
     assert sorted(p.name for p in out.parent.iterdir()) == ["out"]  # no staging folder left
+    (out / "old=1").mkdir()
+    with cli._staged(out, ("f.txt", "sub", "old=*")) as stage:  # what this command writes
+        (stage / "f.txt").write_text("3")
+    # an earlier run's files that this one did not write are gone; the user's are kept
+    assert sorted(p.name for p in out.iterdir()) == ["f.txt", "keep.txt"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -450,11 +455,83 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             ["generate", "narrow_way", "--obstacle-agents", "some", "--out", "g"],
             "error: --obstacle-agents must be a whole number >= 0 or 'all', not 'some'",
         ),
+        (
+            ["bench", "--cases", "random", "--trials", "1", "--seed", "-1", "--json", "b.json"],
+            "error: --seed must be a whole number >= 0, not -1",
+        ),
+        (["generate", "narrow_way", "--seed", "-3", "--out", "g"], "error: --seed must be"),
+        (
+            ["generate", "t_intersection", "--jitter", "nan", "--out", "g"],
+            "error: --jitter must be a finite number >= 0 (m and rad), not nan",
+        ),
+        (["generate", "t_intersection", "--jitter", "-1", "--out", "g"], "error: --jitter must"),
+        (
+            ["generate", "narrow_way", "--dask", "foo", "--out", "g"],
+            "error: cannot reach --dask foo: ",
+        ),
+        (["bench", "--jobs", "0", "--json", "b.json"], "error: --jobs must be at least 1"),
+        (["generate", "narrow_way", "--jobs", "0", "--out", "g"], "error: --jobs must be"),
+        (
+            ["generate", "narrow_way", "--engine", "fast", "--out", "g"],
+            "error: --engine must be one of auto, loop, lockstep, not 'fast'",
+        ),
     ):
         code, out, err = _main(monkeypatch, capsys, *args)
         assert code == 2 and err.startswith(message), (args, err)
         assert "Traceback" not in err
     assert list(work.iterdir()) == []
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(monkeypatch, capsys, tmp_path):
+    (tmp_path / "afile").write_text("")
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    under = tmp_path / "afile" / "x"
+    cases = [
+        (["run", "narrow_way", "--out", str(under / "y")], "--out", under / "y"),
+        (["bench", "--json", str(under / "r.json")], "--json", under / "r.json"),
+        (["bench", "--report", str(under)], "--report", under),
+        (["generate", "narrow_way", "--out", str(under)], "--out", under),
+    ]
+    for args, option, path in cases:
+        code, out, err = _main(monkeypatch, capsys, *args)
+        assert code == 2, (args, err)
+        assert err == f"error: {option} {path}: {tmp_path / 'afile'} is a file, not a folder\n"
+    if Path("/proc/self").is_dir():  # a folder nobody can create entries in, even root
+        code, out, err = _main(monkeypatch, capsys, "demo", "--out", "/proc/ipgsim-demo")
+        assert code == 2
+        assert err.startswith("error: --out /proc/ipgsim-demo: cannot write in /proc (")
+    assert list(work.iterdir()) == [] and (tmp_path / "afile").read_text() == ""
+
+
+def test_sigterm_leaves_no_partial_output(tmp_path):
+    """A ``kill`` while the outputs are being written (an animation takes seconds) removes the
+    staging folder, as Ctrl-C does; exit status 143."""
+    import signal
+    import time
+
+    env = {**os.environ, "IPGSIM_CACHE": ""}
+    p = subprocess.Popen(
+        [str(IPGSIM), "run", "t_intersection", "--out", "r"],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not any(tmp_path.glob(".r.*.tmp/*")) and time.monotonic() < deadline:
+            assert p.poll() is None, p.stderr.read()
+            time.sleep(0.02)
+        p.send_signal(signal.SIGTERM)
+        _, stderr = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 143, stderr
+    assert stderr.splitlines()[-1] == "terminated" and "Traceback" not in stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_usage_errors_are_one_line_with_the_command_to_ask(monkeypatch, capsys, tmp_path):

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import json
 import logging
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -22,6 +24,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     help="Multi-agent navigation interactions with Imagined Potential Games.",
+    epilog="Add --debug to any command for the traceback of an internal error.",
 )
 console = Console()
 err = Console(stderr=True)
@@ -60,12 +63,43 @@ class UsageError(Exception):
 
 _ON_ABORT: dict[str, str | None] = {"hint": None}  # what main() says after Ctrl-C
 
+# What a run / a report / a sweep writes into its folder: with --force these replace an
+# earlier run's, and those this run does not write (an animation, a sweep value) go
+RUN_FILES = (
+    "trajectories.parquet",
+    "plans.npz",
+    "eth_ucy.txt",
+    "scenario.yaml",
+    "summary.json",
+    "snapshot.png",
+    "animation.gif",
+    "animation.mp4",
+)
+REPORT_FILES = ("report.md", "outcomes.png", "extra_time.png")
+SWEEP_FILES = ("sweep.json", "sweep.png", "Q=*", "D=*", "s=*")  # a folder per SWEEP_PARAMS value
+
+
+def _check_writable(path: Path, option: str) -> None:
+    """Refuse an output path that cannot be created: under a file, or in a folder where
+    nothing can be written (read-only, ``/proc``). Outputs are staged next to ``path``, so
+    its nearest existing parent is tried with an empty folder, removed at once."""
+    parent = path.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{option} {path}: {parent} is a file, not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".ipgsim-probe-", dir=parent))
+    except OSError as e:
+        raise UsageError(f"{option} {path}: cannot write in {parent} ({e.strerror})") from None
+
 
 def _check_out(out: Path, force: bool, option: str = "--out") -> None:
-    """Refuse an output folder that is a file, or that exists and is not empty (unless
-    ``force``): checked before any work, so a refusal costs nothing."""
+    """Refuse an output folder that is a file, that cannot be written, or that exists and
+    is not empty (unless ``force``): checked before any work, so a refusal costs nothing."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"{option} {out} exists and is not a folder")
+    _check_writable(out, option)
     if out.is_dir() and not force and any(out.iterdir()):
         raise UsageError(
             f"{option} {out} exists and is not empty; pass --force to overwrite its files"
@@ -73,10 +107,13 @@ def _check_out(out: Path, force: bool, option: str = "--out") -> None:
 
 
 @contextlib.contextmanager
-def _staged(out: Path):
+def _staged(out: Path, replaces: tuple[str, ...] = ()):
     """A fresh folder next to ``out`` to write into. On success its contents move into
-    ``out`` (created if needed; entries of the same name are replaced, others kept); on any
-    failure it is removed, with the parent folders it created, so no partial output is left."""
+    ``out`` (created if needed; entries of the same name are replaced, and entries matching
+    a pattern of ``replaces``, the names this command writes, are removed when this run did
+    not write them, so an earlier run's files do not pass for this one's; others are kept);
+    on any failure it is removed, with the parent folders it created, so no partial output
+    is left."""
     created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
@@ -88,12 +125,23 @@ def _staged(out: Path):
         if not out.exists():
             os.replace(tmp, out)
             return
+        written = {entry.name for entry in tmp.iterdir()}
+        stale = [
+            p
+            for p in out.iterdir()
+            if p.name not in written and any(fnmatch.fnmatchcase(p.name, r) for r in replaces)
+        ]
         for entry in sorted(tmp.iterdir()):
             target = out / entry.name
             if target.is_dir() and not target.is_symlink():
                 shutil.rmtree(target)
             os.replace(entry, target)
         tmp.rmdir()
+        for p in stale:
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         for p in created:  # deepest first
@@ -180,7 +228,10 @@ def bench(
         typer.Option(help="Planners' terminal condition: 'constraint' (x(T) = goal) or 'cost'."),
     ] = "constraint",
     max_time: Annotated[
-        float, typer.Option(help="Record runs this long (s), to report longer limits too.")
+        float,
+        typer.Option(
+            help="Record runs this long (s; at least --time-limit), to report longer limits too."
+        ),
     ] = 15.0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
     resume: Annotated[
@@ -216,11 +267,15 @@ def bench(
     elif cases == "random":
         if trials < 1:
             raise UsageError("--trials must be at least 1")
+        if seed < 0:  # SeedSequence takes only non-negative entropy
+            raise UsageError(f"--seed must be a whole number >= 0, not {seed}")
         case_list = scenarios.random_narrow_way(trials, seed)
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
     if not ms:
         raise UsageError("--methods names no method")
+    if jobs < 1:
+        raise UsageError("--jobs must be at least 1")
     for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):
         if not (v > 0 and v < float("inf")):
             raise UsageError(f"{opt} must be a positive number of seconds, not {v}")
@@ -229,6 +284,7 @@ def bench(
             raise UsageError(f"--json {json_out} is a folder")
         if json_out.exists() and not force:
             raise UsageError(f"--json {json_out} exists; pass --force to overwrite it")
+        _check_writable(json_out, "--json")
     if report is not None:
         _check_out(report, force, "--report")
     if max_time < time_limit:
@@ -307,7 +363,7 @@ def bench(
 def _write_report(payload: dict, out: Path, with_paper: bool) -> None:
     from ipgsim import report as rep
 
-    with _staged(out) as stage:
+    with _staged(out, REPORT_FILES) as stage:
         rep.write_report(payload, stage, PAPER_TABLE if with_paper else None)
     console.print(f"report written to {out / 'report.md'}")
 
@@ -518,12 +574,13 @@ def generate(
     from ipgsim.sim import SimConfig
 
     sim = SimConfig(record_plans=False, planner=_planner(row_solves, obstacle_agents))
+    _check_writable(out, "--out")
     try:
         spec = dataset.spec_from_options(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
         )
         dataset.check_out(spec, out, resume, force)
-        with _progress() as prog, dataset.open_executor(jobs, dask) as ex:
+        with dataset.open_executor(jobs, dask) as ex, _progress() as prog:
             task = prog.add_task(f"{scenario} ({ex.label})", total=None)
             manifest = dataset.generate(
                 spec,
@@ -564,7 +621,7 @@ def demo(
     with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
         ep = run(sc)
     ep.info.update(method="ipg", seed=None)
-    with _staged(out) as stage:
+    with _staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, "ipg", None, animation=True, mp4=False)
     o = ep.outcome()
     console.print(
@@ -672,7 +729,7 @@ def run_cmd(
     ep.info.update(method=label, seed=seed)
     if planner.max_obstacle_agents != 0:
         ep.info.update(obstacle_agents=obstacle_agents)
-    with _staged(out) as stage:
+    with _staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, label, seed, animation)
     o = ep.outcome()
     console.print(
@@ -770,7 +827,7 @@ def sweep(
             episodes.append(ep)
             prog.advance(task)
     rows = []
-    with _staged(out) as stage:
+    with _staged(out, SWEEP_FILES) as stage:
         for v, ep in zip(vals, episodes, strict=True):
             s = io.summary(ep, method=label)
             rows.append({"value": v, "outcome": s["outcome"], "agents": s["agents"]})
@@ -798,7 +855,9 @@ def list_scenarios() -> None:
 
     for name in scenarios.builtin_names():
         sc = scenarios.load_scenario(name)
-        console.print(f"[bold]{name}[/]: {sc.description or ''} ({sc.n_agents} agents)")
+        console.print(
+            f"[bold]{name}[/]: {sc.description or ''} ({sc.n_agents} agents)", soft_wrap=True
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -883,10 +942,20 @@ def _print_error(text: str) -> None:
     err.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
+class _Terminated(BaseException):
+    """SIGTERM (a ``kill``, a batch system's time limit), raised in the main thread so that
+    output staging cleans up as on Ctrl-C. A BaseException: no ``except Exception`` eats it."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated
+
+
 def main() -> None:
     debug = "--debug" in sys.argv
     if debug:
         sys.argv.remove("--debug")
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
         code = app(standalone_mode=False)
@@ -900,6 +969,10 @@ def main() -> None:
     except KeyboardInterrupt:
         _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
         sys.exit(130)
+    except _Terminated:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _print_error("terminated" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
+        sys.exit(143)  # 128 + SIGTERM, as a shell reports a process killed by it
     except Exception as e:  # noqa: BLE001 - the CLI reports, --debug shows the traceback
         if isinstance(e, typer.Exit):
             sys.exit(e.exit_code)

@@ -153,6 +153,8 @@ class DatasetSpec:
     def validate(self) -> None:
         if self.count < 1:
             raise DatasetError("--count must be at least 1")
+        if self.seed < 0:  # SeedSequence takes only non-negative entropy
+            raise DatasetError(f"--seed must be a whole number >= 0, not {self.seed}")
         if self.batch < 1:
             raise DatasetError("--batch must be at least 1")
         if not self.methods:
@@ -163,7 +165,9 @@ class DatasetSpec:
         if len(set(self.methods)) != len(self.methods):
             raise DatasetError("--methods lists a method twice")
         if self.engine not in ENGINES:
-            raise DatasetError(f"--engine must be one of {', '.join(ENGINES)}")
+            raise DatasetError(
+                f"--engine must be one of auto, {', '.join(ENGINES)}, not {self.engine!r}"
+            )
         if self.time_limit is not None and not (
             math.isfinite(self.time_limit) and self.time_limit > 0
         ):
@@ -656,7 +660,11 @@ def open_executor(jobs: int | None = None, dask: str | None = None) -> Executor:
     if jobs is not None and jobs < 1:
         raise DatasetError("--jobs must be at least 1")
     if dask:
-        return make_executor(jobs or (os.cpu_count() or 1), dask)
+        try:
+            return make_executor(jobs or (os.cpu_count() or 1), dask)
+        except (OSError, ValueError, TimeoutError) as e:  # a bad address, nobody listening
+            where = "start a local Dask cluster" if dask == "local" else f"reach --dask {dask}"
+            raise DatasetError(f"cannot {where}: {e}") from None
     jobs = jobs or 1
     if jobs == 1:
         worker_setup()

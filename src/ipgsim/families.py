@@ -211,6 +211,8 @@ def _jittered(base: str) -> Callable[..., Scenario]:
     def sample(rng, name, jitter: float | None = None, **_):
         sc = load_scenario(base)
         j = 0.15 if jitter is None else float(jitter)
+        if not (math.isfinite(j) and j >= 0):
+            raise ScenarioError(f"--jitter must be a finite number >= 0 (m and rad), not {jitter}")
         if j == 0:
             return replace(sc, name=name)
 
