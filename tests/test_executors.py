@@ -124,3 +124,14 @@ def test_worker_cores_are_distinct_or_none():
     cores = worker_cores(n)
     assert len(set(cores)) == len(cores) == n
     assert worker_cores(n + 1) == []
+
+
+def test_a_cache_path_that_is_a_file_is_not_used(tmp_path):
+    """IPGSIM_CACHE naming a file: no persistent cache (one warning) instead of JAX's
+    warning with a traceback at every compile; a missing folder is created."""
+    from ipgsim.executors import _usable_cache
+
+    (tmp_path / "f").write_text("")
+    assert not _usable_cache(str(tmp_path / "f"))
+    assert not _usable_cache(str(tmp_path / "f" / "sub"))
+    assert _usable_cache(str(tmp_path / "new" / "jax")) and (tmp_path / "new" / "jax").is_dir()

@@ -27,11 +27,14 @@ This module imports neither JAX nor Dask at import time.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 THREAD_ENV = {
     "OMP_NUM_THREADS": "1",
@@ -161,6 +164,7 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
     cache = default_cache() if cache is None else cache
     if cache == _SETUP_DONE:
         return
+    requested = cache
     if threads:
         for k, v in worker_env(cache).items():
             if k == "XLA_FLAGS":
@@ -171,6 +175,11 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
 
     import ipgsim  # noqa: F401  (float64)
 
+    if cache and not _usable_cache(cache):
+        log.warning(
+            "IPGSIM_CACHE %s is not a folder that can be written; no compilation cache", cache
+        )
+        cache = ""
     if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
@@ -178,7 +187,17 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
         _start_cpu_backend(core)
     if threads:
         _restore_malloc_thresholds()
-    _SETUP_DONE = cache
+    _SETUP_DONE = requested
+
+
+def _usable_cache(cache: str) -> bool:
+    """The cache folder exists or can be made, and is writable (else JAX warns at each
+    compile with a traceback-like message)."""
+    try:
+        Path(cache).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(cache, os.W_OK | os.X_OK)
 
 
 def _pool_init(cache: str, cores) -> None:
