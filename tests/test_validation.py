@@ -310,6 +310,49 @@ def test_every_problem_is_reported_at_once(monkeypatch, capsys, tmp_path):
     assert [f"{p}: {q}" for q in scenario_problems(d)] == lines
 
 
+def test_an_agent_with_an_invalid_field_still_gets_its_other_checks():
+    """An agent whose start is malformed still has its inverted input bounds reported, and one
+    whose Q is malformed its start speed outside v_bounds and its goal inside an obstacle;
+    checks that would need an invalid field (here the radius) are left out, not made up."""
+    d = copy.deepcopy(BASE)
+    _set(
+        "agents.0.start",
+        [0.0, 1.0, 0.0],
+        "agents.0.u_min",
+        [2.0, 2.0],
+        "agents.0.u_max",
+        [-2.0, -2.0],
+        "agents.1.Q",
+        "high",
+        "agents.1.start",
+        [8.0, -1.0, 3.14, 9.0],
+        "agents.1.goal",
+        [4.0, 2.0, 3.14, 0.0],
+    )(d)
+    assert scenario_problems(d) == [
+        scenarios.Problem("agents.0.start", "expected 4 numbers [px, py, theta, v], got 3"),
+        scenarios.Problem(
+            "agents.1.Q", "expected a list of 4 numbers [q_px, q_py, q_theta, q_v], got text 'high'"
+        ),
+        scenarios.Problem(
+            "agents.0.u_min/u_max",
+            "lower input bound exceeds the upper one: accel 2 > -2, yaw_rate 2 > -2",
+        ),
+        scenarios.Problem("agents.1.start", "speed 9 outside v_bounds [-5, 5]"),
+        scenarios.Problem(
+            "agents.1.goal",
+            "body (radius 0.4 m) at (4, 2) overlaps an obstacle (world.circles.0)",
+        ),
+    ]
+    _set("agents.1.radius", -1.0)(d)  # now the placement of agent 1 cannot be checked
+    assert [q.path for q in scenario_problems(d)] == [
+        "agents.0.start",
+        "agents.1.radius",
+        "agents.1.Q",
+        "agents.0.u_min/u_max",
+    ]
+
+
 def test_builtins_validate(monkeypatch, capsys):
     names = scenarios.builtin_names()
     code, out, err = _main(monkeypatch, capsys, "validate", *names)

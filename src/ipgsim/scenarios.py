@@ -392,16 +392,21 @@ def _placement_problems(
     boundary: Sequence[float] | None,
     obstacles: Sequence[tuple[str, Circle | Polygon]],
     agents: Sequence[tuple[int, AgentSpec, str]],
+    partial: Sequence[tuple[int, AgentSpec, str | None, tuple[str, ...]]] = (),
 ) -> list[Problem]:
     """Bounds that contradict each other once defaults are merged, start and goal speeds
     outside ``v_bounds``, bodies outside ``boundary`` or overlapping an obstacle, start bodies
-    overlapping each other. ``agents`` are ``(index, spec, where u_min/u_max came from)``."""
+    overlapping each other. ``agents`` are ``(index, spec, where u_min/u_max came from)``;
+    ``partial`` agents (some of their fields invalid, see :func:`_partial_agent`) also say
+    which of their ``start``/``goal`` are valid: only those are placed, and they are left
+    out of the start-overlap check."""
     out: list[Problem] = []
     u_reported = set()
-    for i, a, u_path in agents:
+    every = [(i, a, u, ("start", "goal")) for i, a, u in agents] + list(partial)
+    for i, a, u_path, placed in sorted(every, key=lambda t: t[0]):
         p = a.params
         bad = [k for k in range(2) if p.u_min[k] > p.u_max[k]]
-        if bad and u_path not in u_reported:
+        if bad and u_path is not None and u_path not in u_reported:
             u_reported.add(u_path)
             names = ("accel", "yaw_rate")
             out.append(
@@ -412,6 +417,8 @@ def _placement_problems(
                 )
             )
         for what, state in (("start", a.start), ("goal", p.goal)):
+            if what not in placed:
+                continue
             path, q, r = f"agents.{i}.{what}", (state[0], state[1]), p.radius
             body = f"body (radius {r:g} m) at ({q[0]:g}, {q[1]:g})"
             if not p.v_bounds[0] <= state[3] <= p.v_bounds[1]:
@@ -524,17 +531,55 @@ def _partial_problems(data: dict[str, Any]) -> list[Problem]:
                 defaults.update(AgentDefaults.model_validate({k: v}).model_dump(exclude_none=True))
             except ValidationError:
                 continue
-    agents = []
+    agents, partial = [], []
     raw_agents = data.get("agents")
     for i, a in enumerate(raw_agents if isinstance(raw_agents, list) else []):
         try:
             m = AgentModel.model_validate(a)
         except ValidationError:
+            pa = _partial_agent(i, a, defaults) if isinstance(a, dict) else None
+            if pa is not None:
+                partial.append(pa)
             continue
         agents.append((i, _agent_spec(defaults, m), _u_path(i, m)))
     ts = _ok(_POSITIVE, data.get("ts", 0.1))
     time_limit = _ok(_POSITIVE, data.get("time_limit", 10.0))
-    return _time_problems(ts, time_limit) + _placement_problems(boundary, obstacles, agents)
+    return _time_problems(ts, time_limit) + _placement_problems(
+        boundary, obstacles, agents, partial
+    )
+
+
+_VEC4 = TypeAdapter(Vec4)
+
+
+def _partial_agent(
+    i: int, a: dict[str, Any], defaults: dict[str, Any]
+) -> tuple[int, AgentSpec, str | None, tuple[str, ...]] | None:
+    """An agent whose fields are not all valid, from those that are (key by key, the rest
+    from the defaults), so that its remaining problems (inverted input bounds, a start
+    outside ``v_bounds`` or inside an obstacle) are reported together with the field
+    problems. A ``start`` or ``goal`` that is itself invalid is not placed."""
+    fields, invalid = dict(defaults), set()
+    for k, v in a.items():
+        if k in ("start", "goal"):
+            continue
+        try:
+            fields.update(AgentDefaults.model_validate({k: v}).model_dump(exclude_none=True))
+        except ValidationError:
+            invalid.add(k)
+    states = {k: _ok(_VEC4, a.get(k)) for k in ("start", "goal")}
+    # checks that use an invalid field are left out rather than made with a default
+    placed = () if invalid & {"radius", "v_bounds"} else tuple(k for k, v in states.items() if v)
+    fields.pop("planner", None)
+    try:
+        params = AgentParams(goal=tuple(states["goal"] or (0.0,) * 4), **fields)
+    except (TypeError, ValueError):
+        return None
+    own = "u_min" in a or "u_max" in a  # as _u_path says where the bounds came from
+    u_path = f"agents.{i}.u_min/u_max" if own else "agent_defaults.u_min/u_max"
+    if invalid & {"u_min", "u_max"}:
+        u_path = None
+    return i, AgentSpec(params, tuple(states["start"] or (0.0,) * 4), "ipg"), u_path, placed
 
 
 def _type_name(x: Any) -> str:
