@@ -75,6 +75,10 @@ def test_the_recorded_episode_names_your_agent_external(tmp_path):
     back = io.load_run(tmp_path / "run")
     assert back.planner_of(1) == "external"
     np.testing.assert_array_equal(back.states, ep.states)
+    s = io.summary(ep)  # summary.json: your agent is no IPG run, and has no solver figures
+    assert [a["planner"] for a in s["agents"]] == ["ipg", "external"]
+    assert s["run"]["method"] == "ipg+external" and s["agents"][1]["solver"] is None
+    assert s["solver"]["iterations"]["mean"] == ep.iterations[:, 0].mean() > 0
 
 
 def test_the_planning_agent_keeps_clear_of_a_policy_that_ignores_it():
@@ -216,12 +220,18 @@ def test_sampled_cases_follow_the_seed():
 
 
 def test_bad_arguments_are_refused():
-    with pytest.raises(ValueError, match="agent must be in 0..1"):
-        NavEnv("narrow_way", agent=2)
+    for agent in (2, 1.5, True):
+        with pytest.raises(ValueError, match=r"agent must be agent indices in 0..1 \(whole"):
+            NavEnv("narrow_way", agent=agent)
     with pytest.raises(ValueError, match="render_mode"):
         NavEnv("narrow_way", render_mode="human")
-    with pytest.raises(ValueError, match="controlled must name agents"):
-        ParallelNavEnv("narrow_way", controlled=[5])
+    for controlled in ([5], [0.7]):  # 0.7 is not agent 0
+        with pytest.raises(ValueError, match="controlled must be agent indices in 0..1"):
+            ParallelNavEnv("narrow_way", controlled=controlled)
+    with pytest.raises(ValueError, match="controlled must name at least one agent"):
+        ParallelNavEnv("narrow_way", controlled=[])
+    with pytest.raises(ValueError, match="collision_penalty must be a finite number"):
+        NavEnv("narrow_way", collision_penalty=np.nan)
     with pytest.raises(RuntimeError, match="reset"):
         NavEnv("narrow_way").step([0.0, 0.0])
     env = NavEnv("narrow_way")

@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ipgsim.dynamics import unicycle_step
-from ipgsim.metrics import collision_at, is_success
+from ipgsim.metrics import collision_at, is_success, steps_in
 from ipgsim.perception import visibility
 from ipgsim.planners import (
     Externals,
@@ -57,7 +57,7 @@ from ipgsim.planners import (
     make_planners,
     solve_rows,
 )
-from ipgsim.scenarios import Scenario
+from ipgsim.scenarios import Scenario, check_scenario
 from ipgsim.sim import STEP_STATS, Episode, SimConfig, build_episode, gather_outputs
 
 # ``--engine auto``: lockstep only on an accelerator, for shards of at least this many
@@ -222,6 +222,8 @@ def run_lockstep(scenarios: Sequence[Scenario], config: SimConfig | None = None)
             "run_lockstep needs scenarios of one shape (agents, horizon, "
             "planners, obstacles, perception)"
         )
+    for sc in scenarios:
+        check_scenario(sc)
     B = len(scenarios)
     sc0 = scenarios[0]
     n, T, ts = sc0.n_agents, sc0.horizon, sc0.ts
@@ -245,7 +247,7 @@ def run_lockstep(scenarios: Sequence[Scenario], config: SimConfig | None = None)
         r.rec = {k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *_NAMES)}
         runs.append(r)
     n_steps = [
-        int(round((sc.time_limit if config.max_time is None else config.max_time) / ts))
+        steps_in(sc.time_limit if config.max_time is None else config.max_time, ts)
         for sc in scenarios
     ]
     t_start = time.perf_counter()

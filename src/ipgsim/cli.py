@@ -421,7 +421,10 @@ def _bench_parallel(pairs, config, limits, done: dict, runs_path: Path | None, j
 
 def _print_table(tab: dict, time_limit: float, with_paper: bool) -> None:
     t = Table(title=f"Narrow way (time limit {time_limit:g} s)")
-    for col in ("method", "success", "deadlock", "collision", "AET (s)"):
+    # runs ended by a planner that kept failing: a column only when there are any
+    failures = any(row.get("solver_failure") for row in tab.values())
+    cols = ("method", "success", "deadlock", "collision", *(("failure",) if failures else ()))
+    for col in (*cols, "AET (s)"):
         t.add_column(col, justify="right" if col != "method" else "left")
     if with_paper:
         t.add_column("paper", justify="right", style="dim")
@@ -433,6 +436,7 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool) -> None:
             f"{row['success']}/{n}",
             f"{row['deadlock']}/{n}",
             f"{row['collision']}/{n}",
+            *((f"{row.get('solver_failure', 0)}/{n}",) if failures else ()),
             aet,
         ]
         if with_paper:

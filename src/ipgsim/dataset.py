@@ -143,7 +143,10 @@ class DatasetSpec:
     sim: SimConfig = field(default_factory=lambda: SimConfig(record_plans=False))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "methods", tuple(self.methods))
+        methods = self.methods
+        if isinstance(methods, str):  # "ipg,vanilla" as on the command line, not 3 letters
+            methods = [m.strip() for m in methods.split(",") if m.strip()]
+        object.__setattr__(self, "methods", tuple(methods))
         object.__setattr__(
             self,
             "options",
@@ -151,12 +154,21 @@ class DatasetSpec:
         )
 
     def validate(self) -> None:
+        for name in ("count", "seed", "batch"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer):
+                raise DatasetError(f"--{name} must be a whole number, not {v!r}")
         if self.count < 1:
             raise DatasetError("--count must be at least 1")
         if self.seed < 0:  # SeedSequence takes only non-negative entropy
             raise DatasetError(f"--seed must be a whole number >= 0, not {self.seed}")
         if self.batch < 1:
             raise DatasetError("--batch must be at least 1")
+        if self.sim.max_time is not None:
+            raise DatasetError(
+                "sim.max_time is not used by datasets (every case runs to its time limit); "
+                "set DatasetSpec.time_limit instead"
+            )
         if not self.methods:
             raise DatasetError("--methods needs at least one method")
         bad = [m for m in self.methods if m not in PLANNER_NAMES]

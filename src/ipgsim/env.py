@@ -35,6 +35,7 @@ them).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -43,7 +44,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ipgsim.metrics import goal_distances, overlaps
+from ipgsim.metrics import goal_distances, overlaps, steps_in
 from ipgsim.planners import brake_accel
 from ipgsim.scenarios import Scenario, load_scenario
 from ipgsim.sim import ClosedLoop, SimConfig
@@ -117,7 +118,17 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     env.render_mode = render_mode
     env.collision_penalty = float(collision_penalty)
     env.arrival_bonus = float(arrival_bonus)
+    for name in ("collision_penalty", "arrival_bonus"):
+        if not math.isfinite(getattr(env, name)):
+            raise ValueError(f"{name} must be a finite number, not {getattr(env, name)}")
     return _resolve(scenario, np.random.default_rng(0))
+
+
+def _index(i: Any, n: int, what: str) -> int:
+    """An agent index in ``0..n-1``; refuses floats (1.5 would silently become 1) and bools."""
+    if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < n:
+        raise ValueError(f"{what} must be agent indices in 0..{n - 1} (whole numbers), not {i!r}")
+    return int(i)
 
 
 class _Episode:
@@ -140,7 +151,7 @@ class _Episode:
         self.dist = goal_distances(self.loop.x, scenario.goals)
         self.arrived = self.dist < self.rules.arrive_tol
         limit = scenario.time_limit if config.max_time is None else config.max_time
-        self.n_steps = int(round(limit / scenario.ts))
+        self.n_steps = steps_in(limit, scenario.ts)
         self.over = False  # the run ended for everyone: collision, success or solver failure
         self.reason: str | None = None
 
@@ -205,9 +216,7 @@ class NavEnv(gymnasium.Env):
         render_mode: str | None = None,
     ) -> None:
         first = _settings(self, scenario, config, collision_penalty, arrival_bonus, render_mode)
-        if not 0 <= agent < first.n_agents:
-            raise ValueError(f"agent must be in 0..{first.n_agents - 1}, not {agent}")
-        self.agent = int(agent)
+        self.agent = _index(agent, first.n_agents, "agent")
         self.n_agents = first.n_agents
         self.observation_space = _observation_space(first.n_agents)
         self.action_space = _action_space(first, agent)
@@ -228,7 +237,7 @@ class NavEnv(gymnasium.Env):
         )
         return self._ep.obs(self.agent), self._info()
 
-    def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: Sequence[float]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._ep is None:
             raise RuntimeError("call reset() before step()")
         if self._done:
@@ -283,9 +292,12 @@ class ParallelNavEnv(ParallelEnv):
     ) -> None:
         first = _settings(self, scenario, config, collision_penalty, arrival_bonus, render_mode)
         n = first.n_agents
-        mine = list(range(n)) if controlled is None else sorted(set(int(i) for i in controlled))
-        if not mine or any(not 0 <= i < n for i in mine):
-            raise ValueError(f"controlled must name agents in 0..{n - 1}, not {controlled}")
+        if controlled is None:
+            mine = list(range(n))
+        else:
+            mine = sorted({_index(i, n, "controlled") for i in controlled})
+        if not mine:
+            raise ValueError("controlled must name at least one agent")
         self.n_agents = n
         self._index = {f"agent_{i}": i for i in mine}
         self.possible_agents = list(self._index)

@@ -48,7 +48,9 @@ class CaseResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def status(self, time_limit: float) -> str:
-        """``success``, ``collision`` or ``deadlock`` under ``time_limit`` (s)."""
+        """``success``, ``collision``, ``deadlock`` or ``solver_failure`` under ``time_limit``
+        (s), as :meth:`ipgsim.sim.Episode.outcome` says (a solver failure ends the run, so it
+        happened at ``recorded_s``)."""
         if (
             self.collision_time is not None
             and self.collision_time <= time_limit + 1e-9
@@ -57,6 +59,10 @@ class CaseResult:
             return "collision"
         if self.completion_time is not None and self.completion_time <= time_limit + 1e-9:
             return "success"
+        if "solver_failure" in self.status_by_limit.values() and (
+            self.recorded_s <= time_limit + 1e-9
+        ):
+            return "solver_failure"
         return "deadlock"
 
     def to_dict(self) -> dict[str, Any]:
@@ -161,14 +167,16 @@ def table(
     results: Sequence[CaseResult], time_limit: float, methods: Sequence[str] | None = None
 ) -> dict[str, dict[str, Any]]:
     """Table I under ``time_limit``: per method ``trials, success, deadlock, collision, aet_s``,
-    rates with Wilson 95% intervals, and ``aet_cases`` (successes with a centralized baseline).
+    ``solver_failure`` (runs ended by a planner that kept failing; 0 in the published
+    settings), rates with Wilson 95% intervals, and ``aet_cases`` (successes with a
+    centralized baseline).
     """
     methods = list(methods or dict.fromkeys(r.method for r in results))
     central = {r.case: r for r in results if r.method == "centralized"}
     out: dict[str, dict[str, Any]] = {}
     for m in methods:
         rs = [r for r in results if r.method == m]
-        counts = {"success": 0, "deadlock": 0, "collision": 0}
+        counts = {"success": 0, "deadlock": 0, "collision": 0, "solver_failure": 0}
         extra = []
         for r in rs:
             s = r.status(time_limit)

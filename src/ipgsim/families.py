@@ -86,6 +86,8 @@ def circle_swap(
     """``n`` agents on a circle swapping to their antipodes (un-jittered when ``rng`` is
     None, with ``safety`` for everyone; jittered and with drawn safety parameters otherwise).
     """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+        raise ScenarioError(f"circle_swap needs a whole number of agents >= 2, not {n!r}")
     R = circle_radius(n)
     half = R + 2.5
     world = World((-half, -half, half, half))

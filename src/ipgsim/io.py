@@ -368,6 +368,7 @@ def scenario_from_data(d: dict[str, Any]) -> Scenario:
 
 
 def write_scenario(sc: Scenario, path: str | Path) -> Path:
+    """``sc`` as a scenario file (YAML, every parameter spelled out), written atomically."""
     return write_text(
         path, yaml.safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
     )
@@ -409,8 +410,10 @@ def summary(
     format version).
     """
     sc = ep.scenario
-    method = method or _meta(ep, "method") or method_label(sc)
+    drivers = [ep.planner_of(i) for i in range(sc.n_agents)]  # "external": a policy's agent
+    method = method or _meta(ep, "method") or "+".join(dict.fromkeys(drivers))
     seed = seed if seed is not None else _meta(ep, "seed")
+    planned = np.array([i for i, d in enumerate(drivers) if d != "external"], int)
     o = ep.outcome(time_limit)
     radii = np.array([a.radius for a in sc.params])
     clear = min_clearance(np.asarray(ep.states), radii)
@@ -449,18 +452,18 @@ def summary(
         "agents": [
             {
                 "agent": i,
-                "planner": a.planner,
+                "planner": drivers[i],
                 "safety": a.params.safety,
                 "radius": a.params.radius,
                 "arrival_time": o.arrival_times[i],
                 "min_clearance_agents": _none_if_nan(clear[i]),
                 "min_clearance_obstacles": _none_if_nan(obs[i]),
                 "path_length": float(length[i]),
-                "solver": solver(slice(i, i + 1)),
+                "solver": solver(slice(i, i + 1)) if drivers[i] != "external" else None,
             }
             for i, a in enumerate(sc.agents)
         ],
-        "solver": solver(slice(None)),
+        "solver": solver(planned),  # over the agents ipgsim planned for
         "run": {
             "format_version": FORMAT_VERSION,
             "scenario": sc.name,
@@ -479,6 +482,7 @@ def summary(
 
 
 def write_summary(ep: Episode, path: str | Path, **kw: Any) -> Path:
+    """:func:`summary` of ``ep`` (``kw``: its options) as JSON, written atomically."""
     return write_json(path, summary(ep, **kw))
 
 

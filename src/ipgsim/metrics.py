@@ -35,6 +35,14 @@ class OutcomeRules:
     collision_tol: float = 0.15
     arrive_tol: float = 0.5
 
+    def __post_init__(self) -> None:
+        if self.success_rule not in ("sum", "each"):
+            raise ValueError(f"success_rule must be 'sum' or 'each', not {self.success_rule!r}")
+        for name in ("success_tol", "collision_tol", "arrive_tol"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite distance >= 0 (m), not {v}")
+
 
 def goal_distances(states: np.ndarray, goals: np.ndarray) -> np.ndarray:
     """Position distance to goal ``(..., N)`` for states ``(..., N, 4)`` and goals ``(N, 4)``."""
@@ -153,15 +161,31 @@ class Outcome:
     reason: str | None = None
 
 
+def steps_in(seconds: float, ts: float) -> int:
+    """The whole steps of ``ts`` seconds that fit in ``seconds``: a run limited to 0.55 s at
+    0.1 s takes 5 steps, never one past the limit. (The tolerance absorbs rounding in
+    ``seconds / ts``, e.g. ``0.3 / 0.1 = 2.9999999999999996``.)"""
+    return int(math.floor(seconds / ts + 1e-9))
+
+
+def check_time_limit(time_limit: float, what: str = "time_limit") -> float:
+    """``time_limit`` as a float, refused unless a finite number of seconds > 0."""
+    t = float(time_limit)
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(f"{what} must be a positive number of seconds, not {time_limit}")
+    return t
+
+
 def outcome(
     states: np.ndarray, scenario: Scenario, rules: OutcomeRules, time_limit: float | None = None
 ) -> Outcome:
     """Outcome of the recorded states ``(K+1, N, 4)`` under ``time_limit`` (s; default the
     scenario's). States recorded beyond the limit are ignored, so one long run answers for
-    every shorter limit."""
+    every shorter limit; a success or collision after the last whole step within the limit
+    does not count."""
     ts = scenario.ts
-    limit = scenario.time_limit if time_limit is None else time_limit
-    last = min(len(states) - 1, int(round(limit / ts)))
+    limit = check_time_limit(scenario.time_limit if time_limit is None else time_limit)
+    last = min(len(states) - 1, steps_in(limit, ts))
     states = states[: last + 1]
     radii = np.array([a.radius for a in scenario.params])
     goals = scenario.goals
@@ -201,6 +225,8 @@ def path_length(states: np.ndarray) -> np.ndarray:
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """Wilson score interval (95% by default) for ``k`` successes out of ``n``."""
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, not k = {k}, n = {n}")
     if n == 0:
         return (0.0, 1.0)
     p = k / n
@@ -210,7 +236,7 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def obstacle_clearance(states: np.ndarray, scenario) -> np.ndarray:
+def obstacle_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Smallest gap (m) of each agent's body to any obstacle or the boundary over a run of
     joint ``states (K+1, N, 4)`` in ``scenario``'s world. Returns ``(N,)``."""
     radii = np.array([a.radius for a in scenario.params])

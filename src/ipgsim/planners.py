@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -112,6 +113,37 @@ class PlannerConfig:
     max_neighbors: int | None = 4
     max_obstacle_agents: int | None = 0
     row_solves: Literal["auto", "vmap", "map"] = "vmap"
+
+    def __post_init__(self) -> None:
+        def whole(name: str, low: int, none_ok: bool = False) -> None:
+            v = getattr(self, name)
+            if v is None and none_ok:
+                return
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+                tail = " or None" if none_ok else ""
+                raise ValueError(f"{name} must be a whole number >= {low}{tail}, not {v!r}")
+
+        for name, allowed in (
+            ("terminal", ("constraint", "cost")),
+            ("fallback", ("previous", "resolve")),
+            ("row_solves", ROW_SOLVES),
+            ("estimator", tuple(ESTIMATORS)),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"{name} must be one of {', '.join(allowed)}, not {getattr(self, name)!r}"
+                )
+        for name in ("terminal_weight", "plan_tol", "stall_distance"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, not {v}")
+        if not (math.isfinite(self.stall_speed) and self.stall_speed >= 0):
+            raise ValueError(
+                f"stall_speed must be a finite speed >= 0 (m/s), not {self.stall_speed}"
+            )
+        whole("rescue_iter", 0)
+        whole("max_neighbors", 1, none_ok=True)
+        whole("max_obstacle_agents", 0, none_ok=True)
 
 
 ROW_SOLVES = ("auto", "vmap", "map")

@@ -293,10 +293,12 @@ class Scenario:
 
     @property
     def n_agents(self) -> int:
+        """Number of agents ``N``."""
         return len(self.agents)
 
     @property
     def params(self) -> tuple[AgentParams, ...]:
+        """Each agent's parameters, in agent order."""
         return tuple(a.params for a in self.agents)
 
     @property
@@ -311,6 +313,7 @@ class Scenario:
 
     @property
     def planners(self) -> tuple[str, ...]:
+        """Each agent's planner name (``ipg``, ``vanilla``, ...), in agent order."""
         return tuple(a.planner for a in self.agents)
 
     def with_method(self, method: str) -> Scenario:
@@ -464,6 +467,18 @@ def _model_problems(m: ScenarioModel) -> list[Problem]:
     return _time_problems(m.ts, m.time_limit) + _placement_problems(
         m.world.boundary, _obstacles(m.world), agents
     )
+
+
+def check_scenario(sc: Scenario, source: str | None = None) -> None:
+    """Refuse a scenario built in code (``dataclasses.replace``, a sampler) that a scenario
+    file could not hold: the checks and messages of :func:`scenario_from_dict`, applied to
+    its file form (NaN or negative parameters, ``ts <= 0``, no agents, an unknown planner, a
+    start inside an obstacle, ...). Raises :class:`ScenarioError` listing every problem."""
+    from ipgsim.io import scenario_to_dict  # io builds on this module
+
+    problems = _validate(scenario_to_dict(sc))[1]
+    if problems:
+        raise _invalid(source or f"scenario {sc.name!r}", problems)
 
 
 def geometry_problems(s: Scenario) -> list[str]:
@@ -740,6 +755,7 @@ def builtin_names() -> list[str]:
 
 
 def builtin_path(name: str) -> Path:
+    """The YAML file of the built-in scenario ``name`` (inside the installed package)."""
     return Path(str(DATA / "scenarios" / f"{name}.yaml"))
 
 
@@ -894,7 +910,24 @@ class NarrowWaySampler:
     min_separation: float = 1.0
     radius: float = 0.4
 
+    def __post_init__(self) -> None:
+        for name in ("safety_range", "x_left", "x_right", "y_range"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(
+                    f"{name} must be finite (low, high) with low <= high, not {(lo, hi)}"
+                )
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"radius must be a finite number > 0 (m), not {self.radius}")
+        if not (math.isfinite(self.min_separation) and self.min_separation >= 0):
+            raise ValueError(
+                f"min_separation must be a finite distance >= 0 (m), not {self.min_separation}"
+            )
+        if self.safety_range[0] < 0:
+            raise ValueError(f"safety_range must be >= 0 (m), not {self.safety_range}")
+
     def sample(self, rng: np.random.Generator, name: str = "narrow_way_random") -> Scenario:
+        """A random case (see the class docstring) drawn from ``rng``, named ``name``."""
         world = narrow_way_world()
         agents: list[AgentSpec] = []
         left_first = bool(rng.integers(2))
@@ -930,6 +963,8 @@ class NarrowWaySampler:
 def random_narrow_way(count: int, seed: int) -> list[Scenario]:
     """``count`` random narrow-way cases; case ``k`` uses its own child of
     ``SeedSequence(seed)``, so a case does not depend on how many are drawn."""
+    if count < 0 or seed < 0:
+        raise ValueError(f"count and seed must be whole numbers >= 0, not {count}, {seed}")
     children = np.random.SeedSequence(seed).spawn(count)
     sampler = NarrowWaySampler()
     return [

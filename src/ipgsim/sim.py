@@ -18,10 +18,18 @@ import jax
 import numpy as np
 
 from ipgsim.dynamics import unicycle_step
-from ipgsim.metrics import Outcome, OutcomeRules, collision_at, is_success, outcome
+from ipgsim.metrics import (
+    Outcome,
+    OutcomeRules,
+    check_time_limit,
+    collision_at,
+    is_success,
+    outcome,
+    steps_in,
+)
 from ipgsim.perception import visibility
 from ipgsim.planners import Memory, PlannerConfig, StepContext, brake_accel, make_planners
-from ipgsim.scenarios import Scenario
+from ipgsim.scenarios import Scenario, check_scenario
 
 log = logging.getLogger(__name__)
 _step = jax.jit(unicycle_step)
@@ -48,6 +56,15 @@ class SimConfig:
     stop_on_collision: bool = True
     record_plans: bool = True
     max_consecutive_faults: int = 10
+
+    def __post_init__(self) -> None:
+        if self.max_time is not None:
+            check_time_limit(self.max_time, "max_time")
+        if isinstance(self.max_consecutive_faults, bool) or self.max_consecutive_faults < 1:
+            raise ValueError(
+                f"max_consecutive_faults must be a whole number >= 1, not "
+                f"{self.max_consecutive_faults}"
+            )
 
 
 @dataclass
@@ -88,6 +105,7 @@ class Episode:
 
     @property
     def n_steps(self) -> int:
+        """Steps taken ``K`` (each ``scenario.ts`` seconds)."""
         return len(self.controls)
 
     def planner_of(self, i: int) -> str:
@@ -102,11 +120,23 @@ class Episode:
 
     def outcome(self, time_limit: float | None = None) -> Outcome:
         """Outcome under ``time_limit`` (s; default the scenario's). A run that ended in a
-        solver failure within the limit reports ``solver_failure`` and the reason."""
+        solver failure within the limit reports ``solver_failure`` and the reason. A limit
+        longer than the recording is refused (``ValueError``) unless the run ended before it
+        (success, collision, failure): what came after is unknown. (With the default limit, a
+        recording cut short, e.g. a :class:`ClosedLoop` stepped by hand, reads as it stands.)"""
         o = outcome(self.states, self.scenario, self.rules, time_limit)
         end = self.n_steps * self.scenario.ts
         if self.failure and o.status == "deadlock" and end <= o.time_limit + 1e-9:
             return replace(o, status="solver_failure", end_time=round(end, 10), reason=self.failure)
+        if (
+            time_limit is not None
+            and o.status == "deadlock"
+            and steps_in(o.time_limit, self.scenario.ts) > self.n_steps
+        ):
+            raise ValueError(
+                f"the run was recorded for {end:g} s, not to the time limit {o.time_limit:g} s; "
+                "run it with SimConfig(max_time=...) at least that long"
+            )
         return o
 
 
@@ -129,6 +159,7 @@ class ClosedLoop:
     def __init__(
         self, scenario: Scenario, config: SimConfig | None = None, external: Sequence[int] = ()
     ) -> None:
+        check_scenario(scenario)
         self.scenario = scenario
         self.config = config = config or SimConfig()
         n, T = scenario.n_agents, scenario.horizon
@@ -244,8 +275,8 @@ def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
     """Simulate ``scenario`` in closed loop and record the episode."""
     config = config or SimConfig()
     max_time = scenario.time_limit if config.max_time is None else config.max_time
-    n_steps = int(round(max_time / scenario.ts))
     loop = ClosedLoop(scenario, config)
+    n_steps = steps_in(max_time, scenario.ts)
     t_start = time.perf_counter()
     for _ in range(n_steps):
         if loop.step() is not None:
@@ -292,7 +323,14 @@ def build_episode(
 STEP_STATS = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
 
 
-def gather_outputs(planners, outs, x, last_plan, has_plan, scenario: Scenario):
+def gather_outputs(
+    planners: Sequence[Any],
+    outs: Sequence[Sequence[Any]],
+    x: np.ndarray,
+    last_plan: np.ndarray,
+    has_plan: np.ndarray,
+    scenario: Scenario,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One step's plans of every planner (``outs[p]``: planner p's outputs, one per ego):
     the controls to apply ``(N, 2)``, plans ``(N, T+1, 4)`` and predictions ``(N, N, T+1, 4)``
     to record, solver statistics ``(len(STEP_STATS), N)`` and faults ``(N,)``.

@@ -49,6 +49,7 @@ from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
 from ipgsim.io import atomic_path  # noqa: E402
 from ipgsim.sim import Episode  # noqa: E402
+from ipgsim.world import World  # noqa: E402
 
 #: Okabe-Ito colours (blue, vermillion, bluish green, reddish purple, orange, sky blue,
 #: yellow), then black; agent i gets ``PALETTE[i % len(PALETTE)]``.
@@ -94,8 +95,8 @@ def light(color: str) -> tuple[float, float, float]:
 # One panel
 
 
-def draw_world(ax: Axes, world, margin: float = 0.25) -> None:
-    """Boundary, obstacles, equal aspect and limits."""
+def draw_world(ax: Axes, world: World, margin: float = 0.25) -> None:
+    """Boundary, obstacles, equal aspect and limits (``margin`` metres around the boundary)."""
     b = world.boundary
     ax.add_patch(
         Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="black", lw=1.2, zorder=1)
@@ -380,6 +381,8 @@ def _time_indices(ep: Episode, times: Sequence[float] | None) -> list[int]:
     last = len(ep.states) - 1
     if times is None:
         return [int(round(f * last)) for f in DEFAULT_FRACTIONS]
+    if len(times) == 0:
+        raise ValueError("times must name at least one time (s)")
     out = []
     for t in times:
         if not math.isfinite(t) or t < 0:
@@ -535,6 +538,15 @@ def _paths(path: str | Path | Sequence[str | Path]) -> list[Path]:
     return [Path(p) for p in path]
 
 
+def _fps(fps: float | None, ts: float) -> float:
+    """Frames per second: ``fps``, or real time (one recorded step per ``ts`` seconds)."""
+    if fps is None:
+        return 1.0 / ts
+    if isinstance(fps, bool) or not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a finite number > 0, not {fps}")
+    return float(fps)
+
+
 def animate(
     episode: Episode,
     path: str | Path | Sequence[str | Path],
@@ -550,7 +562,7 @@ def animate(
     ``1/Ts``, real time), drawn by the same :class:`Panel` as :func:`snapshot`. ``path`` is a
     ``.gif`` or ``.mp4`` file, or several: the frames are rendered once and written to each.
     ``progress(done, total)`` is called after each frame."""
-    fps = fps or 1.0 / episode.scenario.ts
+    fps = _fps(fps, episode.scenario.ts)
     fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True, ego)
     title = episode.scenario.name
     if ego is not None:
@@ -585,7 +597,7 @@ def animate_compare(
         titles = [(ep.info or {}).get("method") or method_label(ep.scenario) for ep in episodes]
     if len(titles) != len(episodes):
         raise ValueError("need one title per episode")
-    fps = fps or 1.0 / ts.pop()
+    fps = _fps(fps, ts.pop())
     fig, axes = _figure(episodes, len(episodes), panel_width, len(episodes), dpi, False, ego)
     panels = [
         Panel(ax, ep, ego, prediction_colors, title=t)

@@ -1,0 +1,180 @@
+"""The library refuses bad arguments with a clear ValueError naming them (scenarios built in
+code, settings, time limits), and counts time limits in whole steps."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from ipgsim import experiments, metrics, viz
+from ipgsim.dataset import DatasetError, DatasetSpec
+from ipgsim.families import circle_swap
+from ipgsim.metrics import OutcomeRules, steps_in, wilson_interval
+from ipgsim.planners import PlannerConfig
+from ipgsim.scenarios import (
+    NarrowWaySampler,
+    ScenarioError,
+    check_scenario,
+    load_scenario,
+    random_narrow_way,
+    scenario_from_dict,
+)
+from ipgsim.sim import SimConfig, run
+
+R = dataclasses.replace
+
+
+@pytest.fixture(scope="module")
+def one_agent():
+    """One agent with nobody to meet: it arrives (sum of goal distances < 1 m) at 3.7 s."""
+    sc = scenario_from_dict(
+        {
+            "name": "one",
+            "world": {"boundary": [-5, -5, 5, 5]},
+            "agents": [{"start": [-2, 0, 0, 0], "goal": [2, 0, 0, 0], "planner": "ignore"}],
+        }
+    )
+    return sc, run(sc)
+
+
+def test_steps_in_counts_whole_steps():
+    assert [steps_in(t, 0.1) for t in (0.3, 0.55, 0.6, 10.0, 12.5, 0.09)] == [3, 5, 6, 100, 125, 0]
+
+
+def test_a_time_limit_between_steps_ends_at_the_step_before(one_agent):
+    sc, ep = one_agent
+    o = ep.outcome()
+    assert (o.status, o.completion_time) == ("success", 3.7)
+    # 3.66 s holds 36 whole steps: the arrival at step 37 comes after the limit
+    assert ep.outcome(3.66).status == "deadlock" and ep.outcome(3.7).status == "success"
+    r = experiments.summarize_episode(ep, "ignore", [3.66, 3.7])
+    assert r.status_by_limit == {"3.66": "deadlock", "3.7": "success"}
+    assert [r.status(t) for t in (3.66, 3.7)] == ["deadlock", "success"]
+    assert run(R(sc, time_limit=0.55)).n_steps == 5  # never a step past the limit
+
+
+def test_outcome_limits_are_checked(one_agent):
+    sc, ep = one_agent
+    for bad in (-1.0, 0.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="time_limit must be a positive number of seconds"):
+            ep.outcome(bad)
+    short = run(R(sc, time_limit=0.5))
+    with pytest.raises(ValueError, match="recorded for 0.5 s, not to the time limit 100 s"):
+        short.outcome(100.0)
+    assert ep.outcome(100.0).status == "success"  # it ended before: the later limit is known
+
+
+def test_scenarios_built_in_code_are_checked_like_files():
+    sc = R(load_scenario("narrow_way"), time_limit=0.3)
+    a0 = sc.agents[0]
+
+    def agent0(**kw):
+        return R(sc, agents=(R(a0, **kw), *sc.agents[1:]))
+
+    for bad, message in (
+        (R(sc, time_limit=-1.0), "time_limit: must be > 0, got -1"),
+        (R(sc, ts=0.0), "ts: must be > 0, got 0"),
+        (R(sc, horizon=0), "horizon: must be >= 1, got 0"),
+        (R(sc, agents=()), "agents: at least one agent is required"),
+        (agent0(params=R(a0.params, radius=math.nan)), "agents.0.radius: must be a finite"),
+        (agent0(params=R(a0.params, u_min=(3.0, -1.0), u_max=(2.0, 1.0))), "lower input bound"),
+        (agent0(planner="magic"), "agents.0.planner: unknown planner 'magic'"),
+        (agent0(start=(4.0, 2.5, 0.0, 0.0)), "agents.0.start: body (radius 0.4 m) at (4, 2.5)"),
+        (agent0(start=(math.nan, 0.0, 0.0, 0.0)), "agents.0.start.0: must be a finite number"),
+    ):
+        with pytest.raises(ScenarioError, match="scenario 'narrow_way': invalid scenario") as e:
+            run(bad)
+        assert message in str(e.value), (message, str(e.value))
+    check_scenario(sc)  # a good one passes
+
+
+def test_settings_are_checked():
+    for kw, message in (
+        ({"terminal": "Cost"}, "terminal must be one of constraint, cost, not 'Cost'"),
+        ({"fallback": "bogus"}, "fallback must be one of previous, resolve"),
+        ({"estimator": "bogus"}, "estimator must be one of"),
+        ({"row_solves": "loop"}, "row_solves must be one of auto, vmap, map"),
+        ({"max_neighbors": -1}, "max_neighbors must be a whole number >= 1 or None"),
+        ({"max_obstacle_agents": 1.5}, "max_obstacle_agents must be a whole number >= 0"),
+        ({"plan_tol": math.nan}, "plan_tol must be a finite number > 0"),
+        ({"terminal_weight": 0.0}, "terminal_weight must be a finite number > 0"),
+        ({"rescue_iter": -5}, "rescue_iter must be a whole number >= 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            PlannerConfig(**kw)
+    with pytest.raises(ValueError, match="max_consecutive_faults must be a whole number >= 1"):
+        SimConfig(max_consecutive_faults=0)
+    with pytest.raises(ValueError, match="max_time must be a positive number of seconds"):
+        SimConfig(max_time=-1.0)
+    with pytest.raises(ValueError, match="success_rule must be 'sum' or 'each'"):
+        OutcomeRules(success_rule="bogus")
+    with pytest.raises(ValueError, match="collision_tol must be a finite distance"):
+        OutcomeRules(collision_tol=math.nan)
+
+
+def test_a_solver_failure_counts_as_one_in_every_view():
+    r = experiments.CaseResult(
+        case="c",
+        method="ipg",
+        status_by_limit={"0.5": "solver_failure"},
+        completion_time=None,
+        collision_time=None,
+        arrival_times=(None,),
+        min_clearance=math.inf,
+        path_length=(0.0,),
+        recorded_s=0.1,
+        wall_s=0.0,
+        solver_iterations_mean=0.0,
+        fallback_steps=0,
+    )
+    assert r.status(0.5) == "solver_failure" and r.status(0.05) == "deadlock"
+    row = experiments.table([r], 0.5)["ipg"]
+    assert (row["solver_failure"], row["deadlock"], row["success"]) == (1, 0, 0)
+    back = experiments.CaseResult.from_dict(r.to_dict())
+    assert back.status(0.5) == "solver_failure"
+
+
+def test_figures_refuse_bad_arguments(one_agent, tmp_path):
+    _, ep = one_agent
+    with pytest.raises(ValueError, match="times must name at least one time"):
+        viz.snapshot(ep, times=[])
+    for fps in (-5, 0, math.nan):
+        with pytest.raises(ValueError, match="fps must be a finite number > 0"):
+            viz.animate(ep, tmp_path / "a.gif", fps=fps)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_samplers_and_helpers_refuse_bad_arguments():
+    for kw, message in (
+        ({"radius": -1.0}, "radius must be a finite number > 0"),
+        ({"radius": math.nan}, "radius must be a finite number > 0"),
+        ({"safety_range": (2.3, 0.8)}, "safety_range must be finite"),
+        ({"safety_range": (math.nan, 1.0)}, "safety_range must be finite"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            NarrowWaySampler(**kw)
+    with pytest.raises(ValueError, match="count and seed must be whole numbers >= 0"):
+        random_narrow_way(-1, 0)
+    for n in (0, -2, 2.5):
+        with pytest.raises(ScenarioError, match="circle_swap needs a whole number of agents"):
+            circle_swap(n)
+    for k, n in ((5, 3), (-1, 3)):
+        with pytest.raises(ValueError, match="need 0 <= k <= n"):
+            wilson_interval(k, n)
+    assert metrics.check_time_limit(2) == 2.0
+
+
+def test_dataset_specs_are_checked():
+    assert DatasetSpec("narrow_way", 1, methods="ipg, vanilla").methods == ("ipg", "vanilla")
+    for kw, message in (
+        ({"seed": 1.5}, "--seed must be a whole number, not 1.5"),
+        ({"count": 2.5}, "--count must be a whole number, not 2.5"),
+        ({"sim": SimConfig(max_time=0.2)}, "sim.max_time is not used by datasets"),
+    ):
+        with pytest.raises(DatasetError, match=message):
+            DatasetSpec("narrow_way", **{"count": 1, **kw}).validate()
+    assert np.int64(3) == DatasetSpec("narrow_way", np.int64(3)).count  # numpy ints are fine
+    DatasetSpec("narrow_way", np.int64(3)).validate()
