@@ -410,10 +410,7 @@ def test_long_error_lines_are_not_wrapped(monkeypatch, capsys, tmp_path):
     p = _write(tmp_path, "x" * 150, _set("ts", 0))
     code, _, err = _main(monkeypatch, capsys, "run", str(p), "--out", str(tmp_path / "o"))
     assert code == 2
-    assert err.splitlines() == [
-        f"error: {p}: invalid scenario, 1 problem",
-        "  ts: must be > 0, got 0",
-    ]
+    assert err == f"error: {p}: ts: must be > 0, got 0\n"
 
 
 def test_staged_output_is_all_or_nothing(tmp_path):
@@ -465,13 +462,12 @@ def test_console_script_refuses_bad_input_and_creates_nothing(tmp_path):
     assert r.stderr == f"error: {bad}: not a valid scenario (2 problems)\n"
     r = _ipgsim("run", str(bad), "--out", str(work / "out"), cwd=work)
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert r.stderr.splitlines() == [
-        f"error: {bad}: invalid scenario, 2 problems",
-        "  ts: must be a finite number, not .nan (NaN and infinities are not allowed)",
-        "  agents.1.start: expected 4 numbers [px, py, theta, v], got 3",
-    ]
+    assert r.stderr == (  # one line: the first problem; validate lists them all
+        f"error: {bad}: ts: must be a finite number, not .nan (NaN and infinities are not "
+        f"allowed) (and 1 more problem; 'ipgsim validate {bad}' lists them all)\n"
+    )
     r = _ipgsim("run", str(bad), cwd=work)  # into the default output folder
-    assert r.returncode == 2 and "invalid scenario, 2 problems" in r.stderr
+    assert r.returncode == 2 and "(and 1 more problem;" in r.stderr
     assert list(work.iterdir()) == []
 
 
@@ -481,7 +477,7 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
     work.mkdir()
     monkeypatch.chdir(work)
     for args, message in (
-        (["sweep", str(bad), "--out", "sw"], f"error: {bad}: invalid scenario, 1 problem"),
+        (["sweep", str(bad), "--out", "sw"], f"error: {bad}: horizon: must be >= 1, got -1\n"),
         (["run", "narrow_way", "--time-limit", "nan"], "error: --time-limit must be a positive"),
         (["run", "narrow_way", "--time-limit", "0.01"], "error: --time-limit 0.01 is shorter"),
         (["run", "narrow_way", "--method", "nash"], "error: unknown method 'nash'; valid: ipg,"),

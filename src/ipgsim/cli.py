@@ -946,6 +946,20 @@ def _print_error(text: str) -> None:
     err.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
+def _scenario_error_line(e) -> str:
+    """One line for an invalid scenario: its first problem, how many more, and the command
+    that lists them all (``ipgsim validate``, one per line)."""
+    if not e.problems:
+        return f"error: {e.summary}"
+    where = f"{e.source}: " if e.source else ""
+    line = f"error: {where}{e.problems[0]}"
+    more = len(e.problems) - 1
+    if more:
+        hint = f"; 'ipgsim validate {e.source}' lists them all" if e.source else ""
+        line += f" (and {more} more problem{'s' if more > 1 else ''}{hint})"
+    return line
+
+
 class _Terminated(BaseException):
     """SIGTERM (a ``kill``, a batch system's time limit), raised in the main thread so that
     output staging cleans up as on Ctrl-C. A BaseException: no ``except Exception`` eats it."""
@@ -991,8 +1005,7 @@ def main() -> None:
         from ipgsim.scenarios import ScenarioError
 
         if isinstance(e, ScenarioError):
-            # the summary line, then one line per problem (as `ipgsim validate` lists them)
-            _print_error(f"error: {e}")
+            _print_error(_scenario_error_line(e))
             sys.exit(2)
         if debug:
             raise
