@@ -5,13 +5,12 @@ These runs compile the planners' batched solvers once per shape (tens of seconds
 cores), so the scenarios below share shapes where they can.
 """
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from ipgsim.metrics import min_clearance
+from ipgsim.metrics import OutcomeRules, min_clearance
 from ipgsim.scenarios import PLANNER_NAMES, load_scenario, paper_cases
 from ipgsim.sim import SimConfig, run
 
@@ -36,6 +35,11 @@ def test_every_planner_runs(short_case, method):
     assert ep.plans.shape == (K, N, T + 1, 4) and np.isfinite(ep.plans).all()
     # each plan starts at the state the agent planned from
     np.testing.assert_allclose(ep.plans[:, :, 0], ep.states[:-1], atol=1e-9)
+    # and, where the agent followed it (no fallback, no fault), the executed step is the
+    # plan's first: the control applied is the agent's own first planned control
+    own = ~(ep.fallback.astype(bool) | ep.faults)
+    assert own.sum() >= K  # most steps follow the fresh plan
+    np.testing.assert_allclose(ep.states[1:][own], ep.plans[:, :, 1][own], atol=1e-9)
     assert ep.predictions.shape == (K, N, N, T + 1, 4)
     assert ep.visible.shape == (K, N, N) and ep.visible[:, [0, 1], [0, 1]].all()
     # nobody predicts itself; 'ignore' predicts nobody; the others predict whom they see
@@ -92,8 +96,43 @@ def test_ipg_reaches_goal_against_non_cooperative_agents(name):
     o = ep.outcome()
     ipg = sc.planners.index("ipg")
     assert o.status == "success"
-    assert (
-        o.arrival_times[ipg] is not None
-        or math.dist(ep.states[-1, ipg, :2], sc.agents[ipg].params.goal[:2]) < 1.0
-    )
+    # the IPG agent itself arrives: success by the published rule (a sum of distances < 1 m)
+    # would also hold with the other agent at its goal and the IPG one 0.9 m short, so the
+    # run goes on until each agent is within 0.5 m of its goal
+    each = run(sc, SimConfig(rules=OutcomeRules(success_rule="each", success_tol=0.5)))
+    assert each.outcome().status == "success" and each.outcome().arrival_times[ipg] is not None
+    assert min_clearance(each.states, np.array([a.radius for a in sc.params])).min() > 0.0
     assert min_clearance(ep.states, np.array([a.radius for a in sc.params])).min() > 0.0
+
+
+def test_brake_accel_by_hand():
+    from ipgsim.agents import AgentParams
+    from ipgsim.planners import brake_accel
+
+    p = AgentParams(goal=(0.0, 0.0, 0.0, 0.0), u_min=(-2.0, -1.0), u_max=(1.5, 1.0))
+    assert brake_accel(1.0, p, 0.1) == -2.0  # at the deceleration limit
+    assert brake_accel(0.05, p, 0.1) == pytest.approx(-0.5)  # to standstill, no overshoot
+    assert brake_accel(-1.0, p, 0.1) == 1.5  # reversing: the acceleration limit brakes
+    assert brake_accel(0.0, p, 0.1) == 0.0
+
+
+def test_vanilla_keeps_its_previous_plan_and_brake_stops_when_the_plan_collides():
+    """Published case 0: from step 17 agent 1's fresh plans collide. Vanilla then follows its
+    previous plan, shifted by a step (the paper's rule), and brake decelerates at its limit."""
+    sc = replace(paper_cases()[0], time_limit=2.2)
+    ep = run(sc.with_method("vanilla"))
+    fb = np.argwhere(ep.fallback.astype(bool))
+    assert len(fb) >= 3 and all(k >= 1 for k, _ in fb)
+    for k, i in fb:
+        np.testing.assert_allclose(ep.plans[k, i, :-1], ep.plans[k - 1, i, 1:], atol=1e-12)
+        np.testing.assert_allclose(ep.states[k + 1, i], ep.plans[k - 1, i, 2], atol=1e-12)
+    ep = run(sc.with_method("brake"))
+    fb = np.argwhere(ep.fallback.astype(bool))
+    assert len(fb) >= 3
+    ts = sc.ts
+    for k, i in fb:
+        a_min = sc.params[i].u_min[0]
+        v = ep.states[k, i, 3]
+        assert ep.controls[k, i, 0] == pytest.approx(max(a_min, -v / ts))
+        assert ep.states[k + 1, i, 3] == pytest.approx(v + ts * ep.controls[k, i, 0])
+        assert ep.states[k + 1, i, 3] < v  # slowing down

@@ -9,13 +9,14 @@ from ipgsim.metrics import (
     OutcomeRules,
     collision_at,
     min_clearance,
+    obstacle_clearance,
     outcome,
     path_length,
     polygon_sdf_np,
     wilson_interval,
 )
 from ipgsim.scenarios import AgentSpec, Scenario
-from ipgsim.world import Circle, World
+from ipgsim.world import Circle, Polygon, World
 
 
 def scenario(goals, world=None):
@@ -95,3 +96,21 @@ def test_wilson_interval_known_values():
     assert hi == 1.0 and math.isclose(lo, 0.8389, abs_tol=1e-4)
     lo, hi = wilson_interval(13, 20)
     assert math.isclose(lo, 0.4329, abs_tol=1e-3) and math.isclose(hi, 0.8188, abs_tol=1e-3)
+
+
+def test_obstacle_clearance_by_hand():
+    """Each agent (radius 0.4 m) passes closest to a different thing: a circle, a rectangle's
+    side, a triangle's apex, the boundary (overlapping it by 0.1 m)."""
+    world = World(
+        (-10, -10, 10, 10),
+        circles=(Circle((0.0, 0.0), 1.0),),
+        polygons=(Polygon.rectangle(4, -1, 6, 1), Polygon(((-6, 3), (-4, 3), (-5, 5)))),
+    )
+    sc = scenario([(0, 5), (8, 5), (-5, 8), (9, 5)], world)
+    states = traj(
+        [(0.0, 1.7), (1.0, 2.0)],  # circle: 1.7 - 1 = 0.7 m, then sqrt(5) - 1
+        [(7.0, 0.0), (8.0, 0.0)],  # the rectangle's side x = 6: 1.0 m, then 2.0 m
+        [(-5.0, 5.5), (-5.0, 6.0)],  # the apex (-5, 5): 0.5 m, then 1.0 m
+        [(9.7, 0.0), (9.0, 0.0)],  # the boundary x = 10: 0.3 m, then 1.0 m
+    )
+    np.testing.assert_allclose(obstacle_clearance(states, sc), [0.3, 0.6, 0.1, -0.1], atol=1e-9)

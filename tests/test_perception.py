@@ -91,3 +91,38 @@ def test_wall_hides_agent(occlusion):
         visibility(s, jnp.array([0.4, 0.4]), WALL.arrays(), PerceptionConfig(occlusion=occlusion))
     )
     assert vis[0, 1] == (not occlusion) and vis[1, 0] == (not occlusion)
+
+
+@pytest.mark.parametrize("th", [math.pi / 2, math.pi / 4, -2.0])
+def test_behind_rule_at_oblique_headings(th):
+    """Behind means a negative projection on the heading (cos th, sin th): worked out for
+    headings where both components matter. A sign slip in either shows here."""
+    w = World((-10, -10, 10, 10)).arrays()
+    cfg = PerceptionConfig(sensing_range=1.5)
+    r = jnp.array([0.4, 0.4])
+    h = np.array([math.cos(th), math.sin(th)])
+    side = np.array([-h[1], h[0]])
+    cases = (
+        (-1.0 * h, True),  # 1 m straight behind: within the sensing range
+        (-2.0 * h, False),  # 2 m behind: beyond it
+        (-1.5 * h, True),  # exactly at the range: seen (<=)
+        (-0.2 * h + 3.0 * side, False),  # 3 m to the side, slightly behind: hidden
+        (0.2 * h + 3.0 * side, True),  # slightly ahead: the front range is unlimited
+        (5.0 * h, True),
+    )
+    for other, seen in cases:
+        s = jnp.stack([state(0, 0, th), state(*other, 0.0)])
+        assert bool(np.asarray(visibility(s, r, w, cfg))[0, 1]) == seen, (th, other)
+
+
+def test_a_tangent_line_that_only_grazes_the_obstacle_leaves_the_agent_seen():
+    # Ego at (-3, 0), post of radius 1 at the origin, other (r = 0.4) at (3, y). The upper
+    # tangent from the ego to the other's body passes the post's centre at distance
+    # 3 sin(atan2(y, 6) + asin(0.4 / hypot(6, y))); it clears the post (> 1 m) for y = 1.75
+    # (1.023 m) and not for y = 1.65 (0.980 m): the switch lies between, near y = 1.697.
+    w = POST.arrays()
+    for y, hidden in ((1.75, False), (1.65, True)):
+        a = math.atan2(y, 6.0) + math.asin(0.4 / math.hypot(6.0, y))
+        assert (3 * math.sin(a) > 1.0) == (not hidden)  # the hand geometry itself
+        got = bool(occluded(jnp.array([-3.0, 0.0]), jnp.array([3.0, y]), jnp.array(0.4), w))
+        assert got == hidden, y

@@ -18,8 +18,6 @@ from ipgsim.scenarios import (
     scenario_from_dict,
 )
 
-REF = "/work/shared/reference/narrow_way_paper_cases.json"
-
 
 def test_builtins_load():
     names = builtin_names()
@@ -36,16 +34,19 @@ def test_builtins_load():
         assert sc.n_agents >= 1 and sc.name == n
 
 
-def test_paper_cases_match_the_published_file():
+def test_paper_cases_match_the_published_file(narrow_cases, build_case):
+    """Every field of the packaged cases against the published file (the shared reference
+    where present, else the package's copy), parsed independently (conftest.case_problem)."""
     cases = paper_cases()
     assert len(cases) == 20
     raw = json.loads((scenarios.DATA / "narrow_way_paper_cases.json").read_text())
-    for sc, c in zip(cases, raw, strict=True):
+    assert raw == narrow_cases  # the package's copy is the published file
+    for sc, c in zip(cases, narrow_cases, strict=True):
         assert sc.name == c["name"] and sc.horizon == 40 and sc.ts == 0.1
-        for a, r in zip(sc.agents, c["agents"], strict=True):
-            assert a.start == tuple(r["initial_state"])
-            assert a.params.goal == tuple(r["target_state"])
-            assert a.params.safety == r["safety_distance"]
+        world, params, x0 = build_case(c)
+        assert sc.world == world
+        assert list(sc.params) == params  # goal, radius, s, Q, R, D, B and every bound
+        np.testing.assert_array_equal(sc.starts, x0)
 
 
 def test_sampler_rules():
