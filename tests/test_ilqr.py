@@ -181,6 +181,39 @@ def test_lq_with_state_constraint_matches_slsqp(lq):
     np.testing.assert_allclose(np.asarray(sol.U).reshape(-1), ref.x, atol=5e-3)
 
 
+def test_lq_with_terminal_equality_matches_kkt(lq):
+    """A reachable terminal equality ``x_T = g`` (what the planners impose by default):
+    controls, cost and the multiplier against the KKT system of the condensed QP,
+    ``[2H M'; M 0] [z; nu] = [-2f; g - Phi_T x0]`` with ``M`` the rows of ``x_T``."""
+    x0 = np.array([1.0, -2.0, 0.5, 0.3])
+    g = np.array([2.0, 1.0, 0.0, 0.0])
+    Phi, Gam, H, f, c0 = condensed(lq, x0)
+    M, m0 = Gam[-N_X:], Phi[-N_X:] @ x0
+    n = T * N_U
+    K = np.block([[2 * H, M.T], [M, np.zeros((N_X, N_X))]])
+    sol_kkt = np.linalg.solve(K, np.concatenate([-2 * f, g - m0]))
+    z, nu = sol_kkt[:n], sol_kkt[n:]
+    J = z @ H @ z + 2 * f @ z + c0
+    prob = _lq_problem(terminal_eq=lambda x, p: x - p["g"])
+    # the default caps the equality's penalty at 1e2 (so that safety inequalities win over
+    # an unreachable goal), which makes the multiplier updates converge slowly; lifted, the
+    # solver reaches the KKT point within its budget
+    cfg = SolverConfig(penalty_max_eq=1e6, lam_max_eq=1e6)
+    sol = make_solver(prob, cfg)(_params(dict(lq, g=g)), jnp.asarray(x0), jnp.zeros((T, N_U)))
+    assert bool(sol.converged)
+    np.testing.assert_allclose(np.asarray(sol.X)[-1], g, atol=1e-4)  # constraint_tol
+    np.testing.assert_allclose(np.asarray(sol.U).reshape(-1), z, atol=1e-4)
+    assert float(sol.cost) == pytest.approx(J, rel=1e-5)
+    # the multiplier: stationarity of cost + lam' h is that of the KKT system's nu
+    np.testing.assert_allclose(np.asarray(sol.duals.lam_eq), nu, rtol=1e-2)
+    # with the default cap it heads the same way: most of the way in 12 updates
+    capped = make_solver(prob)(_params(dict(lq, g=g)), jnp.asarray(x0), jnp.zeros((T, N_U)))
+    assert float(capped.max_violation) < 0.02
+    np.testing.assert_allclose(np.asarray(capped.duals.lam_eq), nu, rtol=2e-2)
+    # and it matters: the unconstrained optimum ends elsewhere
+    assert np.abs((Phi @ x0 + Gam @ np.linalg.solve(H, -f))[-N_X:] - g).max() > 0.5
+
+
 # ---------------------------------------------------------------------------------------------
 # NaN / inf in the line search
 
