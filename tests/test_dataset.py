@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import signal
 import subprocess
@@ -217,3 +218,64 @@ def test_spec_validation():
             spec.validate()
     json.dumps(SPEC.definition(), allow_nan=False)
     assert np.isfinite(SPEC.count)
+
+
+def test_episode_row_of_a_hand_made_run():
+    """The dataset row of a trajectory worked out by hand: two agents (r = 0.4 m) in a
+    world with a post; agent 0 waits 0.3 s, then drives to its goal, passing 0.08 m from the post;
+    agent 1 stands still far from its goal, then runs into agent 0's path."""
+    from ipgsim.dataset import episode_record
+    from ipgsim.metrics import OutcomeRules
+    from ipgsim.sim import Episode
+
+    sc = scenario_from_dict(
+        {
+            "name": "hand",
+            "world": {"boundary": [-10, -10, 10, 10], "circles": [{"center": [2, 2], "radius": 1}]},
+            "time_limit": 1.0,
+            "agents": [
+                {"start": [0, 0, 0, 0], "goal": [2, 0, 0, 0], "planner": "ignore"},
+                {"start": [5, 5, 0, 0], "goal": [-5, 5, 0, 0], "planner": "ignore"},
+            ],
+        }
+    )
+    K = 6
+    x = np.zeros((K + 1, 2, 4))
+    # agent 0: still for steps 1-3 (stuck: slow, 2 m from its goal), then (1, 0), (1.7, 0.55)
+    # (0.63 m from the goal: not yet arrived; 1.48 m from the post's centre, a 0.08 m gap)
+    # and (2, 0): arrived at step 6
+    x[:, 0, 0] = [0, 0, 0, 0, 1.0, 1.7, 2.0]
+    x[:, 0, 1] = [0, 0, 0, 0, 0, 0.55, 0]
+    x[:, 0, 3] = [0, 0, 0, 0, 5.0, 7.0, 3.0]
+    # agent 1: still (stuck) for all 6 steps, 10 m from its goal, then at step 6 it stands
+    # 0.5 m from agent 0: bodies overlap by 0.3 m > 0.15 m (a collision)
+    x[:, 1, :2] = [5, 5]
+    x[6, 1, :2] = [2.5, 0.0]
+    z = np.zeros((K, 2))
+    ep = Episode(
+        scenario=sc,
+        states=x,
+        controls=np.zeros((K, 2, 2)),
+        plans=None,
+        predictions=None,
+        visible=np.ones((K, 2, 2), bool),
+        iterations=np.ones((K, 2)),
+        converged=np.ones((K, 2), bool),
+        violation=z,
+        cost=z,
+        fallback=np.zeros((K, 2), bool),
+        solve_ms=z,
+        rules=OutcomeRules(),
+    )
+    spec = DatasetSpec("narrow_way", 1)
+    row = episode_record(ep, spec, 0, "ignore")
+    assert row["status"] == "collision" and row["collision_time"] == pytest.approx(0.6)
+    assert row["collision_kind"] == "agents" and row["collisions"] == 1
+    assert row["time_to_goal"] == [pytest.approx(0.6), None] and row["arrived"] == 1
+    assert row["time_to_goal_mean"] == pytest.approx(0.6) and row["time_to_goal_max"] is None
+    # stuck: agent 0 for steps 1-3 (0.3 s); agent 1 for all 6 steps (0.6 s), the most
+    assert row["stuck_time"] == pytest.approx(0.6)
+    assert row["min_distance"] == pytest.approx(0.5 - 0.8)
+    assert row["min_obstacle_distance"] == pytest.approx(math.hypot(0.3, 1.45) - 1.0 - 0.4)
+    lengths = [1.0 + math.hypot(0.7, 0.55) + math.hypot(0.3, 0.55), math.hypot(2.5, 5.0)]
+    assert row["path_length"] == pytest.approx(lengths)
