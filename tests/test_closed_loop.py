@@ -5,6 +5,7 @@ These runs compile the planners' batched solvers once per shape (tens of seconds
 cores), so the scenarios below share shapes where they can.
 """
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -136,3 +137,59 @@ def test_vanilla_keeps_its_previous_plan_and_brake_stops_when_the_plan_collides(
         assert ep.controls[k, i, 0] == pytest.approx(max(a_min, -v / ts))
         assert ep.states[k + 1, i, 3] == pytest.approx(v + ts * ep.controls[k, i, 0])
         assert ep.states[k + 1, i, 3] < v  # slowing down
+
+
+def test_a_rescue_solves_only_the_row_whose_plan_collides():
+    """Three games in one batch, solved with a budget of 2 iterations from zero controls:
+    only the middle one (a head-on meeting at 1.5 m/s) ends with colliding plans. The rescue
+    gives that row more iterations until its plan is clear; the other rows are untouched
+    (bit for bit), and the rescued plan is still the rollout of its controls."""
+    import jax
+
+    from ipgsim.agents import AgentParams
+    from ipgsim.game import GameOptions, imagined_game
+    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig, _init_memory, _stack, solve_rows
+    from ipgsim.world import World
+
+    w = World((-10, -10, 10, 10))
+    opts = GameOptions(terminal="constraint", horizon=40, ts=0.1)
+
+    def game(goal_b):
+        a = AgentParams(goal=(6.0, 0.0, 0.0, 0.0), safety=1.2)
+        return imagined_game([a, AgentParams(goal=goal_b, safety=1.2)], 0, w, opts)
+
+    rows = [  # (the other's goal, joint start): parallel lanes, head-on, parallel lanes
+        ((6.0, 5.0, 0.0, 0.0), [0, 0, 0, 1.0, 0, 5, 0, 1.0]),
+        ((0.0, 0.05, math.pi, 0.0), [0, 0, 0, 1.5, 3.0, 0.05, math.pi, 1.5]),
+        ((6.0, -5.0, 0.0, 0.0), [0, 0, 0, 1.0, 0, -5, 0, 1.0]),
+    ]
+    params = _stack([game(g) for g, _ in rows])
+    x0 = jax.numpy.asarray([s for _, s in rows], dtype=float)
+    out = {}
+    for rescue_iter in (100, 0):
+        cfg = PlannerConfig(solver=replace(CLOSED_LOOP_SOLVER, max_iter=2), rescue_iter=rescue_iter)
+        mem = _init_memory(params, 3, 2, 40, cfg.solver)
+        out[rescue_iter] = solve_rows(params, x0, mem, cfg)
+    (sol, viol, rescued), (sol0, viol0, _) = out[100], out[0]
+    assert viol0[1] > 0.5 and viol0[0] == viol0[2] == 0.0  # without: the middle plans collide
+    assert rescued.tolist() == [False, True, False]
+    assert viol[1] <= cfg.plan_tol and int(sol.iterations[1]) > 2
+    for r in (0, 2):
+        np.testing.assert_array_equal(np.asarray(sol.U[r]), np.asarray(sol0.U[r]))
+    # the rescued row's states are the unicycle rollout of its controls (Euler, by hand)
+    X, U = np.asarray(sol.X[1]).reshape(41, 2, 4), np.asarray(sol.U[1]).reshape(40, 2, 2)
+    x = X[0].copy()
+    for k in range(40):
+        px, py, th, v = x.T
+        x = np.stack(
+            [
+                px + 0.1 * v * np.cos(th),
+                py + 0.1 * v * np.sin(th),
+                th + 0.1 * U[k, :, 1],
+                v + 0.1 * U[k, :, 0],
+            ],
+            1,
+        )
+        np.testing.assert_allclose(X[k + 1], x, atol=1e-9)
+    gap = np.linalg.norm(X[:, 0, :2] - X[:, 1, :2], axis=1).min() - 0.8
+    assert gap >= -cfg.plan_tol  # bodies (0.4 m each) apart up to the plan tolerance
