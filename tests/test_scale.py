@@ -300,3 +300,51 @@ def test_lockstep_with_obstacle_agents_equals_sim_run():
         np.testing.assert_allclose(np.nan_to_num(pb), np.nan_to_num(pl), rtol=0, atol=1e-8)
         # every ego predicts its 4 players and its 2 obstacle agents (it sees everyone here)
         assert (np.isfinite(pl[..., 0, 0]).sum(-1) == 6).all()
+
+
+def test_each_egos_bounded_game_holds_what_it_imagines_by_hand():
+    """Eight agents of different sizes and safety parameters; each IPG ego's game holds
+    itself and its 4 nearest (by hand), and every slot and pair of it carries what the paper
+    says the ego imagines: everyone with the ego's Q, R, B, D; the other's own goal and body;
+    pairs with the ego keep s_ego/2 + r_other, pairs of two others s_ego/2 + max(r_j, r_k)."""
+    from dataclasses import replace
+
+    from ipgsim.families import circle_swap
+    from ipgsim.planners import _gather_slots
+
+    base = circle_swap(8, np.random.default_rng(1))
+    agents = tuple(
+        replace(a, params=replace(a.params, radius=0.3 + 0.02 * i, Q=(1.0 + i, 1.0, 0.1, 0.1)))
+        for i, a in enumerate(base.agents)
+    )
+    sc = replace(base, agents=agents)
+    params = sc.params
+    assert len({p.safety for p in params}) > 1 and len({p.radius for p in params}) == 8
+    (planner,) = make_planners(sc, PlannerConfig())  # max_neighbors 4: games of 5
+    ctx = StepContext(0, sc.starts, np.ones((8, 8), bool))
+    slots = planner._slots(ctx)
+    p = _gather_slots(
+        planner.full, planner.pair_d, planner.pair_w, slots, *planner.externals(ctx, slots)
+    )
+    a, b = np.triu_indices(5, 1)
+    for r, ego in enumerate(planner.egos):
+        d = np.linalg.norm(sc.starts[:, :2] - sc.starts[ego, :2], axis=1)
+        near = sorted(range(8), key=lambda j: (d[j], j))[:5]
+        assert slots[r].tolist() == near and near[0] == ego
+        e = params[ego]
+        np.testing.assert_allclose(np.asarray(p.Q[r]), [e.Q] * 5)
+        np.testing.assert_allclose(np.asarray(p.R[r]), [e.R] * 5)
+        np.testing.assert_allclose(np.asarray(p.B[r]), [e.B] * 5)
+        np.testing.assert_allclose(np.asarray(p.goal[r]), [params[j].goal for j in near])
+        np.testing.assert_allclose(np.asarray(p.radius[r]), [params[j].radius for j in near])
+        want = [
+            e.safety / 2
+            + (
+                params[near[k]].radius
+                if i == 0
+                else max(params[near[i]].radius, params[near[k]].radius)
+            )
+            for i, k in zip(a, b, strict=True)
+        ]
+        np.testing.assert_allclose(np.asarray(p.d_safe[r]), want, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(p.D[r]), [e.D] * len(a))
