@@ -287,3 +287,41 @@ def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
     assert ep.scenario == sc
     assert iio.imread(out / "animation.gif", index=None).shape[0] == ep.n_steps + 1
     assert "tiny" in capsys.readouterr().out
+
+
+def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monkeypatch, capsys):
+    """``ipgsim sweep`` of agent 1's ``s`` over two values: each value's recorded scenario has
+    exactly that change (agent 0 and every other field as in the built-in), and the runs
+    differ; --force then replaces the sweep, dropping a value no longer swept."""
+    import json
+
+    from ipgsim import cli
+    from ipgsim.scenarios import load_scenario
+
+    base = load_scenario("narrow_way")
+    out = tmp_path / "sw"
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+
+    def sweep(values, *extra):
+        argv = ["ipgsim", "sweep", "narrow_way", "--param", "s", "--values", values]
+        argv += ["--agent", "1", "--time-limit", "0.5", "--out", str(out), *extra]
+        monkeypatch.setattr(sys, "argv", argv)
+        cli.main()
+
+    sweep("0.8,2.0")
+    runs = json.loads((out / "sweep.json").read_text())
+    assert [r["value"] for r in runs["runs"]] == [0.8, 2.0] and runs["agent"] == 1
+    eps = {}
+    for v in (0.8, 2.0):
+        ep = io.load_run(out / f"s={v:g}")
+        want = dataclasses.replace(
+            base.agents[1], params=dataclasses.replace(base.agents[1].params, safety=v)
+        )
+        assert ep.scenario == dataclasses.replace(
+            base, agents=(base.agents[0], want), time_limit=0.5
+        )
+        eps[v] = ep
+    assert not np.array_equal(eps[0.8].states, eps[2.0].states)  # s changes the interaction
+    sweep("0.8", "--force")
+    assert sorted(p.name for p in out.iterdir()) == ["s=0.8", "sweep.json", "sweep.png"]
+    assert "s = 0.8" in capsys.readouterr().out
