@@ -211,10 +211,19 @@ def test_summary_contents(tmp_path: Path) -> None:
     assert s["outcome"]["status"] == o.status
     assert s["outcome"]["time_limit"] == 1.2
     assert [a["arrival_time"] for a in s["agents"]] == list(o.arrival_times)
-    for a in s["agents"]:
-        assert a["path_length"] > 0
-        assert a["min_clearance_agents"] is not None
-        assert a["solver"]["iterations"]["max"] <= 30
+    # per-agent figures against plain numpy on the episode's arrays (the agent's own column)
+    radii = np.array([a.radius for a in ep.scenario.params])
+    d = np.linalg.norm(ep.states[:, 0, :2] - ep.states[:, 1, :2], axis=1).min() - radii.sum()
+    for i, a in enumerate(s["agents"]):
+        steps = np.linalg.norm(np.diff(ep.states[:, i, :2], axis=0), axis=1)
+        assert a["path_length"] == pytest.approx(steps.sum(), rel=1e-12)
+        assert a["min_clearance_agents"] == pytest.approx(d, rel=1e-12)
+        it = ep.iterations[:, i].astype(float)
+        assert a["solver"]["iterations"]["mean"] == pytest.approx(it.mean())
+        assert a["solver"]["iterations"]["max"] == it.max()
+        assert a["solver"]["fallback_steps"] == int(ep.fallback[:, i].sum())
+        assert a["solver"]["solve_ms"]["p95"] == pytest.approx(np.percentile(ep.solve_ms[:, i], 95))
+    assert s["solver"]["iterations"]["mean"] == pytest.approx(ep.iterations.mean())
     assert s["solver"]["fallback_steps"] == int(ep.fallback.sum())
     assert s["run"]["seed"] == 5 and s["run"]["n_steps"] == N_STEPS
     assert s["run"]["rules"]["success_tol"] == 1.0
