@@ -40,6 +40,7 @@ from ipgsim.game import (
     terminal_cost,
 )
 from ipgsim.ilqr import SolverConfig, objective
+from ipgsim.world import Circle, World
 
 TS = 0.1
 HORIZON = 40
@@ -762,3 +763,92 @@ def test_vmap_matches_one_by_one(open_world):
         assert float(sols.cost[b]) == pytest.approx(float(one.cost), rel=1e-9)
         assert bool(sols.converged[b]) == bool(one.converged)
         assert int(sols.iterations[b]) == int(one.iterations)
+
+
+def _constrained_best_response(agents, i, x0, X, U, opts, centre, radius, start):
+    """Agent i's best response (SLSQP over its ``T x 2`` controls, the other's trajectory
+    fixed) under its own hard constraints: the post ``(centre, radius)`` and the other body
+    from stage 2 on, speed bounds from stage 1 on, the input box. Returns ``(J_i at the joint
+    solution, best J_i, smallest constraint value of the best)``."""
+    a = agents[i]
+    oth = [j for j in range(len(agents)) if j != i]
+    d_safe, D = ref_d_safe_centralized(agents)
+    args = (
+        jnp.asarray(x0[i]),
+        jnp.asarray(a.goal),
+        jnp.asarray(a.Q),
+        jnp.asarray(a.R),
+        a.B,
+        opts.terminal_weight * jnp.asarray(a.Q),
+        jnp.asarray(X[:, oth]),
+        jnp.asarray(d_safe[i, oth]),
+        jnp.asarray(D[i, oth]),
+        TS,
+    )
+    T = U.shape[0]
+    c, others = jnp.asarray(centre), jnp.asarray(X[:, oth])
+    rsum = jnp.asarray([a.radius + agents[j].radius for j in oth])
+
+    def cons(z):
+        Xi = _euler_jax(jnp.asarray(x0[i]), z.reshape(T, 2), TS)
+        P, v = Xi[2:, :2], Xi[1:, 3]
+        post = jnp.sqrt(jnp.sum((P - c) ** 2, axis=1)) - radius - a.radius
+        body = jnp.sqrt(jnp.sum((P[:, None] - others[2:, :, :2]) ** 2, axis=-1)) - rsum
+        return jnp.concatenate([post, body.reshape(-1), v - a.v_bounds[0], a.v_bounds[1] - v])
+
+    g, gj = jax.jit(cons), jax.jit(jax.jacfwd(cons))
+
+    def fun(z):
+        val, grad = _own_cost_vg(jnp.asarray(z), *args)
+        return float(val), np.asarray(grad, dtype=float)
+
+    res = minimize(
+        fun,
+        start,
+        jac=True,
+        method="SLSQP",
+        bounds=[(a.u_min[0], a.u_max[0]), (a.u_min[1], a.u_max[1])] * T,
+        constraints=[
+            {
+                "type": "ineq",
+                "fun": lambda z: np.asarray(g(jnp.asarray(z))),
+                "jac": lambda z: np.asarray(gj(jnp.asarray(z))),
+            }
+        ],
+        options=dict(maxiter=500, ftol=1e-12),
+    )
+    assert res.success, res.message
+    J0 = float(own_cost(jnp.asarray(U[:, i].reshape(-1)), *args))
+    return J0, float(res.fun), float(np.min(g(jnp.asarray(res.x))))
+
+
+def test_no_agent_can_improve_alone_where_an_obstacle_constraint_is_active():
+    """The two-agent exchange of the Nash tests with a post (r = 0.6 m at (4, -0.75)) that
+    agent 0's path must hug: its obstacle constraint is active at the joint solution. Neither
+    agent finds a feasible unilateral deviation that lowers its own cost, from the solution or
+    from a perturbed start (SLSQP under its own hard constraints); ignoring the post, agent 0
+    could gain 3.5 % (the negative control: the constraint is what holds it there)."""
+    agents, x0, opts = _nash2()
+    centre, radius = (4.0, -0.75), 0.6
+    world = World((-50.0, -50.0, 50.0, 50.0), circles=(Circle(centre, radius),))
+    sol = solve_game(centralized_game(agents, world, opts), x0)
+    assert bool(sol.converged)
+    X, U = split(sol, 2)
+    gap0 = np.linalg.norm(X[2:, 0, :2] - np.asarray(centre), axis=1) - radius - agents[0].radius
+    assert -1e-4 <= gap0.min() < 1e-3  # active (to the solver's constraint_tol)
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        for start in (
+            U[:, i].reshape(-1),
+            U[:, i].reshape(-1) + 0.3 * rng.standard_normal(2 * len(U)),
+        ):
+            J0, J_br, worst = _constrained_best_response(
+                agents, i, x0, X, U, opts, centre, radius, start
+            )
+            assert worst >= -1e-8  # the deviation found is feasible
+            assert (J0 - J_br) / J0 < 1e-6, f"agent {i} improves alone by {(J0 - J_br) / J0:.2e}"
+    d_safe, D = ref_d_safe_centralized(agents)
+    J0, J_free, _ = best_response(
+        agents, 0, x0, X, U, d_safe, D, opts.terminal_weight, U[:, 0].reshape(-1)
+    )
+    assert (J0 - J_free) / J0 > 1e-2
