@@ -50,3 +50,20 @@ def test_persistent_faults_end_in_solver_failure(monkeypatch, case):
     o = ep.outcome()
     assert o.status == "solver_failure" and "agent 0" in o.reason
     assert ep.n_steps == 5 + 4 and np.isfinite(ep.states).all()
+
+
+def test_a_fault_before_any_plan_brakes_at_the_limit(monkeypatch, case):
+    """At step 0 there is no previous plan to replay: the agent brakes at its deceleration
+    limit towards standstill (its speed drops by ts * |u_min| per step, never below 0) and
+    holds its heading."""
+    _inject(monkeypatch, bad_steps={0, 1})
+    a0 = case.agents[0]
+    moving = replace(a0, start=(*a0.start[:3], 1.0))  # 1 m/s at the start
+    ep = run(replace(case, agents=(moving, *case.agents[1:]), time_limit=0.5))
+    a, th = case.params[0], a0.start[2]
+    assert ep.faults[:2, 0].all() and not ep.faults[2:, 0].any()
+    for k, v_next in ((0, 0.8), (1, 0.6)):  # 1.0 - 0.1 * 2 m/s^2, twice
+        x, xn = ep.states[k, 0], ep.states[k + 1, 0]
+        assert ep.controls[k, 0].tolist() == [a.u_min[0], 0.0]
+        assert xn[3] == pytest.approx(v_next, abs=1e-12) and xn[2] == th
+        np.testing.assert_allclose(xn[:2], x[:2] + 0.1 * x[3] * np.array([np.cos(th), np.sin(th)]))

@@ -348,3 +348,37 @@ def test_each_egos_bounded_game_holds_what_it_imagines_by_hand():
         ]
         np.testing.assert_allclose(np.asarray(p.d_safe[r]), want, atol=1e-12)
         np.testing.assert_allclose(np.asarray(p.D[r]), [e.D] * len(a))
+
+
+def test_warm_starts_follow_their_agents_to_new_slots():
+    """Row 0's game drops agent 1 and takes agent 3: agent 2's controls move from slot 2 to
+    slot 1, the newcomer starts from zeros, and the row's multipliers are dropped (they
+    belong to the old constraints); row 1 keeps its layout, controls and multipliers."""
+    import jax.numpy as jnp
+
+    from ipgsim.planners import Memory, _follow_slots
+
+    T, S = 3, 3
+    U = np.zeros((2, T, 2 * S))
+    for r in range(2):
+        for s_ in range(S):
+            U[r, :, 2 * s_ : 2 * s_ + 2] = 10 * r + s_ + 1  # tag: row, slot
+    mem = Memory(
+        U=jnp.asarray(U),
+        duals=None,
+        reg=None,
+        prev_U=None,
+        has_prev=None,
+        started=None,
+        dual_ok=jnp.asarray([True, True]),
+        slots=np.array([[0, 1, 2], [1, 0, 2]]),
+    )
+    new = _follow_slots(mem, np.array([[0, 2, 3], [1, 0, 2]]))
+    Un = np.asarray(new.U).reshape(2, T, S, 2)
+    np.testing.assert_array_equal(Un[0, :, 0], 1.0)  # agent 0 stays in slot 0
+    np.testing.assert_array_equal(Un[0, :, 1], 3.0)  # agent 2 came from slot 2
+    np.testing.assert_array_equal(Un[0, :, 2], 0.0)  # agent 3 is new
+    np.testing.assert_array_equal(Un[1], U[1].reshape(T, S, 2))
+    assert np.asarray(new.dual_ok).tolist() == [False, True]
+    assert new.slots.tolist() == [[0, 2, 3], [1, 0, 2]]
+    assert _follow_slots(new, new.slots) is new  # the same layout: nothing to do
