@@ -156,13 +156,12 @@ def own_cost(u_flat, x0, goal, Q, R, B, Qf, others, d_safe, D, ts):
 _own_cost_vg = jax.jit(jax.value_and_grad(own_cost))
 
 
-def best_response(agents, i, x0, X, U, d_safe, D, terminal_weight, start):
-    """Minimise agent i's ``J_i`` over its ``T x 2`` controls (input box as bounds), the others'
-    trajectories fixed. Returns ``(J_i at the joint solution, best J_i found, controls)``."""
-    n = len(agents)
-    oth = [j for j in range(n) if j != i]
+def _own_cost_args(agents, i, x0, X, d_safe, D, terminal_weight) -> tuple:
+    """The arguments of :func:`own_cost` after the controls, for agent ``i`` against the
+    others' states ``X[:, others]``."""
+    oth = [j for j in range(len(agents)) if j != i]
     a = agents[i]
-    args = (
+    return (
         jnp.asarray(x0[i]),
         jnp.asarray(a.goal),
         jnp.asarray(a.Q),
@@ -174,6 +173,13 @@ def best_response(agents, i, x0, X, U, d_safe, D, terminal_weight, start):
         jnp.asarray(D[i, oth]),
         TS,
     )
+
+
+def best_response(agents, i, x0, X, U, d_safe, D, terminal_weight, start):
+    """Minimise agent i's ``J_i`` over its ``T x 2`` controls (input box as bounds), the others'
+    trajectories fixed. Returns ``(J_i at the joint solution, best J_i found, controls)``."""
+    a = agents[i]
+    args = _own_cost_args(agents, i, x0, X, d_safe, D, terminal_weight)
 
     def fun(z):
         v, g = _own_cost_vg(jnp.asarray(z), *args)
@@ -773,18 +779,7 @@ def _constrained_best_response(agents, i, x0, X, U, opts, centre, radius, start)
     a = agents[i]
     oth = [j for j in range(len(agents)) if j != i]
     d_safe, D = ref_d_safe_centralized(agents)
-    args = (
-        jnp.asarray(x0[i]),
-        jnp.asarray(a.goal),
-        jnp.asarray(a.Q),
-        jnp.asarray(a.R),
-        a.B,
-        opts.terminal_weight * jnp.asarray(a.Q),
-        jnp.asarray(X[:, oth]),
-        jnp.asarray(d_safe[i, oth]),
-        jnp.asarray(D[i, oth]),
-        TS,
-    )
+    args = _own_cost_args(agents, i, x0, X, d_safe, D, opts.terminal_weight)
     T = U.shape[0]
     c, others = jnp.asarray(centre), jnp.asarray(X[:, oth])
     rsum = jnp.asarray([a.radius + agents[j].radius for j in oth])
