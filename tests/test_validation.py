@@ -499,6 +499,7 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: --seed must be a whole number >= 0, not -1",
         ),
         (["generate", "narrow_way", "--seed", "-3", "--out", "g"], "error: --seed must be"),
+        (["run", "narrow_way", "--seed", "-1"], "error: --seed must be a whole number >= 0"),
         (
             ["generate", "t_intersection", "--jitter", "nan", "--out", "g"],
             "error: --jitter must be a finite number >= 0 (m and rad), not nan",

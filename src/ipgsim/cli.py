@@ -723,6 +723,8 @@ def run_cmd(
     from ipgsim import io
     from ipgsim.sim import SimConfig, run
 
+    if seed is not None and seed < 0:  # as bench and generate: the seed column is >= 0
+        raise UsageError(f"--seed must be a whole number >= 0, not {seed}")
     planner = _planner("vmap", obstacle_agents)
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
