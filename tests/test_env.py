@@ -249,3 +249,110 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="no control given"):
         loop.step({})
     assert loop.k == 0
+
+
+def _two_ignore_agents(goal_1: list[float], **extra) -> dict:
+    return {
+        "name": "two",
+        "world": {"boundary": [-20, -20, 20, 20]},
+        **extra,
+        "agents": [
+            {"start": [0, 5, 0, 0], "goal": [0, 5, 0, 0], "planner": "ignore"},
+            {"start": [0, 0, 0, 0], "goal": goal_1, "planner": "ignore"},
+        ],
+    }
+
+
+def test_success_waits_for_your_agent_and_is_success_means_it_arrived():
+    """The other agent stands on its goal and yours is 0.95 m from its own: the published sum
+    rule (< 1 m) would call that a success; an environment's default (each agent within
+    0.5 m) does not, and ``is_success`` is your agent's arrival under either rule."""
+    from ipgsim.metrics import OutcomeRules
+    from ipgsim.sim import SimConfig
+
+    sc = scenario_from_dict(_two_ignore_agents([0.95, 0, 0, 0]))
+    env = NavEnv(sc, agent=1)
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step([0.0, 0.0])
+    assert not terminated and info["stop"] is None and not info["is_success"]
+    for _ in range(20):  # creep up to the goal: arrival ends it, now a success for everyone
+        _, _, terminated, _, info = env.step(
+            [0.5, 0.0] if info["distance_to_goal_m"] > 0.6 else [-0.5, 0.0]
+        )
+        if terminated:
+            break
+    assert terminated and info["arrived"] and info["is_success"] and info["stop"] == "success"
+    assert info["distance_to_goal_m"] < 0.5
+    # the published sum rule, chosen: the run ends as a success, but yours has not arrived
+    env = NavEnv(sc, agent=1, config=SimConfig(rules=OutcomeRules()))
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step([0.0, 0.0])
+    assert terminated and info["stop"] == "success"
+    assert not info["arrived"] and not info["is_success"]
+    penv = ParallelNavEnv(sc)
+    penv.reset(seed=0)
+    assert penv.agents == ["agent_1"]  # agent 0 starts on its goal: it has arrived
+    # an action for an agent of yours that has finished is ignored
+    _, _, term, _, infos = penv.step({"agent_0": [1.0, 0.0], "agent_1": [0.0, 0.0]})
+    assert list(infos) == ["agent_1"] and not term["agent_1"]
+    assert not infos["agent_1"]["is_success"] and not infos["agent_1"]["arrived"]
+    assert penv.episode().states[-1, 0, 3] == 0.0
+
+
+def test_your_agents_speed_stays_within_its_bounds():
+    """Accelerating flat out for 3 s would reach 6 m/s; ``v_bounds`` (-2, 3) stop it at 3 m/s,
+    and braking from there stops at -2 m/s."""
+    case = _two_ignore_agents([0, -15, 0, 0], time_limit=10.0)
+    case["agents"][1]["v_bounds"] = [-2.0, 3.0]
+    env = NavEnv(scenario_from_dict(case), agent=1)
+    obs, _ = env.reset(seed=0)
+    speeds = []
+    for a in [2.0] * 30 + [-2.0] * 40:
+        obs, *_ = env.step([a, 0.0])
+        speeds.append(float(obs[3]))
+    speeds = np.array(speeds)
+    assert speeds.max() == pytest.approx(3.0, abs=1e-6) and speeds[14] == pytest.approx(3.0)
+    assert speeds.min() == pytest.approx(-2.0, abs=1e-6)
+    assert np.all(np.diff(speeds[:15]) > 0.19)  # below the bound it accelerates at 2 m/s^2
+
+
+def test_scenario_paths_actions_and_agent_names_are_checked(tmp_path):
+    import pathlib
+
+    from ipgsim.scenarios import builtin_path
+
+    assert NavEnv(pathlib.Path(builtin_path("narrow_way"))).n_agents == 2
+    env = NavEnv("hetero_ignore", agent=1)
+    env.reset(seed=0)
+    for bad in ([[1.0, 0.0]], np.zeros((2, 1)), [1.0, 0.0, 0.0]):
+        with pytest.raises(ValueError, match=r"must be 2 numbers \[accel, yaw_rate\], not an"):
+            env.step(bad)
+    assert env.episode().n_steps == 0
+    penv = ParallelNavEnv("hetero_ignore", controlled=[1])
+    penv.reset(seed=0)
+    with pytest.raises(ValueError, match="no agent named agent_9; yours are agent_1"):
+        penv.step({"agent_1": [0.0, 0.0], "agent_9": [1.0, 1.0]})
+    assert penv.episode().n_steps == 0
+    with pytest.raises(ValueError, match="no agent named 'agent_0'; yours are agent_1"):
+        penv.observation_space("agent_0")
+    penv.close()
+    assert penv.agents == []
+
+
+def test_render_draws_the_latest_plans_mid_episode():
+    """Mid-episode the frame shows the planning agent's latest plan (dark dotted), and the
+    frame is not titled as the end of the run."""
+    from ipgsim import viz
+
+    env = NavEnv("hetero_vanilla", agent=1, render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step([0.5, 0.0])
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    ep = env.episode()
+    ep.info["in_progress"] = True  # as render marks it
+    ax = viz.snapshot(ep, times=[ep.n_steps * ep.scenario.ts]).axes[0]
+    lines = {ln.get_gid(): ln for ln in ax.get_lines() if ln.get_gid()}
+    assert len(lines["plan:0"].get_xdata()) > 0 and len(lines["plan:1"].get_xdata()) == 0
+    assert "end" not in ax.get_title()

@@ -189,3 +189,21 @@ def test_sweep_figure_overlays_runs() -> None:
     assert {f"sweep:{v}:{i}" for v in (10, 40, 160) for i in (0, 1)} <= gids
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert sum(t.startswith("D = ") for t in labels) == 3
+
+
+def test_a_recording_in_progress_shows_its_latest_plans_and_no_outcome() -> None:
+    """An environment renders the latest state of a run still going: the plans made one step
+    before are drawn there, and the title names no outcome (it is not the end)."""
+    ep = synthetic_episode()
+    ep.info["in_progress"] = True
+    end = _visible_axes(viz.snapshot(ep, times=[1.2]))[0]
+    le = _lines(end)
+    assert end.get_title() == "t = 1.2 s"
+    for i in (0, 1):
+        assert np.array_equal(le[f"plan:{i}"].get_xdata(), ep.plans[N_STEPS - 1, i, :, 0])
+    assert np.array_equal(
+        le["pred:0->1"].get_xdata(), ep.predictions[N_STEPS - 1, 0, 1, :, 0], equal_nan=True
+    )
+    # earlier states keep their own plans
+    mid = _lines(_visible_axes(viz.snapshot(ep, times=[0.2]))[0])
+    assert np.array_equal(mid["plan:0"].get_xdata(), ep.plans[2, 0, :, 0])

@@ -8,8 +8,10 @@ else, so a learned or hand-written navigation policy meets agents that react to 
 * :class:`ParallelNavEnv` (``pettingzoo.ParallelEnv``): the agents in ``controlled``
   (default all) are yours, named ``agent_<index>``.
 
-Action of an agent: ``[accel (m/s^2), yaw_rate (rad/s)]``, a ``Box`` between its ``u_min``
-and ``u_max``. Observation of an agent (float32, ``8 + 5 (N-1)``): its own state
+Action of an agent: ``[accel (m/s^2), yaw_rate (rad/s)]``, shape ``(2,)``, a ``Box`` between
+its ``u_min`` and ``u_max``; an action outside is clipped to the box, and the acceleration
+also so that the speed stays within the agent's ``v_bounds`` (which the planning agents
+assume of everyone). Observation of an agent (float32, ``8 + 5 (N-1)``): its own state
 ``[px, py, theta, v]`` (m, m, rad, m/s), its goal state, then for every other agent in index
 order ``[px, py, theta, v, seen]``: zeros and ``seen = 0`` where perception hides it (blind
 area, occlusion; :mod:`ipgsim.perception`), as the planners would not see it either.
@@ -17,14 +19,17 @@ area, occlusion; :mod:`ipgsim.perception`), as the planners would not see it eit
 Reward of an agent per step: the metres it came closer to its goal position, minus
 ``collision_penalty`` when the step ends in a collision it is part of, plus
 ``arrival_bonus`` on the step it arrives (within ``OutcomeRules.arrive_tol`` of its goal).
-An episode ends (``terminated``) for everyone at any collision, when the scenario's success
-rule holds (all agents at their goals) or at a solver failure, as :func:`ipgsim.sim.run`
-ends a run, and for an agent when it arrives; it is ``truncated`` at the time limit
-(``SimConfig.max_time``, default the scenario's). ``info`` says ``collision`` (this agent is
-in one), ``arrived``, ``distance_to_goal_m``, ``time_s`` and ``stop`` (why the run ended,
-else None). In :class:`ParallelNavEnv` an arrived agent leaves ``env.agents`` and brakes to
-a stop where it is, and a step with no agent left changes nothing; :class:`NavEnv` refuses a
-step after the end.
+An episode ends (``terminated``) for everyone at any collision, when the success rule holds
+or at a solver failure, as :func:`ipgsim.sim.run` ends a run, and for an agent when it
+arrives; it is ``truncated`` at the time limit (``SimConfig.max_time``, default the
+scenario's). The default settings (:data:`ENV_CONFIG`) count success per agent: every agent
+within ``arrive_tol`` (0.5 m) of its goal, not the published sum rule of Table I (which a
+``config`` may choose). ``info`` says ``collision`` (this agent is in one), ``arrived``,
+``is_success`` (the same: the key Stable-Baselines3 logs), ``distance_to_goal_m``,
+``time_s`` and ``stop`` (why the run ended, else None). In :class:`ParallelNavEnv` an
+arrived agent leaves ``env.agents`` and brakes to a stop where it is, a step with no agent
+left changes nothing, and an action for an agent that is not yours is refused (one for an
+agent of yours that has finished is ignored); :class:`NavEnv` refuses a step after the end.
 
 ``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario` or a
 function ``rng -> Scenario`` (e.g. ``scenarios.NarrowWaySampler().sample``) that ``reset``
@@ -36,6 +41,7 @@ them).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -44,18 +50,24 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ipgsim.metrics import goal_distances, overlaps, steps_in
+from ipgsim.metrics import OutcomeRules, goal_distances, overlaps, steps_in
 from ipgsim.planners import brake_accel
 from ipgsim.scenarios import Scenario, load_scenario
 from ipgsim.sim import ClosedLoop, SimConfig
 
-ScenarioSource = Scenario | str | Callable[[np.random.Generator], Scenario]
+ScenarioSource = Scenario | str | os.PathLike | Callable[[np.random.Generator], Scenario]
+
+#: The environments' default closed-loop settings: success counted per agent (every agent
+#: within ``arrive_tol`` of its goal), so that a run never ends as a success before your agent
+#: has arrived. (:func:`ipgsim.sim.run` and Table I use the published rule instead: the sum of
+#: goal distances below 1 m, which holds with one agent still up to 1 m away.)
+ENV_CONFIG = SimConfig(rules=OutcomeRules(success_rule="each", success_tol=0.5))
 
 
 def _resolve(source: ScenarioSource, rng: np.random.Generator | None) -> Scenario:
     if isinstance(source, Scenario):
         return source
-    if isinstance(source, str):
+    if isinstance(source, str | os.PathLike):
         return load_scenario(source)
     if rng is None:
         rng = np.random.default_rng()
@@ -94,13 +106,15 @@ def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box]) -> N
             raise ValueError(f"agent {i}'s input bounds changed between cases")
 
 
-def _frame(loop: ClosedLoop, ego: int | None) -> np.ndarray:
-    """The current state drawn as the figures are (RGB ``(H, W, 3)`` uint8)."""
+def _frame(loop: ClosedLoop, ego: int | None, over: bool) -> np.ndarray:
+    """The current state drawn as the figures are (RGB ``(H, W, 3)`` uint8), with the latest
+    plans; the title gives the outcome once the episode is ``over``."""
     import matplotlib.pyplot as plt
 
     from ipgsim import viz
 
     ep = loop.episode()
+    ep.info["in_progress"] = not over
     fig = viz.snapshot(ep, times=[loop.k * loop.scenario.ts], ego=ego, dpi=80)
     try:
         fig.canvas.draw()
@@ -114,7 +128,7 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     if render_mode not in (None, *env.metadata["render_modes"]):
         raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
     env.source = scenario
-    env.config = config or SimConfig()
+    env.config = config or ENV_CONFIG
     env.render_mode = render_mode
     env.collision_penalty = float(collision_penalty)
     env.arrival_bonus = float(arrival_bonus)
@@ -182,12 +196,19 @@ class _Episode:
         self.over = self.reason is not None
         return rewards, hit
 
+    @property
+    def finished(self) -> bool:
+        """Nothing more will happen: the run ended, or the time limit is reached."""
+        return self.over or self.loop.k >= self.n_steps
+
     def info(self, i: int, hit: np.ndarray | None) -> dict[str, Any]:
         return {
             "time_s": round(self.loop.k * self.scenario.ts, 10),
             "distance_to_goal_m": float(self.dist[i]),
             "collision": bool(hit is not None and hit[i]),  # this agent is in one
             "arrived": bool(self.arrived[i]),
+            # the key Stable-Baselines3 logs: this agent arrived (whatever the run's rule)
+            "is_success": bool(self.arrived[i]),
             "stop": self.reason,  # why the run ended: collision, success, failure (or None)
         }
 
@@ -200,8 +221,9 @@ class NavEnv(gymnasium.Env):
         agent: the index of your agent.
         config: closed-loop settings of the other agents (planner settings, outcome rules).
         collision_penalty, arrival_bonus: reward terms.
-        render_mode: ``None`` or ``"rgb_array"`` (the paper-style figure of the current step;
-            ``ego`` = your agent, so its view of the others' plans is drawn).
+        render_mode: ``None`` or ``"rgb_array"``: the paper-style figure of the current step,
+            with the latest plan of every planning agent and its predictions of the others
+            (yours included; your agent plans nothing, so it has none).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -251,15 +273,13 @@ class NavEnv(gymnasium.Env):
 
     def _info(self, hit: np.ndarray | None = None) -> dict[str, Any]:
         info = self._ep.info(self.agent, hit)
-        # the key Stable-Baselines3 logs: arrived, or the run ended by the success rule
-        info["is_success"] = info["arrived"] or info["stop"] == "success"
         info["scenario"] = self._ep.scenario.name
         return info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.loop, self.agent)
+        return _frame(self._ep.loop, None, self._ep.finished)
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far (plans, predictions, outcome),
@@ -309,11 +329,18 @@ class ParallelNavEnv(ParallelEnv):
         self._obs_spaces = {a: _observation_space(n) for a in self.possible_agents}
         self._act_spaces = {a: _action_space(first, i) for a, i in self._index.items()}
 
+    def _known(self, agent: str) -> str:
+        if agent not in self._index:
+            raise ValueError(
+                f"no agent named {agent!r}; yours are {', '.join(self.possible_agents)}"
+            )
+        return agent
+
     def observation_space(self, agent: str) -> spaces.Box:
-        return self._obs_spaces[agent]
+        return self._obs_spaces[self._known(agent)]
 
     def action_space(self, agent: str) -> spaces.Box:
-        return self._act_spaces[agent]
+        return self._act_spaces[self._known(agent)]
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -335,6 +362,11 @@ class ParallelNavEnv(ParallelEnv):
         if not self.agents:  # the episode is over: nothing moves any more
             return {}, {}, {}, {}, {}
         ep = self._ep
+        unknown = sorted(str(a) for a in actions if a not in self._index)
+        if unknown:
+            raise ValueError(
+                f"no agent named {', '.join(unknown)}; yours are {', '.join(self.possible_agents)}"
+            )
         controls = {}
         for name, i in self._index.items():
             if name in self.agents:
@@ -361,7 +393,7 @@ class ParallelNavEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.loop, None)
+        return _frame(self._ep.loop, None, self._ep.finished)
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far."""
@@ -371,6 +403,7 @@ class ParallelNavEnv(ParallelEnv):
 
     def close(self) -> None:
         self._ep = None
+        self.agents = []
 
 
 def _register() -> None:

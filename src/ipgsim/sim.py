@@ -146,8 +146,10 @@ class ClosedLoop:
 
     Agents listed in ``external`` get no planner: their controls ``(2,)`` come with each
     :meth:`step` (``[accel m/s^2, yaw_rate rad/s]``, clipped to their bounds like every
-    other agent's). The others plan as in :func:`run`, and see the external agents through
-    perception like anyone else.
+    other agent's, and the acceleration also so that the speed stays within ``v_bounds``,
+    which the planners' constraints keep for their own agents and assume of everyone). The
+    others plan as in :func:`run`, and see the external agents through perception like
+    anyone else.
 
     Attributes:
         x: the current joint state ``(N, 4)``; ``k``: steps taken; ``vis``: who sees whom
@@ -203,6 +205,11 @@ class ClosedLoop:
         )
         for i, ui in given.items():
             u[i] = ui
+            v_lo, v_hi = sc.params[i].v_bounds
+            v = x[i, 3]
+            # an external agent has no speed constraint of its own: its acceleration may not
+            # take it past v_bounds (nor push it further out, should it start there)
+            u[i, 0] = np.clip(ui[0], min((v_lo - v) / ts, 0.0), max((v_hi - v) / ts, 0.0))
         self.streak = np.where(fault, self.streak + 1, 0)
         self.last_plan = np.concatenate([self.last_plan[:, 1:], self.last_plan[:, -1:]], axis=1)
         u = np.clip(u, self.u_lo, self.u_hi)
@@ -253,11 +260,14 @@ class ClosedLoop:
         out = {}
         for i in self.external:
             try:
-                ui = np.asarray(given[i], float).reshape(2)
+                ui = np.asarray(given[i], float)
             except (TypeError, ValueError):
+                ui = None
+            if ui is None or ui.shape != (2,):
+                shape = "" if ui is None else f", not an array of shape {ui.shape}"
                 raise ValueError(
-                    f"the control of agent {i} must be 2 numbers [accel, yaw_rate]"
-                ) from None
+                    f"the control of agent {i} must be 2 numbers [accel, yaw_rate]{shape}"
+                )
             if not np.isfinite(ui).all():
                 raise ValueError(f"the control of agent {i} must be finite numbers, not {ui}")
             out[i] = ui

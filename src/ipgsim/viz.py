@@ -15,7 +15,10 @@ What a panel draws at state index ``k`` (time ``k * Ts``):
   to go; ``prediction_colors="predictor"`` follows the paper's figures instead ("the light
   blue line is the predicted green agent behaviour by the blue agent"): the colour of the
   agent whose planner made it. Agents an ego did not see have no prediction (NaN) and no line.
-  The final state (``k = K``) has no plan: nothing was planned from it.
+  The final state (``k = K``) has no plan: nothing was planned from it. A recording still in
+  progress (``episode.info["in_progress"]``, as the environments of :mod:`ipgsim.env` render
+  it) shows at its latest state the latest plans, made one step earlier, and no outcome in
+  its title.
 
 ``ego=i`` shows agent i's planner view only: its own plan and its predictions, with the agents
 it did not see at that step drawn faded.
@@ -261,12 +264,15 @@ class Panel:
             self.safety[i].center = (x[i, 0], x[i, 1])
         self.heading.set_offsets(x[:, :2])
         self.heading.set_UVC(self._radius * np.cos(x[:, 2]), self._radius * np.sin(x[:, 2]))
-        has_plan = k < ep.n_steps
+        # A recording still in progress (an environment's) has no plan yet at its latest
+        # state: show there the latest plans, made one step earlier.
+        live = bool(ep.info.get("in_progress"))
+        kp = k if k < ep.n_steps else (k - 1 if live and ep.n_steps else None)
         for i, line in self.plans.items():
-            p = ep.plans[k, i] if has_plan and ep.plans is not None else None
+            p = ep.plans[kp, i] if kp is not None and ep.plans is not None else None
             _set_path(line, p)
         for (i, j), line in self.preds.items():
-            p = ep.predictions[k, i, j] if has_plan and ep.predictions is not None else None
+            p = ep.predictions[kp, i, j] if kp is not None and ep.predictions is not None else None
             _set_path(line, p)
         if self.ego is not None and ep.n_steps:
             seen = np.asarray(ep.visible)[min(k, ep.n_steps - 1), self.ego]
@@ -277,7 +283,7 @@ class Panel:
                 self.bodies[j].set_edgecolor(mcolors.to_rgba(c, a))
                 self.safety[j].set_edgecolor(mcolors.to_rgba(c, a))
         t = f"t = {k * ep.scenario.ts:.1f} s"
-        if k == last and last > 0:
+        if k == last and last > 0 and not live:
             t += f" (end: {ep.outcome().status})"
         self.title_artist.set_text(f"{self.title}: {t}" if self.title else t)
 
