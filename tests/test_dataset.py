@@ -279,3 +279,41 @@ def test_episode_row_of_a_hand_made_run():
     assert row["min_obstacle_distance"] == pytest.approx(math.hypot(0.3, 1.45) - 1.0 - 0.4)
     lengths = [1.0 + math.hypot(0.7, 0.55) + math.hypot(0.3, 0.55), math.hypot(2.5, 5.0)]
     assert row["path_length"] == pytest.approx(lengths)
+
+
+def test_resume_with_another_count_leaves_no_stale_shard(tmp_path):
+    """Batches of 2: 3 cases are shards [0, 1] and [2]; resumed to 4 cases, [2] becomes
+    [2, 3] and the old shard [2] must go, or reading the folder counts case 2 twice."""
+    spec = dataclasses.replace(SPEC, count=3, batch=2)
+    out = tmp_path / "grow"
+    generate(spec, out)
+    old = {e["name"] for e in read_manifest(out)["shards"]}
+    m = generate(dataclasses.replace(spec, count=4), out, resume=True)
+    names = {e["name"] for e in m["shards"]}
+    assert len(old - names) == 1 and len(names - old) == 1
+    files = sorted(p.name for p in out.glob("*.parquet"))
+    assert files == sorted(e[k]["file"] for e in m["shards"] for k in ("episodes", "trajectories"))
+    eps = pq.read_table(sorted(out.glob("episodes-*.parquet"))).column("case_id").to_pylist()
+    assert sorted(eps) == [0, 1, 2, 3]
+    m = generate(dataclasses.replace(spec, count=2), out, resume=True)  # and back down
+    assert len(list(out.glob("episodes-*.parquet"))) == len(m["shards"]) == 1
+
+
+def test_force_replaces_a_dataset_whose_manifest_is_unreadable(reference, tmp_path):
+    import shutil
+
+    from ipgsim.dataset import MANIFEST
+
+    for content in ("{truncated", "[]"):
+        out = tmp_path / f"bad{len(content)}"
+        shutil.copytree(reference, out)
+        (out / MANIFEST).write_text(content)
+        for resume in (False, True):
+            with pytest.raises(DatasetError, match="cannot be read .*; use --force"):
+                generate(SPEC, out, resume=resume)
+        stray = out / "episodes-stray.parquet"
+        stray.write_bytes(b"x")
+        small = dataclasses.replace(SPEC, count=1)
+        m = generate(small, out, force=True)
+        assert m["complete"] and len(m["shards"]) == 1 and not stray.exists()
+        assert len(list(out.glob("*.parquet"))) == 2

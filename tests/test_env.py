@@ -69,7 +69,11 @@ def test_the_recorded_episode_names_your_agent_external(tmp_path):
         env.step([1.0, 0.0])
     ep = env.episode()
     assert [ep.planner_of(i) for i in range(2)] == ["ipg", "external"]
-    assert set(io.trajectory_table(ep).column("planner").to_pylist()) == {"ipg", "external"}
+    table = io.trajectory_table(ep)
+    assert set(table.column("planner").to_pylist()) == {"ipg", "external"}
+    assert set(table.column("method").to_pylist()) == {"ipg+external"}  # as summary.json says
+    # times rounded as everywhere in the files: step 3 is t == 0.3 exactly (3 * 0.1 is not)
+    assert table.column("t").to_pylist()[-1] == 0.3 != 3 * 0.1
     assert viz.legend_handles(ep)[1].get_label() == "agent 1 (external, s = 1.7 m)"
     io.write_run(ep, tmp_path / "run")
     back = io.load_run(tmp_path / "run")

@@ -496,10 +496,24 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         ),
         (
             ["bench", "--cases", "random", "--trials", "1", "--seed", "-1", "--json", "b.json"],
-            "error: --seed must be a whole number >= 0, not -1",
+            "error: --seed must be a whole number in 0..9223372036854775807, not -1",
         ),
         (["generate", "narrow_way", "--seed", "-3", "--out", "g"], "error: --seed must be"),
-        (["run", "narrow_way", "--seed", "-1"], "error: --seed must be a whole number >= 0"),
+        (["run", "narrow_way", "--seed", "-1"], "error: --seed must be a whole number in 0.."),
+        # the files' seed columns are 64-bit integers
+        (["run", "narrow_way", "--seed", str(2**63)], "error: --seed must be a whole number in"),
+        (
+            ["generate", "narrow_way", "--seed", str(2**63), "--out", "g"],
+            f"error: --seed must be a whole number in 0..{2**63 - 1}, not {2**63}",
+        ),
+        (
+            ["bench", "--cases", "random", "--trials", "1", "--seed", str(2**64), "--json", "b"],
+            "error: --seed must be a whole number in",
+        ),
+        (
+            ["generate", "narrow_way", "--time-limit", "0.01", "--out", "g"],
+            "error: --time-limit 0.01 s is shorter than one step (0.1 s) of 'narrow_way'",
+        ),
         (
             ["generate", "t_intersection", "--jitter", "nan", "--out", "g"],
             "error: --jitter must be a finite number >= 0 (m and rad), not nan",
@@ -623,3 +637,45 @@ def test_existing_outputs_are_not_overwritten_without_force(monkeypatch, capsys,
     assert code == 2 and err == "error: --json r.json exists; pass --force to overwrite it\n"
     assert (out / "old.txt").read_text() == "keep me" and (tmp_path / "r.json").read_text() == "{}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "out", "r.json"]
+
+
+def test_a_signal_that_python_would_discard_comes_again():
+    """An exception raised in a garbage-collector callback (JAX has one) or a finaliser is
+    discarded by Python: a Ctrl-C or SIGTERM landing there was lost and the run went on (a
+    review saw ``generate`` exit 0 after SIGINT 2 times in 20). The handler then sends the
+    signal again shortly instead; elsewhere it raises at once."""
+    import gc
+    import signal
+    import sys
+    import time
+
+    frames = []
+
+    def callback(phase, info):
+        frames.append(sys._getframe())
+
+    class Finaliser:
+        def __del__(self):
+            frames.append(sys._getframe())
+
+    Finaliser()
+    assert cli._discarding(frames[-1])
+    got = []
+    old = signal.signal(signal.SIGUSR1, lambda s, f: got.append(s))
+    gc.callbacks.append(callback)
+    try:
+        gc.collect()
+        in_gc = frames[-1]
+        assert cli._discarding(in_gc) and not cli._discarding(sys._getframe())
+        assert cli._on_signal(signal.SIGUSR1, in_gc) is None  # deferred, not raised
+        deadline = time.monotonic() + 5
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        gc.callbacks.remove(callback)
+        signal.signal(signal.SIGUSR1, old)
+    assert got == [signal.SIGUSR1]
+    with pytest.raises(KeyboardInterrupt):
+        cli._on_signal(signal.SIGINT, sys._getframe())
+    with pytest.raises(cli._Terminated):
+        cli._on_signal(signal.SIGTERM, sys._getframe())

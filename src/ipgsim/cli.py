@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import fnmatch
+import gc
 import json
 import logging
 import os
@@ -11,6 +12,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Annotated
@@ -253,7 +255,7 @@ def bench(
     settings); after an interruption the same command with --resume continues from there and
     gives the same final numbers."""
     _setup()
-    from ipgsim import experiments, scenarios
+    from ipgsim import experiments, io, scenarios
     from ipgsim.sim import SimConfig
 
     if scenario != "narrow_way":
@@ -267,8 +269,8 @@ def bench(
     elif cases == "random":
         if trials < 1:
             raise UsageError("--trials must be at least 1")
-        if seed < 0:  # SeedSequence takes only non-negative entropy
-            raise UsageError(f"--seed must be a whole number >= 0, not {seed}")
+        if not 0 <= seed <= io.MAX_SEED:  # SeedSequence: >= 0; the files: 64-bit integers
+            raise UsageError(f"--seed must be a whole number in 0..{io.MAX_SEED}, not {seed}")
         case_list = scenarios.random_narrow_way(trials, seed)
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
@@ -723,8 +725,8 @@ def run_cmd(
     from ipgsim import io
     from ipgsim.sim import SimConfig, run
 
-    if seed is not None and seed < 0:  # as bench and generate: the seed column is >= 0
-        raise UsageError(f"--seed must be a whole number >= 0, not {seed}")
+    if seed is not None and not 0 <= seed <= io.MAX_SEED:  # as bench and generate
+        raise UsageError(f"--seed must be a whole number in 0..{io.MAX_SEED}, not {seed}")
     planner = _planner("vmap", obstacle_agents)
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
@@ -967,15 +969,34 @@ class _Terminated(BaseException):
     output staging cleans up as on Ctrl-C. A BaseException: no ``except Exception`` eats it."""
 
 
-def _on_sigterm(signum, frame) -> None:
-    raise _Terminated
+def _discarding(frame) -> bool:
+    """Whether ``frame`` runs where Python discards exceptions ("Exception ignored in ..."):
+    a garbage-collector callback (JAX registers one) or a finaliser."""
+    codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+    while frame is not None:
+        if frame.f_code in codes or frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_signal(signum, frame) -> None:
+    """Ctrl-C (SIGINT) and SIGTERM: raise in the main thread, unless that exception would be
+    discarded (the run would go on, and even exit 0); then the signal comes again shortly."""
+    if _discarding(frame):
+        timer = threading.Timer(0.02, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
+        return
+    raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated
 
 
 def main() -> None:
     debug = "--debug" in sys.argv
     if debug:
         sys.argv.remove("--debug")
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
     try:
         # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
         code = app(standalone_mode=False)
@@ -987,6 +1008,7 @@ def main() -> None:
         _print_error(f"error: {e}")
         sys.exit(2)
     except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
         sys.exit(130)
     except _Terminated:

@@ -70,7 +70,8 @@ import yaml
 from ipgsim import io
 from ipgsim.executors import Executor, SerialExecutor, default_cache
 from ipgsim.families import case_seed, get_family
-from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length
+from ipgsim.io import MAX_SEED
+from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
 from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError
 from ipgsim.sim import Episode, SimConfig
 
@@ -160,8 +161,8 @@ class DatasetSpec:
                 raise DatasetError(f"--{name} must be a whole number, not {v!r}")
         if self.count < 1:
             raise DatasetError("--count must be at least 1")
-        if self.seed < 0:  # SeedSequence takes only non-negative entropy
-            raise DatasetError(f"--seed must be a whole number >= 0, not {self.seed}")
+        if not 0 <= self.seed <= MAX_SEED:  # SeedSequence: >= 0; the seed column: int64
+            raise DatasetError(f"--seed must be a whole number in 0..{MAX_SEED}, not {self.seed}")
         if self.batch < 1:
             raise DatasetError("--batch must be at least 1")
         if self.sim.max_time is not None:
@@ -192,9 +193,15 @@ class DatasetSpec:
                     f"option {unknown[0]!r} does not apply to {self.scenario!r}"
                     + (f" (it takes: {', '.join(fam.options)})" if fam.options else "")
                 )
-            fam.case(self.seed, 0, **dict(self.options))
+            first = fam.case(self.seed, 0, **dict(self.options))
         except ScenarioError as e:
             raise DatasetError(str(e).replace("\n", "; ")) from None
+
+        if self.time_limit is not None and steps_in(self.time_limit, first.ts) < 1:
+            raise DatasetError(
+                f"--time-limit {self.time_limit:g} s is shorter than one step "
+                f"({first.ts:g} s) of {self.scenario!r}"
+            )
 
     def definition(self) -> dict[str, Any]:
         """The JSON form of everything that determines the shards' content."""
@@ -459,8 +466,15 @@ def _verified(out: Path, entry: dict[str, Any]) -> bool:
 
 
 def read_manifest(out: str | Path) -> dict[str, Any] | None:
+    """The manifest in folder ``out``, None if it has none; ``ValueError`` if it cannot be
+    parsed or is not a JSON object."""
     p = Path(out) / MANIFEST
-    return json.loads(p.read_text()) if p.is_file() else None
+    if not p.is_file():
+        return None
+    m = json.loads(p.read_text())
+    if not isinstance(m, dict):
+        raise ValueError(f"a manifest is a JSON object, not {type(m).__name__}")
+    return m
 
 
 def _now() -> str:
@@ -479,6 +493,8 @@ def check_out(
     try:
         old = read_manifest(out)
     except (OSError, ValueError) as e:
+        if force:  # replaced whatever it held: an empty manifest removes the shard files
+            return {}
         raise DatasetError(f"{out / MANIFEST} cannot be read ({e}); use --force") from None
     if old is None or force:
         return old
@@ -542,6 +558,11 @@ def generate(
         done = {
             e["name"]: e for e in old.get("shards", []) if e["name"] in names and _verified(out, e)
         }
+        # a resume with another --count splits the cases into other shards: the old shards
+        # out of the plan go, or a reader of the folder would count their episodes twice
+        for e in old.get("shards", []):
+            if e.get("name") not in names:
+                _remove_shard_files(out, e)
     _remove_stale_tmp(out)
     order = {t.name: i for i, t in enumerate(plan)}
     todo = [t for t in plan if t.name not in done]
@@ -587,12 +608,16 @@ def generate(
     return manifest
 
 
+def _remove_shard_files(out: Path, entry: dict[str, Any]) -> None:
+    for kind in ("episodes", "trajectories"):
+        f = (entry.get(kind) or {}).get("file")
+        if f:
+            (out / f).unlink(missing_ok=True)
+
+
 def _remove_dataset(out: Path, manifest: dict[str, Any]) -> None:
     for e in manifest.get("shards", []):
-        for kind in ("episodes", "trajectories"):
-            f = (e.get(kind) or {}).get("file")
-            if f:
-                (out / f).unlink(missing_ok=True)
+        _remove_shard_files(out, e)
     for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
         for p in out.glob(pattern):
             p.unlink()

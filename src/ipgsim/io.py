@@ -94,6 +94,9 @@ ETH_UCY = "eth_ucy.txt"
 SCENARIO = "scenario.yaml"
 SUMMARY = "summary.json"
 
+#: The largest seed a file can record: the ``seed`` columns are 64-bit integers.
+MAX_SEED = 2**63 - 1
+
 TRAJECTORY_SCHEMA = pa.schema(
     [
         ("scenario", pa.string()),
@@ -181,6 +184,12 @@ def method_label(scenario: Scenario) -> str:
     return "+".join(dict.fromkeys(scenario.planners))
 
 
+def _drivers_label(ep: Episode) -> str:
+    """:func:`method_label` of what actually drove the agents: ``external`` for a policy's
+    agent (``ipg+external``), as the trajectories' ``planner`` column names them."""
+    return "+".join(dict.fromkeys(ep.planner_of(i) for i in range(ep.scenario.n_agents)))
+
+
 def _meta(ep: Episode, key: str, default: Any = None) -> Any:
     return ep.info.get(key, default) if ep.info else default
 
@@ -192,7 +201,7 @@ def _meta(ep: Episode, key: str, default: Any = None) -> Any:
 def trajectory_table(ep: Episode, method: str | None = None, seed: int | None = None) -> pa.Table:
     """The run as an Arrow table with :data:`TRAJECTORY_SCHEMA` (see the module docstring)."""
     sc = ep.scenario
-    method = method or _meta(ep, "method") or method_label(sc)
+    method = method or _meta(ep, "method") or _drivers_label(ep)
     seed = seed if seed is not None else _meta(ep, "seed")
     states = np.asarray(ep.states, float)
     k1, n = states.shape[:2]
@@ -208,7 +217,8 @@ def trajectory_table(ep: Episode, method: str | None = None, seed: int | None = 
         "method": pa.array([method] * rows, pa.string()),
         "seed": pa.array([seed] * rows, pa.int64()),
         "step": pa.array(step, pa.int32()),
-        "t": pa.array(step * sc.ts, pa.float64()),
+        # rounded as every other time of the files is, so that t == 7.3 finds its rows
+        "t": pa.array(np.round(step * sc.ts, 10), pa.float64()),
         "agent": pa.array(agent, pa.int32()),
         "planner": pa.array([ep.planner_of(int(i)) for i in agent], pa.string()),
         "x": pa.array(flat[:, 0]),
@@ -411,7 +421,7 @@ def summary(
     """
     sc = ep.scenario
     drivers = [ep.planner_of(i) for i in range(sc.n_agents)]  # "external": a policy's agent
-    method = method or _meta(ep, "method") or "+".join(dict.fromkeys(drivers))
+    method = method or _meta(ep, "method") or _drivers_label(ep)
     seed = seed if seed is not None else _meta(ep, "seed")
     planned = np.array([i for i, d in enumerate(drivers) if d != "external"], int)
     o = ep.outcome(time_limit)
