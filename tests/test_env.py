@@ -23,6 +23,9 @@ def test_gymnasium_checker_passes_and_make_works():
         warnings.simplefilter("ignore", UserWarning)  # advice on unbounded / unnormalised boxes
         check_env(env, skip_render_check=False)
     frame = env.render()
+    assert env.metadata["render_fps"] == 10  # one frame per step of 0.1 s
+    slow = NavEnv(scenario_from_dict(_two_ignore_agents([3, 0, 0, 0], ts=0.2)))
+    assert slow.metadata["render_fps"] == 5 and NavEnv.metadata["render_fps"] == 10
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     made = gymnasium.make("ipgsim/Nav-v0", scenario="hetero_vanilla", agent=1)
     obs, _ = made.reset(seed=0)
@@ -353,6 +356,9 @@ def test_render_draws_the_latest_plans_mid_episode():
     for _ in range(5):
         env.step([0.5, 0.0])
     frame = env.render()
+    assert env.metadata["render_fps"] == 10  # one frame per step of 0.1 s
+    slow = NavEnv(scenario_from_dict(_two_ignore_agents([3, 0, 0, 0], ts=0.2)))
+    assert slow.metadata["render_fps"] == 5 and NavEnv.metadata["render_fps"] == 10
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     ep = env.episode()
     ep.info["in_progress"] = True  # as render marks it

@@ -128,6 +128,9 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     if render_mode not in (None, *env.metadata["render_modes"]):
         raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
     env.source = scenario
+    first = _resolve(scenario, np.random.default_rng(0))
+    # a rendered frame is one step of the scenario: real time at 1 / ts frames a second
+    env.metadata = {**type(env).metadata, "render_fps": round(1.0 / first.ts, 6)}
     env.config = config or ENV_CONFIG
     env.render_mode = render_mode
     env.collision_penalty = float(collision_penalty)
@@ -135,7 +138,7 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     for name in ("collision_penalty", "arrival_bonus"):
         if not math.isfinite(getattr(env, name)):
             raise ValueError(f"{name} must be a finite number, not {getattr(env, name)}")
-    return _resolve(scenario, np.random.default_rng(0))
+    return first
 
 
 def _index(i: Any, n: int, what: str) -> int:
