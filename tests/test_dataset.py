@@ -317,3 +317,24 @@ def test_force_replaces_a_dataset_whose_manifest_is_unreadable(reference, tmp_pa
         m = generate(small, out, force=True)
         assert m["complete"] and len(m["shards"]) == 1 and not stray.exists()
         assert len(list(out.glob("*.parquet"))) == 2
+
+
+def test_a_dataset_of_an_older_sampler_is_not_resumed_with_the_new_one(tmp_path):
+    """Manifests from before family versions were recorded hold version-1 cases: the
+    narrow-way sampler is at version 2 (the same seed gives other cases), so such a dataset
+    is refused for resume; a family still at version 1 resumes."""
+    from ipgsim.dataset import MANIFEST, check_out
+
+    for scenario, refused in (("narrow_way", True), ("t_intersection", False)):
+        spec = dataclasses.replace(SPEC, scenario=scenario)
+        out = tmp_path / scenario
+        out.mkdir()
+        definition = spec.definition()
+        assert definition["family_version"] == (2 if refused else 1)
+        del definition["family_version"]
+        (out / MANIFEST).write_text(json.dumps({"definition": definition, "shards": []}))
+        if refused:
+            with pytest.raises(DatasetError, match=r"different dataset \(family_version differ"):
+                check_out(spec, out, resume=True)
+        else:
+            assert check_out(spec, out, resume=True)["shards"] == []

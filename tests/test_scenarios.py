@@ -50,9 +50,10 @@ def test_paper_cases_match_the_published_file(narrow_cases, build_case):
 
 
 def test_sampler_rules():
+    same_side = 0
     for sc in random_narrow_way(30, seed=3):
         (a, b) = sc.agents
-        assert (a.start[0] < 4) != (b.start[0] < 4)  # agents start on opposite sides
+        same_side += (a.start[0] < 4) == (b.start[0] < 4)
         for ag in sc.agents:
             assert (ag.start[0] < 4) != (ag.params.goal[0] < 4)
             bearing = math.atan2(ag.params.goal[1] - ag.start[1], ag.params.goal[0] - ag.start[0])
@@ -63,7 +64,10 @@ def test_sampler_rules():
             for p in (ag.start[:2], ag.params.goal[:2]):
                 assert sc.world.sdf(p) >= ag.params.radius
                 assert sc.world.boundary_clearance(p) >= ag.params.radius
-        assert math.dist(a.start[:2], b.start[:2]) >= NarrowWaySampler().min_separation
+        assert math.dist(a.start[:2], b.start[:2]) >= NarrowWaySampler().min_separation == 0.8
+        assert math.dist(a.params.goal[:2], b.params.goal[:2]) >= 0.8
+    # each start's side is drawn on its own: head-on and same-way cases, as published (7/20)
+    assert 8 <= same_side <= 22, same_side
 
 
 def test_sampler_is_split_invariant():

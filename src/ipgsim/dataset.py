@@ -207,6 +207,7 @@ class DatasetSpec:
         """The JSON form of everything that determines the shards' content."""
         return {
             "scenario": self.scenario,
+            "family_version": get_family(self.scenario).version,
             "options": dict(self.options),
             "seed": self.seed,
             "count": self.count,
@@ -519,7 +520,10 @@ _SINCE = {"row_solves": "vmap", "max_obstacle_agents": 0}
 
 def _upgraded(definition: dict[str, Any]) -> dict[str, Any]:
     """A definition written by an earlier version, with the settings added since
-    (:data:`_SINCE`) at the values those versions used."""
+    (:data:`_SINCE`) at the values those versions used; every family was at version 1 before
+    versions were recorded."""
+    if "family_version" not in definition:
+        definition = {**definition, "family_version": 1}
     planner = (definition.get("sim") or {}).get("planner")
     if isinstance(planner, dict) and any(k not in planner for k in _SINCE):
         sim = dict(definition["sim"])

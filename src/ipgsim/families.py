@@ -172,12 +172,17 @@ def _wrap(a: float) -> float:
 
 @dataclass(frozen=True)
 class Family:
-    """A sampled scenario family: ``sample(rng, name, **options) -> Scenario``."""
+    """A sampled scenario family: ``sample(rng, name, **options) -> Scenario``.
+
+    ``version`` goes up whenever the same seed starts giving other cases, so that a dataset
+    begun with the old cases is not resumed with new ones (it is in a dataset's definition).
+    """
 
     name: str
     description: str
     sample: Callable[..., Scenario]
     options: tuple[str, ...] = ()
+    version: int = 1
 
     def case(self, seed: int, k: int, **options: Any) -> Scenario:
         """Case ``k`` of the data set with seed ``seed``."""
@@ -232,7 +237,10 @@ def _jittered(base: str) -> Callable[..., Scenario]:
 
 
 FAMILIES: dict[str, Family] = {
-    "narrow_way": Family("narrow_way", "the published narrow-way sampler (2 agents)", _narrow_way),
+    # version 2 (2026-12-16): each start's side drawn on its own, touching placements allowed
+    "narrow_way": Family(
+        "narrow_way", "the published narrow-way sampler (2 agents)", _narrow_way, version=2
+    ),
     "circle_swap": Family(
         "circle_swap",
         "N agents on a circle swap to their antipodes (--agents, default 8)",

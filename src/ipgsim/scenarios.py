@@ -895,19 +895,22 @@ def paper_cases() -> list[Scenario]:
 class NarrowWaySampler:
     """The published random sampler for narrow-way cases.
 
-    Each agent's start and goal lie on opposite sides of the gap (``x < 4`` vs ``x > 4``) and
-    the agents start on opposite sides; start and goal headings are within +-90 degrees of the
-    start-to-goal bearing; the safety parameter ``s`` is drawn from ``safety_range`` (rounded
-    to 0.1 m as in the published cases); placements whose bodies overlap an obstacle, leave
-    the boundary, or come closer than ``min_separation`` to another agent's start (or goal)
-    are rejected and redrawn.
+    Each agent's start and goal lie on opposite sides of the gap (``x < 4`` vs ``x > 4``), the
+    side of each agent's start drawn on its own: the two agents meet head-on or travel the
+    same way, as in the published cases (7 of the 20 start on one side); start and goal
+    headings are within +-90 degrees of the start-to-goal bearing; the safety parameter ``s``
+    is drawn from ``safety_range`` (rounded to 0.1 m as in the published cases); placements
+    whose bodies overlap an obstacle or leave the boundary, and starts (goals) closer than
+    ``min_separation`` (default: two bodies touching) to another agent's start (goal), are
+    rejected and redrawn. (The published cases come within 0.005 m of an obstacle and their
+    starts within 0.95 m of each other.)
     """
 
     safety_range: tuple[float, float] = (0.8, 2.3)
     x_left: tuple[float, float] = (-1.4, 3.9)
     x_right: tuple[float, float] = (4.1, 9.4)
     y_range: tuple[float, float] = (-2.4, 2.4)
-    min_separation: float = 1.0
+    min_separation: float = 0.8
     radius: float = 0.4
 
     def __post_init__(self) -> None:
@@ -930,9 +933,8 @@ class NarrowWaySampler:
         """A random case (see the class docstring) drawn from ``rng``, named ``name``."""
         world = narrow_way_world()
         agents: list[AgentSpec] = []
-        left_first = bool(rng.integers(2))
-        for k in range(2):
-            start_left = left_first if k == 0 else not left_first
+        for _ in range(2):
+            start_left = bool(rng.integers(2))
             start = self._point(rng, world, start_left, [a.start[:2] for a in agents])
             goal = self._point(rng, world, not start_left, [a.params.goal[:2] for a in agents])
             bearing = math.atan2(goal[1] - start[1], goal[0] - start[0])
@@ -952,7 +954,7 @@ class NarrowWaySampler:
         xr = self.x_left if left else self.x_right
         for _ in range(10_000):
             p = (round(float(rng.uniform(*xr)), 2), round(float(rng.uniform(*self.y_range)), 2))
-            if world.boundary_clearance(p) < self.radius or world.sdf(p) < self.radius + 0.05:
+            if world.boundary_clearance(p) < self.radius or world.sdf(p) < self.radius:
                 continue
             if any(math.dist(p, q) < self.min_separation for q in others):
                 continue
