@@ -90,6 +90,11 @@ CASES = [
         "horizon: expected a whole number, got number 2.5",
     ),
     (
+        "horizon-float-40",  # shown as written: 40.0 is not the whole number 40
+        _set("horizon", 40.0),
+        "horizon: expected a whole number, got number 40.0",
+    ),
+    (
         "safety-nan",
         _set("agents.0.safety", math.nan),
         "agents.0.safety: must be a finite number, not .nan",
@@ -206,6 +211,11 @@ RAW_CASES = [  # files that are not scenario data at all
     ("empty-file", "", "a scenario must be a mapping (key: value, ...), got null"),
     ("yaml-syntax", "name: x\nworld: {boundary: [0, 0\nagents: 3\n", "not valid YAML: expected"),
     ("duplicate-key", "name: a\nname: b\n", "not valid YAML: found duplicate key 'name' at line 2"),
+    (
+        "duplicate-beside-merge",  # a merge key is fine (next test); a key twice is not
+        "a: &d {x: 1}\nb: {<<: *d, y: 2, y: 3}\n",
+        "not valid YAML: found duplicate key 'y' at line 2",
+    ),
     ("python-tag", "name: !!python/object:os.system x\n", "not valid YAML"),
 ]
 
@@ -679,3 +689,49 @@ def test_a_signal_that_python_would_discard_comes_again():
         cli._on_signal(signal.SIGINT, sys._getframe())
     with pytest.raises(cli._Terminated):
         cli._on_signal(signal.SIGTERM, sys._getframe())
+
+
+def test_yaml_merge_keys_work_and_a_written_key_overrides_the_merged_one(tmp_path):
+    text = """name: merged
+world: {boundary: [-10, -10, 10, 10]}
+agents:
+  - &first {start: [0, 0, 0, 0], goal: [5, 0, 0, 0], safety: 1.2, planner: vanilla}
+  - <<: *first
+    start: [0, 3, 0, 0]
+    goal: [5, 3, 0, 0]
+"""
+    p = tmp_path / "merged.yaml"
+    p.write_text(text)
+    sc = scenarios.load_scenario(p)
+    assert [a.start[:2] for a in sc.agents] == [(0.0, 0.0), (0.0, 3.0)]
+    assert [a.params.safety for a in sc.agents] == [1.2, 1.2]
+    assert sc.planners == ("vanilla", "vanilla")
+
+
+def test_a_malformed_default_is_not_replaced_by_the_built_in_one(tmp_path):
+    """agent_defaults with a bad radius and v_bounds: an agent that takes them gets no check
+    that needs them (no "speed 6 outside v_bounds [-5, 5]", values that are not in the
+    file); an agent that sets its own still gets its checks."""
+    data = copy.deepcopy(BASE)
+    data["agent_defaults"] = {**data.get("agent_defaults", {}), "radius": -0.2, "v_bounds": [1, 0]}
+    data["agents"][0]["start"] = [0.6, -1.2, 0.0, 6.0]
+    data["agents"][1].update(radius=0.4, v_bounds=[-1.0, 1.0])
+    data["agents"][1]["start"] = [*data["agents"][1]["start"][:3], 2.0]
+    problems = [str(p) for p in scenarios.scenario_problems(data)]
+    assert problems == [
+        "agent_defaults.radius: must be > 0, got -0.2",
+        "agent_defaults.v_bounds: v_min 1 > v_max 0",
+        "agents.1.start: speed 2 outside v_bounds [-1, 1]",
+    ], problems
+
+
+def test_a_bare_ipgsim_prints_the_help_alone(tmp_path):
+    r = _ipgsim(cwd=tmp_path)
+    assert r.returncode == 0 and "Usage" in r.stdout and r.stderr == ""
+
+
+def test_sweep_refuses_a_value_twice_and_keeps_every_digit_in_folder_names(monkeypatch, capsys):
+    code, _, err = _main(monkeypatch, capsys, "sweep", "narrow_way", "--values", "10,10.0")
+    assert code == 2 and err == "error: --values lists 10 twice\n"
+    assert cli._value_folder("D", 40.0) == "D=40"
+    assert cli._value_folder("D", 40.0000001) == "D=40.0000001" != cli._value_folder("D", 40.0)

@@ -3,6 +3,7 @@ placement, colours, and frame counts of GIF and MP4 files. No simulator runs her
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -86,7 +87,8 @@ def test_prediction_colours() -> None:
 
 def test_palette_is_okabe_ito() -> None:
     assert viz.PALETTE[:3] == ("#0072B2", "#D55E00", "#009E73")
-    assert viz.agent_color(len(viz.PALETTE)) == viz.PALETTE[0]
+    assert viz.agent_color(len(viz.PALETTE)) != viz.PALETTE[0]  # agent 8 has a colour too
+    assert viz.agent_color(20) == viz.PALETTE[0]  # from agent 20 on they repeat
 
 
 def test_ego_view_shows_only_that_planner() -> None:
@@ -207,3 +209,14 @@ def test_a_recording_in_progress_shows_its_latest_plans_and_no_outcome() -> None
     # earlier states keep their own plans
     mid = _lines(_visible_axes(viz.snapshot(ep, times=[0.2]))[0])
     assert np.array_equal(mid["plan:0"].get_xdata(), ep.plans[2, 0, :, 0])
+
+
+def test_titles_carry_the_decimals_of_the_step_and_crowds_get_distinct_colours() -> None:
+    assert viz.time_text(5, 0.05) == "0.25" and viz.time_text(3, 0.1) == "0.3"
+    assert viz.time_text(0, 0.1) == "0.0" and viz.time_text(7, 0.025) == "0.175"
+    ep = synthetic_episode()
+    ep = dataclasses.replace(ep, scenario=dataclasses.replace(ep.scenario, ts=0.05))
+    titles = [ax.get_title() for ax in _visible_axes(viz.snapshot(ep, times=[0.2, 0.25, 0.3]))]
+    assert titles == ["t = 0.20 s", "t = 0.25 s", "t = 0.30 s"]
+    colours = [mcolors.to_hex(viz.agent_color(i)) for i in range(20)]
+    assert len(set(colours)) == 20 and colours[:8] == [c.lower() for c in viz.PALETTE]

@@ -748,6 +748,12 @@ def run_cmd(
     _print_files(out, files)
 
 
+def _value_folder(param: str, v: float) -> str:
+    """The run folder of one swept value: ``D=40``; every significant digit kept, so that
+    40 and 40.0000001 get folders of their own."""
+    return f"{param}={v:.15g}"
+
+
 def _parse_values(text: str) -> list[float]:
     import math
 
@@ -760,6 +766,8 @@ def _parse_values(text: str) -> list[float]:
             raise UsageError(f"--values must be comma-separated numbers, not {part!r}") from None
         if not math.isfinite(v) or v < 0:
             raise UsageError(f"--values must be finite and non-negative, not {part!r}")
+        if v in vals:  # one run folder per value: the second would overwrite the first
+            raise UsageError(f"--values lists {v:.10g} twice")
         vals.append(v)
     if not 1 <= len(vals) <= 10:
         raise UsageError("--values takes 1 to 10 numbers")
@@ -840,7 +848,7 @@ def sweep(
             s = io.summary(ep, method=label)
             rows.append({"value": v, "outcome": s["outcome"], "agents": s["agents"]})
             if data:
-                io.write_run(ep, stage / f"{param}={v:g}", method=label)
+                io.write_run(ep, stage / _value_folder(param, v), method=label)
         io.write_json(
             stage / "sweep.json",
             {"scenario": sc.name, "method": label, "param": param, "agent": agent, "runs": rows},
@@ -1021,6 +1029,8 @@ def main() -> None:
         if isinstance(e, typer.Abort):
             _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
             sys.exit(130)
+        if _is_click_error(e) and not e.format_message():
+            sys.exit(0)  # a bare "ipgsim": the help, already printed, is the answer
         if _is_click_error(e):  # an unknown option or command, a value of the wrong type
             ctx = getattr(e, "ctx", None)
             path = getattr(ctx, "command_path", "") or "ipgsim"

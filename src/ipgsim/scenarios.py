@@ -540,19 +540,23 @@ def _partial_problems(data: dict[str, Any]) -> list[Problem]:
                     obstacles.append((path, Polygon(tuple(map(tuple, v.vertices)))))
     raw_defaults = data.get("agent_defaults", {})
     defaults: dict[str, Any] = {}
+    bad_defaults: set[str] = set()  # malformed: an agent that does not set them has them bad
     if isinstance(raw_defaults, dict):
         for k, v in raw_defaults.items():
             try:
                 defaults.update(AgentDefaults.model_validate({k: v}).model_dump(exclude_none=True))
             except ValidationError:
-                continue
+                bad_defaults.add(k)
     agents, partial = [], []
     raw_agents = data.get("agents")
     for i, a in enumerate(raw_agents if isinstance(raw_agents, list) else []):
         try:
             m = AgentModel.model_validate(a)
         except ValidationError:
-            pa = _partial_agent(i, a, defaults) if isinstance(a, dict) else None
+            m = None
+        inherited = bad_defaults - set(a) if isinstance(a, dict) else set()
+        if m is None or inherited:
+            pa = _partial_agent(i, a, defaults, inherited) if isinstance(a, dict) else None
             if pa is not None:
                 partial.append(pa)
             continue
@@ -568,13 +572,14 @@ _VEC4 = TypeAdapter(Vec4)
 
 
 def _partial_agent(
-    i: int, a: dict[str, Any], defaults: dict[str, Any]
+    i: int, a: dict[str, Any], defaults: dict[str, Any], inherited: set[str] = frozenset()
 ) -> tuple[int, AgentSpec, str | None, tuple[str, ...]] | None:
     """An agent whose fields are not all valid, from those that are (key by key, the rest
     from the defaults), so that its remaining problems (inverted input bounds, a start
     outside ``v_bounds`` or inside an obstacle) are reported together with the field
-    problems. A ``start`` or ``goal`` that is itself invalid is not placed."""
-    fields, invalid = dict(defaults), set()
+    problems. A ``start`` or ``goal`` that is itself invalid is not placed. ``inherited``:
+    the fields it takes from ``agent_defaults`` where they are malformed (invalid too)."""
+    fields, invalid = dict(defaults), set(inherited)
     for k, v in a.items():
         if k in ("start", "goal"):
             continue
@@ -617,7 +622,9 @@ def _type_name(x: Any) -> str:
 def _got(x: Any) -> str:
     if x is None or isinstance(x, dict | list | tuple):
         return f"a {_type_name(x)}" if x is not None else "null (nothing)"
-    text = repr(x) if isinstance(x, str) else _fmt(x)
+    # as written: 40.0 is not the whole number 40 that "{:g}" would show
+    exact = isinstance(x, str) or (isinstance(x, float) and math.isfinite(x))
+    text = repr(x) if exact else _fmt(x)
     if len(text) > 40:
         text = text[:37] + "..."
     return f"{_type_name(x)} {text}"
@@ -761,12 +768,18 @@ def builtin_path(name: str) -> Path:
 
 class _UniqueKeyLoader(yaml.SafeLoader):
     """YAML's safe loader, refusing a key given twice in one mapping (plain YAML keeps the
-    last one silently)."""
+    last one silently). Merge keys (``<<: *anchor``) work as in YAML: a key written out
+    overrides the merged one."""
+
+
+_MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
 def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
     seen: dict[Any, Any] = {}
     for key_node, _ in node.value:
+        if key_node.tag == _MERGE_TAG:  # flattened by the base constructor below
+            continue
         key = loader.construct_object(key_node, deep=deep)
         try:
             dup = key in seen

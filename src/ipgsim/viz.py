@@ -3,7 +3,8 @@
 What a panel draws at state index ``k`` (time ``k * Ts``):
 
 * the world: boundary (black outline), circle and polygon obstacles (grey);
-* per agent, in its colour (Okabe-Ito palette, safe for colour-blind readers): the start
+* per agent, in its colour (Okabe-Ito palette, safe for colour-blind readers, for the first
+  eight agents; twelve further distinct colours after them): the start
   (hollow square), the goal (star), the past path ``states[:k+1]`` (solid), the body (filled
   circle of the agent's radius) with a heading arrow, and the **safety circle** (dashed) of
   radius ``s/2``: agent i keeps every other agent j at centre distance ``s_i/2 + r_j``, i.e.
@@ -73,8 +74,37 @@ DEFAULT_FRACTIONS = (0.0, 1 / 3, 2 / 3, 1.0)
 Progress = Callable[[int, int], None]
 
 
+# Beyond the eight Okabe-Ito colours (crowds of up to 16 agents are built in), twelve more
+# from matplotlib's tab20, skipping those close to the first eight; from agent 20 on they
+# repeat.
+_MORE = (
+    "#aec7e8",
+    "#ffbb78",
+    "#98df8a",
+    "#ff9896",
+    "#9467bd",
+    "#c5b0d5",
+    "#8c564b",
+    "#c49c94",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+    "#d62728",
+)
+
+
 def agent_color(i: int) -> str:
-    return PALETTE[i % len(PALETTE)]
+    """Agent ``i``'s colour: the Okabe-Ito palette for the first eight agents (safe for
+    colour-blind readers), twelve further distinct colours after them."""
+    every = PALETTE + _MORE
+    return every[i % len(every)]
+
+
+def time_text(k: int, ts: float) -> str:
+    """Time ``k * ts`` (s) with as many decimals as ``ts`` needs (at least one): 0.25, not
+    0.2, at ``ts = 0.05``."""
+    digits = next((d for d in range(1, 7) if abs(round(ts, d) - ts) < 1e-9), 6)
+    return f"{k * ts:.{digits}f}"
 
 
 def shade(color: str, amount: float) -> tuple[float, float, float]:
@@ -282,7 +312,7 @@ class Panel:
                 self.bodies[j].set_facecolor(mcolors.to_rgba(c, 0.55 * a))
                 self.bodies[j].set_edgecolor(mcolors.to_rgba(c, a))
                 self.safety[j].set_edgecolor(mcolors.to_rgba(c, a))
-        t = f"t = {k * ep.scenario.ts:.1f} s"
+        t = f"t = {time_text(k, ep.scenario.ts)} s"
         if k == last and last > 0 and not live:
             t += f" (end: {ep.outcome().status})"
         self.title_artist.set_text(f"{self.title}: {t}" if self.title else t)
