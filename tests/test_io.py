@@ -312,7 +312,8 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
     monkeypatch.setattr(cli, "_setup", lambda: None)
 
     def sweep(values, *extra):
-        argv = ["ipgsim", "sweep", "narrow_way", "--param", "s", "--values", values]
+        argv = ["ipgsim", "sweep", "narrow_way", "--param", "s"]
+        argv += ["--values", values] if values else []
         argv += ["--agent", "1", "--time-limit", "0.5", "--out", str(out), *extra]
         monkeypatch.setattr(sys, "argv", argv)
         cli.main()
@@ -334,3 +335,6 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
     sweep("0.8", "--force")
     assert sorted(p.name for p in out.iterdir()) == ["s=0.8", "sweep.json", "sweep.png"]
     assert "s = 0.8" in capsys.readouterr().out
+    sweep(None, "--force", "--no-data")  # s's own default values, in metres
+    runs = json.loads((out / "sweep.json").read_text())
+    assert [r["value"] for r in runs["runs"]] == [0.8, 1.6, 2.4]

@@ -643,6 +643,8 @@ def demo(
 # run / sweep: one scenario to a folder of figures, animations and data (see docs/VIZ.md)
 
 SWEEP_PARAMS = ("Q", "D", "s")
+# each parameter's own scale: the paper's D = 40, Q as a factor, s in metres (0.8-2.3 sampled)
+SWEEP_DEFAULTS = {"D": "10,40,160", "Q": "0.1,1,10", "s": "0.8,1.6,2.4"}
 
 
 def _load_for_cli(name: str, method: str | None, time_limit: float | None):
@@ -780,9 +782,12 @@ def sweep(
     param: Annotated[
         str, typer.Option(help="Q (a factor on the agent's Q), D (safety weight) or s (safety).")
     ] = "D",
-    values: Annotated[str, typer.Option(help="Comma-separated values, e.g. 10,40,160.")] = (
-        "10,40,160"
-    ),
+    values: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated values (default: D 10,40,160; Q 0.1,1,10; s 0.8,1.6,2.4)."
+        ),
+    ] = None,
     agent: Annotated[int, typer.Option(help="The agent whose parameter varies.")] = 0,
     method: Annotated[
         str | None, typer.Option(help="Planner for every agent (default: the scenario's).")
@@ -809,7 +814,7 @@ def sweep(
 
     if param not in SWEEP_PARAMS:
         raise UsageError(f"--param must be one of {', '.join(SWEEP_PARAMS)}, not {param!r}")
-    vals = _parse_values(values)
+    vals = _parse_values(values or SWEEP_DEFAULTS[param])
     _setup()
     from ipgsim import io, viz
     from ipgsim.sim import run
