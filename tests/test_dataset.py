@@ -297,6 +297,15 @@ def test_resume_with_another_count_leaves_no_stale_shard(tmp_path):
     assert sorted(eps) == [0, 1, 2, 3]
     m = generate(dataclasses.replace(spec, count=2), out, resume=True)  # and back down
     assert len(list(out.glob("episodes-*.parquet"))) == len(m["shards"]) == 1
+    # a shard written but not yet listed when the run was cut off, now out of the plan
+    m = generate(spec, out, resume=True)  # [0, 1] and [2] again
+    from ipgsim.dataset import MANIFEST
+
+    m["shards"] = m["shards"][:1]
+    (out / MANIFEST).write_text(json.dumps(m))
+    m = generate(dataclasses.replace(spec, count=4), out, resume=True)
+    eps = pq.read_table(sorted(out.glob("episodes-*.parquet"))).column("case_id").to_pylist()
+    assert sorted(eps) == [0, 1, 2, 3] and len(list(out.glob("*.parquet"))) == 4
 
 
 def test_force_replaces_a_dataset_whose_manifest_is_unreadable(reference, tmp_path):

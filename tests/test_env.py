@@ -3,6 +3,7 @@ against the closed loop run by :func:`ipgsim.sim.run`."""
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import gymnasium
@@ -346,23 +347,39 @@ def test_scenario_paths_actions_and_agent_names_are_checked(tmp_path):
     assert penv.agents == []
 
 
-def test_render_draws_the_latest_plans_mid_episode():
+def test_render_draws_the_latest_plans_mid_episode(monkeypatch):
     """Mid-episode the frame shows the planning agent's latest plan (dark dotted), and the
-    frame is not titled as the end of the run."""
+    frame is not titled as the end of the run; once the episode is over it is."""
     from ipgsim import viz
 
-    env = NavEnv("hetero_vanilla", agent=1, render_mode="rgb_array")
+    drawn = []
+    snapshot = viz.snapshot
+
+    def spy(*args, **kw):  # what render draws, read off its figure before it is closed
+        fig = snapshot(*args, **kw)
+        ax = fig.axes[0]
+        lines = {ln.get_gid(): len(ln.get_xdata()) for ln in ax.get_lines() if ln.get_gid()}
+        drawn.append((ax.get_title(), lines))
+        return fig
+
+    monkeypatch.setattr(viz, "snapshot", spy)
+    from ipgsim.env import ENV_CONFIG
+
+    config = dataclasses.replace(ENV_CONFIG, max_time=0.6)
+    env = NavEnv("hetero_vanilla", agent=1, config=config, render_mode="rgb_array")
     env.reset(seed=0)
     for _ in range(5):
         env.step([0.5, 0.0])
     frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    title, lines = drawn[-1]
+    assert title == "t = 0.5 s" and lines["plan:0"] > 0 and lines["plan:1"] == 0
+    assert lines["pred:0->1"] > 0  # the IPG agent's prediction of yours
+    *_, truncated, _ = env.step([0.5, 0.0])
+    assert truncated
+    env.render()
+    title, lines = drawn[-1]
+    assert title == "t = 0.6 s (end: deadlock)" and lines["plan:0"] == 0
     assert env.metadata["render_fps"] == 10  # one frame per step of 0.1 s
     slow = NavEnv(scenario_from_dict(_two_ignore_agents([3, 0, 0, 0], ts=0.2)))
     assert slow.metadata["render_fps"] == 5 and NavEnv.metadata["render_fps"] == 10
-    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
-    ep = env.episode()
-    ep.info["in_progress"] = True  # as render marks it
-    ax = viz.snapshot(ep, times=[ep.n_steps * ep.scenario.ts]).axes[0]
-    lines = {ln.get_gid(): ln for ln in ax.get_lines() if ln.get_gid()}
-    assert len(lines["plan:0"].get_xdata()) > 0 and len(lines["plan:1"].get_xdata()) == 0
-    assert "end" not in ax.get_title()

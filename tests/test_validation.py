@@ -354,12 +354,11 @@ def test_an_agent_with_an_invalid_field_still_gets_its_other_checks():
             "body (radius 0.4 m) at (4, 2) overlaps an obstacle (world.circles.0)",
         ),
     ]
-    _set("agents.1.radius", -1.0)(d)  # now the placement of agent 1 cannot be checked
-    assert [q.path for q in scenario_problems(d)] == [
-        "agents.0.start",
-        "agents.1.radius",
-        "agents.1.Q",
-        "agents.0.u_min/u_max",
+    _set("agents.1.radius", -1.0)(d)  # now agent 1's bodies cannot be placed: speed only
+    assert [str(q) for q in scenario_problems(d)][3:] == [
+        "agents.0.u_min/u_max: lower input bound exceeds the upper one: accel 2 > -2, "
+        "yaw_rate 2 > -2",
+        "agents.1.start: speed 9 outside v_bounds [-5, 5]",
     ]
 
 
@@ -689,6 +688,45 @@ def test_a_signal_that_python_would_discard_comes_again():
         cli._on_signal(signal.SIGINT, sys._getframe())
     with pytest.raises(cli._Terminated):
         cli._on_signal(signal.SIGTERM, sys._getframe())
+    # a finaliser that never returns: after a second of re-sends the signal raises anyway
+    got.clear()
+    old = signal.signal(signal.SIGUSR1, lambda s, f: got.append(s))
+    gc.callbacks.append(callback)
+    try:
+        for _ in range(cli._MAX_DEFERRED):
+            assert cli._on_signal(signal.SIGUSR1, in_gc) is None
+        with pytest.raises(cli._Terminated):
+            cli._on_signal(signal.SIGUSR1, in_gc)
+        assert cli._on_signal(signal.SIGUSR1, in_gc) is None  # the count starts again
+        deadline = time.monotonic() + 5
+        while len(got) < cli._MAX_DEFERRED + 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        gc.callbacks.remove(callback)
+        signal.signal(signal.SIGUSR1, old)
+        cli._DEFERRED["count"] = 0
+
+
+def test_a_signal_the_caller_ignores_stays_ignored():
+    """A shell starts a background job with SIGINT ignored (``cmd &``, ``trap '' INT``):
+    the CLI installs its handler only over the default handling."""
+    import signal
+
+    saved = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        cli._install_signal_handlers()
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        cli._install_signal_handlers()
+        assert signal.getsignal(signal.SIGINT) is cli._on_signal
+        assert signal.getsignal(signal.SIGTERM) is cli._on_signal
+    finally:
+        signal.signal(signal.SIGINT, saved[0])
+        signal.signal(signal.SIGTERM, saved[1])
 
 
 def test_yaml_merge_keys_work_and_a_written_key_overrides_the_merged_one(tmp_path):
@@ -723,6 +761,16 @@ def test_a_malformed_default_is_not_replaced_by_the_built_in_one(tmp_path):
         "agent_defaults.v_bounds: v_min 1 > v_max 0",
         "agents.1.start: speed 2 outside v_bounds [-1, 1]",
     ], problems
+    # a bad radius leaves the speed check, which needs only v_bounds (its own here)
+    data["agent_defaults"]["v_bounds"] = [-5.0, 5.0]
+    del data["agents"][1]["radius"]
+    data["agents"][1]["start"] = [0.6, 1.2, 0.0, 2.0]  # on top of agent 0: not checked
+    data["agents"][0]["start"] = [0.6, 1.2, 0.0, 0.0]
+    problems = [str(p) for p in scenarios.scenario_problems(data)]
+    assert problems == [
+        "agent_defaults.radius: must be > 0, got -0.2",
+        "agents.1.start: speed 2 outside v_bounds [-1, 1]",
+    ], problems
 
 
 def test_a_bare_ipgsim_prints_the_help_alone(tmp_path):
@@ -735,3 +783,5 @@ def test_sweep_refuses_a_value_twice_and_keeps_every_digit_in_folder_names(monke
     assert code == 2 and err == "error: --values lists 10 twice\n"
     assert cli._value_folder("D", 40.0) == "D=40"
     assert cli._value_folder("D", 40.0000001) == "D=40.0000001" != cli._value_folder("D", 40.0)
+    assert cli._value_folder("D", 40.00000000000001) == "D=40.00000000000001"
+    assert cli._value_folder("s", 0.1) == "s=0.1" and cli._value_folder("Q", 1e-7) == "Q=1e-07"

@@ -751,9 +751,10 @@ def run_cmd(
 
 
 def _value_folder(param: str, v: float) -> str:
-    """The run folder of one swept value: ``D=40``; every significant digit kept, so that
-    40 and 40.0000001 get folders of their own."""
-    return f"{param}={v:.15g}"
+    """The run folder of one swept value: ``D=40``, ``D=0.1``; the shortest text that reads
+    back as the same number, so that two different values never share a folder."""
+    text = repr(float(v))
+    return f"{param}={text[:-2] if text.endswith('.0') else text}"
 
 
 def _parse_values(text: str) -> list[float]:
@@ -993,23 +994,39 @@ def _discarding(frame) -> bool:
     return False
 
 
+_DEFERRED = {"count": 0}  # signals put off in a row (see _on_signal)
+_MAX_DEFERRED = 50  # 50 x 20 ms: then raise anyway, so a finaliser that hangs can be stopped
+
+
 def _on_signal(signum, frame) -> None:
     """Ctrl-C (SIGINT) and SIGTERM: raise in the main thread, unless that exception would be
-    discarded (the run would go on, and even exit 0); then the signal comes again shortly."""
-    if _discarding(frame):
+    discarded (the run would go on, and even exit 0); then the signal comes again shortly,
+    for at most a second."""
+    if _discarding(frame) and _DEFERRED["count"] < _MAX_DEFERRED:
+        _DEFERRED["count"] += 1
         timer = threading.Timer(0.02, os.kill, (os.getpid(), signum))
         timer.daemon = True
         timer.start()
         return
+    _DEFERRED["count"] = 0
     raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated
+
+
+def _install_signal_handlers() -> None:
+    """:func:`_on_signal` for SIGINT and SIGTERM, where they have their default handling: a
+    signal the caller ignores (a shell's background job ignores SIGINT, ``trap '' INT``)
+    stays ignored."""
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_signal)
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _on_signal)
 
 
 def main() -> None:
     debug = "--debug" in sys.argv
     if debug:
         sys.argv.remove("--debug")
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+    _install_signal_handlers()
     try:
         # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
         code = app(standalone_mode=False)

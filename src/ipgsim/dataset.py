@@ -32,7 +32,8 @@ byte-identical shards; they are in the manifest.
 the ``case_seed``, so ``(scenario, method)`` joins with ``(case_name, method)``.
 
 ``manifest.json``: ``format``, ``format_version``, the dataset's definition (``scenario``,
-``options``, ``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``,
+``family_version`` (raised when a family's seeds start giving other cases), ``options``,
+``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``,
 ``sim``: the full simulation settings), ``shards`` (per shard: ``method``, ``first``,
 ``last``, ``episodes`` and ``trajectories`` each with ``file``, ``rows``, ``bytes`` and
 ``sha256``, and ``wall_s``), ``complete``, ``versions`` (python, ipgsim, jax, jaxlib, numpy,
@@ -563,10 +564,16 @@ def generate(
             e["name"]: e for e in old.get("shards", []) if e["name"] in names and _verified(out, e)
         }
         # a resume with another --count splits the cases into other shards: the old shards
-        # out of the plan go, or a reader of the folder would count their episodes twice
+        # out of the plan go, or a reader of the folder would count their episodes twice;
+        # so do shard files no manifest lists (written just before an interruption)
         for e in old.get("shards", []):
             if e.get("name") not in names:
                 _remove_shard_files(out, e)
+        planned = {f for t in plan for f in t.files.values()}
+        for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
+            for p in out.glob(pattern):
+                if p.name not in planned:
+                    p.unlink()
     _remove_stale_tmp(out)
     order = {t.name: i for i, t in enumerate(plan)}
     todo = [t for t in plan if t.name not in done]

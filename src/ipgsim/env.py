@@ -23,8 +23,10 @@ An episode ends (``terminated``) for everyone at any collision, when the success
 or at a solver failure, as :func:`ipgsim.sim.run` ends a run, and for an agent when it
 arrives; it is ``truncated`` at the time limit (``SimConfig.max_time``, default the
 scenario's). The default settings (:data:`ENV_CONFIG`) count success per agent: every agent
-within ``arrive_tol`` (0.5 m) of its goal, not the published sum rule of Table I (which a
-``config`` may choose). ``info`` says ``collision`` (this agent is in one), ``arrived``,
+within ``arrive_tol`` (0.5 m) of its goal, not the published sum rule of Table I. A
+``config`` replaces them whole (``SimConfig()`` has the sum rule): to change one setting and
+keep the per-agent rule, start from them, ``dataclasses.replace(ENV_CONFIG, max_time=30)``.
+``info`` says ``collision`` (this agent is in one), ``arrived``,
 ``is_success`` (the same: the key Stable-Baselines3 logs), ``distance_to_goal_m``,
 ``time_s`` and ``stop`` (why the run ended, else None). In :class:`ParallelNavEnv` an
 arrived agent leaves ``env.agents`` and brakes to a stop where it is, a step with no agent
@@ -96,10 +98,13 @@ def _action_space(scenario: Scenario, i: int) -> spaces.Box:
     )
 
 
-def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box]) -> None:
-    """A case drawn at ``reset`` must fit the spaces fixed at construction."""
+def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box], ts: float) -> None:
+    """A case drawn at ``reset`` must fit the spaces and the frame rate fixed at
+    construction."""
     if sc.n_agents != n:
         raise ValueError(f"every case must have {n} agents, not {sc.n_agents}")
+    if not math.isclose(sc.ts, ts):
+        raise ValueError(f"every case must have ts = {ts:g} s (render_fps), not {sc.ts:g} s")
     for i, box in action_spaces.items():
         p = sc.params[i]
         if not (np.allclose(box.low, p.u_min) and np.allclose(box.high, p.u_max)):
@@ -201,7 +206,9 @@ class _Episode:
 
     @property
     def finished(self) -> bool:
-        """Nothing more will happen: the run ended, or the time limit is reached."""
+        """Nothing more will happen: the run ended, or the time limit is reached. (Your agent's
+        own arrival does not end the run: the others plan on, so a frame rendered then still
+        shows their latest plans and no outcome.)"""
         return self.over or self.loop.k >= self.n_steps
 
     def info(self, i: int, hit: np.ndarray | None) -> dict[str, Any]:
@@ -254,7 +261,7 @@ class NavEnv(gymnasium.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         sc = _resolve(self.source, self.np_random) if callable(self.source) else self._scenario
-        _check_case(sc, self.n_agents, {self.agent: self.action_space})
+        _check_case(sc, self.n_agents, {self.agent: self.action_space}, self._scenario.ts)
         self._scenario = sc
         self._done = False
         self._ep = _Episode(
@@ -351,7 +358,8 @@ class ParallelNavEnv(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         sc = _resolve(self.source, self._rng) if callable(self.source) else self._first
-        _check_case(sc, self.n_agents, {i: self._act_spaces[a] for a, i in self._index.items()})
+        spaces_ = {i: self._act_spaces[a] for a, i in self._index.items()}
+        _check_case(sc, self.n_agents, spaces_, self._first.ts)
         self._ep = _Episode(
             sc, self.config, list(self._index.values()), self.collision_penalty, self.arrival_bonus
         )

@@ -401,11 +401,13 @@ def _placement_problems(
     outside ``v_bounds``, bodies outside ``boundary`` or overlapping an obstacle, start bodies
     overlapping each other. ``agents`` are ``(index, spec, where u_min/u_max came from)``;
     ``partial`` agents (some of their fields invalid, see :func:`_partial_agent`) also say
-    which of their ``start``/``goal`` are valid: only those are placed, and they are left
-    out of the start-overlap check."""
+    which checks of their ``start``/``goal`` can be made (``"start:speed"``,
+    ``"goal:body"``, ...): only those are, and they are left out of the start-overlap
+    check."""
     out: list[Problem] = []
     u_reported = set()
-    every = [(i, a, u, ("start", "goal")) for i, a, u in agents] + list(partial)
+    whole = ("start:speed", "start:body", "goal:speed", "goal:body")
+    every = [(i, a, u, whole) for i, a, u in agents] + list(partial)
     for i, a, u_path, placed in sorted(every, key=lambda t: t[0]):
         p = a.params
         bad = [k for k in range(2) if p.u_min[k] > p.u_max[k]]
@@ -420,12 +422,13 @@ def _placement_problems(
                 )
             )
         for what, state in (("start", a.start), ("goal", p.goal)):
-            if what not in placed:
-                continue
             path, q, r = f"agents.{i}.{what}", (state[0], state[1]), p.radius
             body = f"body (radius {r:g} m) at ({q[0]:g}, {q[1]:g})"
-            if not p.v_bounds[0] <= state[3] <= p.v_bounds[1]:
+            speed_ok = p.v_bounds[0] <= state[3] <= p.v_bounds[1]
+            if f"{what}:speed" in placed and not speed_ok:
                 out.append(Problem(path, f"speed {state[3]:g} outside v_bounds {_fmt(p.v_bounds)}"))
+            if f"{what}:body" not in placed:
+                continue
             if boundary is not None:
                 b = boundary
                 margin = min(q[0] - b[0], q[1] - b[1], b[2] - q[0], b[3] - q[1])
@@ -577,7 +580,8 @@ def _partial_agent(
     """An agent whose fields are not all valid, from those that are (key by key, the rest
     from the defaults), so that its remaining problems (inverted input bounds, a start
     outside ``v_bounds`` or inside an obstacle) are reported together with the field
-    problems. A ``start`` or ``goal`` that is itself invalid is not placed. ``inherited``:
+    problems. A ``start`` or ``goal`` that is itself invalid is not checked, nor its speed
+    without valid ``v_bounds`` or its body without a valid ``radius``. ``inherited``:
     the fields it takes from ``agent_defaults`` where they are malformed (invalid too)."""
     fields, invalid = dict(defaults), set(inherited)
     for k, v in a.items():
@@ -589,7 +593,11 @@ def _partial_agent(
             invalid.add(k)
     states = {k: _ok(_VEC4, a.get(k)) for k in ("start", "goal")}
     # checks that use an invalid field are left out rather than made with a default
-    placed = () if invalid & {"radius", "v_bounds"} else tuple(k for k, v in states.items() if v)
+    # the speed check needs v_bounds, placing the body needs its radius
+    valid = tuple(k for k, v in states.items() if v)
+    placed = tuple(f"{k}:speed" for k in valid if "v_bounds" not in invalid) + tuple(
+        f"{k}:body" for k in valid if "radius" not in invalid
+    )
     fields.pop("planner", None)
     try:
         params = AgentParams(goal=tuple(states["goal"] or (0.0,) * 4), **fields)
@@ -914,7 +922,8 @@ class NarrowWaySampler:
     headings are within +-90 degrees of the start-to-goal bearing; the safety parameter ``s``
     is drawn from ``safety_range`` (rounded to 0.1 m as in the published cases); placements
     whose bodies overlap an obstacle or leave the boundary, and starts (goals) closer than
-    ``min_separation`` (default: two bodies touching) to another agent's start (goal), are
+    ``min_separation`` (default 0.8 m: two bodies of 0.4 m touching) to another agent's start
+    (goal), are
     rejected and redrawn. (The published cases come within 0.005 m of an obstacle and their
     starts within 0.95 m of each other.)
     """
