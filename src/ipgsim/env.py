@@ -29,9 +29,12 @@ keep the per-agent rule, start from them, ``dataclasses.replace(ENV_CONFIG, max_
 ``info`` says ``collision`` (this agent is in one), ``arrived``,
 ``is_success`` (the same: the key Stable-Baselines3 logs), ``distance_to_goal_m``,
 ``time_s`` and ``stop`` (why the run ended, else None). In :class:`ParallelNavEnv` an
-arrived agent leaves ``env.agents`` and brakes to a stop where it is, a step with no agent
-left changes nothing, and an action for an agent that is not yours is refused (one for an
-agent of yours that has finished is ignored); :class:`NavEnv` refuses a step after the end.
+arrived agent leaves ``env.agents`` and brakes to a stop where it is (one that arrives fast
+stops past its goal: at 4 m/s, 4 m past, and then the recorded run's outcome, which needs
+every agent within 0.5 m at once, can read deadlock; its ``arrived`` stays true), a step
+with no agent left changes nothing, and an action for an agent that is not yours is refused
+(one for an agent of yours that has finished is ignored); :class:`NavEnv` refuses a step
+after the end.
 
 ``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario` or a
 function ``rng -> Scenario`` (e.g. ``scenarios.NarrowWaySampler().sample``) that ``reset``
