@@ -102,6 +102,7 @@ def test_ego_view_shows_only_that_planner() -> None:
     body0 = next(p for p in ax.patches if p.get_gid() == "body:0")
     body1 = next(p for p in ax.patches if p.get_gid() == "body:1")
     assert body0.get_facecolor()[3] < body1.get_facecolor()[3]
+    assert ln["path:0"].get_alpha() == 0.3 and ln["path:1"].get_alpha() == 1.0
     assert "agent 1's planner view" in fig.get_suptitle()
     with pytest.raises(ValueError):
         viz.snapshot(ep, ego=2)
@@ -220,3 +221,10 @@ def test_titles_carry_the_decimals_of_the_step_and_crowds_get_distinct_colours()
     assert titles == ["t = 0.20 s", "t = 0.25 s", "t = 0.30 s"]
     colours = [mcolors.to_hex(viz.agent_color(i)) for i in range(20)]
     assert len(set(colours)) == 20 and colours[:8] == [c.lower() for c in viz.PALETTE]
+
+
+def test_long_names_are_shortened_in_the_middle_for_frame_titles() -> None:
+    name = "a_very_long_scenario_name_" + "x" * 40 + "_end"
+    short = viz.short_name(name)
+    assert len(short) == 40 and short.startswith("a_very_long_scenario") and short.endswith("_end")
+    assert "\u2026" in short and viz.short_name("narrow_way") == "narrow_way"

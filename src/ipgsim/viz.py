@@ -22,7 +22,7 @@ What a panel draws at state index ``k`` (time ``k * Ts``):
   its title.
 
 ``ego=i`` shows agent i's planner view only: its own plan and its predictions, with the agents
-it did not see at that step drawn faded.
+it did not see at that step drawn faded (body, safety circle and past path).
 
 Everything renders with the Agg canvas (no display needed). :func:`snapshot`,
 :func:`animate`, :func:`animate_compare` and :func:`sweep_figure` share one panel-drawing
@@ -98,6 +98,15 @@ def agent_color(i: int) -> str:
     colour-blind readers), twelve further distinct colours after them."""
     every = PALETTE + _MORE
     return every[i % len(every)]
+
+
+def short_name(name: str, limit: int = 40) -> str:
+    """``name`` shortened in the middle to at most ``limit`` characters, so that a frame's
+    title (name and time, one line over one panel) is not clipped."""
+    if len(name) <= limit:
+        return name
+    head = (limit - 1) * 2 // 3
+    return name[:head] + "\u2026" + name[len(name) - (limit - 1 - head) :]
 
 
 def time_text(k: int, ts: float) -> str:
@@ -312,6 +321,7 @@ class Panel:
                 self.bodies[j].set_facecolor(mcolors.to_rgba(c, 0.55 * a))
                 self.bodies[j].set_edgecolor(mcolors.to_rgba(c, a))
                 self.safety[j].set_edgecolor(mcolors.to_rgba(c, a))
+                self.paths[j].set_alpha(a)
         t = f"t = {time_text(k, ep.scenario.ts)} s"
         if k == last and last > 0 and not live:
             t += f" (end: {ep.outcome().status})"
@@ -600,7 +610,7 @@ def animate(
     ``progress(done, total)`` is called after each frame."""
     fps = _fps(fps, episode.scenario.ts)
     fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True, ego)
-    title = episode.scenario.name
+    title = short_name(episode.scenario.name)
     if ego is not None:
         title += f", agent {ego}'s planner view"
     panel = Panel(ax, episode, ego, prediction_colors, title=title)
