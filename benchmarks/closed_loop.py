@@ -18,7 +18,7 @@ goes to stderr; the last line of stdout is one JSON object:
   (each episode's own wall time, in its worker);
 * ``per_method``: wall time, steps and solver iterations per method (summed over workers);
 * ``targets``: the issue's targets (table <= 60 s on 2 cores, >= 50x real time) and whether
-  they were met.
+  they were met (the table's: null unless the whole table ran, 20 cases at 10 s).
 """
 
 from __future__ import annotations
@@ -156,7 +156,10 @@ def main() -> None:
         "realtime_factor_ipg_2agents": round(rtf, 3),
         "per_method": per_method,
         "targets": {
-            "table_wall_s<=60": table_wall <= 60,
+            # the target is for the whole table (4 methods x 20 cases, 10 s): null for a part
+            "table_wall_s<=60": (table_wall <= 60)
+            if args.cases == 20 and args.time_limit == 10.0 and len(methods) == 4
+            else None,
             "realtime_factor>=50": rtf >= 50,
         },
         "meta": {

@@ -4,8 +4,9 @@ lockstep narrow-way IPG episodes for batch sizes 1, 4, 16, ..., 4096.
 Run: ``python benchmarks/gpu.py [--budget 150] [--max-batch 4096] [--sim-time 1.0]``. A short
 prepared script for a GPU machine (at most ~3 minutes with the default budget); on CPU it runs
 too (``--max-batch 16`` for a check). For each batch size ``B``: ``B`` narrow-way family cases
-(:func:`ipgsim.families.get_family`), one warm-up :func:`ipgsim.batched.run_lockstep` of 0.2 s
-(compiles the ``2B``-row solver; ``warmup_s``), then the timed run of ``--sim-time`` seconds
+(:func:`ipgsim.families.get_family`), one warm-up :func:`ipgsim.batched.run_lockstep`, the
+timed run itself once (compiles the ``2B``-row solver and every rescue shape the run needs;
+``warmup_s``), then the timed run of ``--sim-time`` seconds
 (``wall_s``, ``episodes_per_s``, ``episode_steps_per_s``, ``ms_per_step``: wall ms of one
 lockstep step of all ``B`` episodes). The sizes stop growing once the next one is not expected
 to fit the wall-clock ``--budget`` (its time is estimated as 4x the last size's warm-up plus
@@ -55,8 +56,10 @@ def main() -> None:
     devices = [str(d) for d in jax.devices()]
     log(f"devices {devices}, backend {jax.default_backend()}, cache {default_cache() or '(off)'}")
     fam = get_family("narrow_way")
-    warm_cfg = SimConfig(max_time=0.2, record_plans=False)
     cfg = SimConfig(max_time=args.sim_time, record_plans=False)
+    # the warm-up is the timed run itself: a shorter one missed shapes (rescues of some rows)
+    # that the timed run then compiled (B=4 read 2.8x too slow)
+    warm_cfg = cfg
     by_batch: dict[str, dict] = {}
     stopped = "all sizes done"
     cases: list = []

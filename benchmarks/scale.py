@@ -190,7 +190,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: data,steps,batch")
     args = ap.parse_args()
-    count = args.episodes or (8 if args.quick else 16)
+    # 32: at 16 a one-process run lasts ~8 s, and the last uneven tasks dominate the ratios
+    count = args.episodes or (8 if args.quick else 32)
     sim_time = args.sim_time or (1.0 if args.quick else 2.0)
     sizes = [1, 4] if args.quick else [1, 4, 8]
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}

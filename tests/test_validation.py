@@ -785,3 +785,19 @@ def test_sweep_refuses_a_value_twice_and_keeps_every_digit_in_folder_names(monke
     assert cli._value_folder("D", 40.0000001) == "D=40.0000001" != cli._value_folder("D", 40.0)
     assert cli._value_folder("D", 40.00000000000001) == "D=40.00000000000001"
     assert cli._value_folder("s", 0.1) == "s=0.1" and cli._value_folder("Q", 1e-7) == "Q=1e-07"
+
+
+def test_dask_info_logs_stay_out_of_the_cli_output():
+    import logging
+
+    import distributed  # noqa: F401 - sets its loggers to INFO on import
+
+    saved = {n: logging.getLogger(n).level for n in ("distributed", "dask")}
+    try:
+        logging.getLogger("distributed").setLevel(logging.INFO)
+        cli._logging()
+        assert not logging.getLogger("distributed.scheduler").isEnabledFor(logging.INFO)
+        assert logging.getLogger("distributed.scheduler").isEnabledFor(logging.WARNING)
+    finally:
+        for n, level in saved.items():
+            logging.getLogger(n).setLevel(level)

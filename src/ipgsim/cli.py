@@ -161,7 +161,15 @@ def _setup() -> None:
     from ipgsim.executors import worker_setup
 
     worker_setup()
+    _logging()
+
+
+def _logging() -> None:
+    """Warnings and errors to stderr; Dask sets its own loggers to INFO, which flooded stderr
+    around the progress bar (33 lines for a 4-episode ``generate --dask local``)."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    for name in ("distributed", "dask"):
+        logging.getLogger(name).setLevel(logging.WARNING)
 
 
 RowSolvesOption = Annotated[
