@@ -532,6 +532,10 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             ["generate", "narrow_way", "--dask", "foo", "--out", "g"],
             "error: cannot reach --dask foo: ",
         ),
+        (
+            ["generate", "narrow_way", "--dask", "", "--out", "g"],
+            "error: --dask needs 'local' or a scheduler address tcp://host:port",
+        ),
         (["bench", "--jobs", "0", "--json", "b.json"], "error: --jobs must be at least 1"),
         (["generate", "narrow_way", "--jobs", "0", "--out", "g"], "error: --jobs must be"),
         (

@@ -707,6 +707,8 @@ def open_executor(jobs: int | None = None, dask: str | None = None) -> Executor:
 
     if jobs is not None and jobs < 1:
         raise DatasetError("--jobs must be at least 1")
+    if dask is not None and not dask.strip():  # an unset shell variable, not "no Dask"
+        raise DatasetError("--dask needs 'local' or a scheduler address tcp://host:port")
     if dask:
         try:
             return make_executor(jobs or (os.cpu_count() or 1), dask)
