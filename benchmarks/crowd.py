@@ -140,7 +140,10 @@ def main() -> None:
         for k, o in enumerate(pool.imap_unordered(_outcome, runs)):
             outs.append(o)
             log(f"{k + 1}/{len(runs)} {o['setting']} {o['case']}: {o['status']} {o['time_s']} s")
-        steps = pool.map(_step_ms, costs, chunksize=1)
+        steps = []
+        for k, r in enumerate(pool.imap_unordered(_step_ms, costs)):
+            steps.append(r)
+            log(f"step cost {k + 1}/{len(costs)} {r['setting']} N={r['n']}: {r['ms']} ms")
     import jax
 
     import ipgsim
