@@ -263,7 +263,7 @@ def bench(
     settings); after an interruption the same command with --resume continues from there and
     gives the same final numbers."""
     _setup()
-    from ipgsim import experiments, io, scenarios
+    from ipgsim import experiments, scenarios
     from ipgsim.sim import SimConfig
 
     if scenario != "narrow_way":
@@ -277,8 +277,7 @@ def bench(
     elif cases == "random":
         if trials < 1:
             raise UsageError("--trials must be at least 1")
-        if not 0 <= seed <= io.MAX_SEED:  # SeedSequence: >= 0; the files: 64-bit integers
-            raise UsageError(f"--seed must be a whole number in 0..{io.MAX_SEED}, not {seed}")
+        _check_seed(seed)
         case_list = scenarios.random_narrow_way(trials, seed)
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
@@ -735,8 +734,8 @@ def run_cmd(
     from ipgsim import io
     from ipgsim.sim import SimConfig, run
 
-    if seed is not None and not 0 <= seed <= io.MAX_SEED:  # as bench and generate
-        raise UsageError(f"--seed must be a whole number in 0..{io.MAX_SEED}, not {seed}")
+    if seed is not None:
+        _check_seed(seed)
     planner = _planner("vmap", obstacle_agents)
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
@@ -756,6 +755,15 @@ def run_cmd(
         + f" ({ep.n_steps} steps, wall {ep.wall_s:.1f} s)"
     )
     _print_files(out, files)
+
+
+def _check_seed(seed: int) -> None:
+    """A seed the files can record: SeedSequence takes >= 0, the seed columns are int64
+    (``generate`` checks the same in :meth:`ipgsim.dataset.DatasetSpec.validate`)."""
+    from ipgsim import io
+
+    if not 0 <= seed <= io.MAX_SEED:
+        raise UsageError(f"--seed must be a whole number in 0..{io.MAX_SEED}, not {seed}")
 
 
 def _value_folder(param: str, v: float) -> str:

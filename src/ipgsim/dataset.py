@@ -563,12 +563,9 @@ def generate(
         done = {
             e["name"]: e for e in old.get("shards", []) if e["name"] in names and _verified(out, e)
         }
-        # a resume with another --count splits the cases into other shards: the old shards
-        # out of the plan go, or a reader of the folder would count their episodes twice;
-        # so do shard files no manifest lists (written just before an interruption)
-        for e in old.get("shards", []):
-            if e.get("name") not in names:
-                _remove_shard_files(out, e)
+        # a resume with another --count splits the cases into other shards: shard files out
+        # of the plan go (listed or not: one may have been written just before an
+        # interruption), or a reader of the folder would count their episodes twice
         planned = {f for t in plan for f in t.files.values()}
         for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
             for p in out.glob(pattern):
@@ -619,16 +616,12 @@ def generate(
     return manifest
 
 
-def _remove_shard_files(out: Path, entry: dict[str, Any]) -> None:
-    for kind in ("episodes", "trajectories"):
-        f = (entry.get(kind) or {}).get("file")
-        if f:
-            (out / f).unlink(missing_ok=True)
-
-
 def _remove_dataset(out: Path, manifest: dict[str, Any]) -> None:
     for e in manifest.get("shards", []):
-        _remove_shard_files(out, e)
+        for kind in ("episodes", "trajectories"):
+            f = (e.get(kind) or {}).get("file")
+            if f:
+                (out / f).unlink(missing_ok=True)
     for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
         for p in out.glob(pattern):
             p.unlink()

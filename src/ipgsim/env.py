@@ -114,7 +114,7 @@ def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box], ts: 
             raise ValueError(f"agent {i}'s input bounds changed between cases")
 
 
-def _frame(loop: ClosedLoop, ego: int | None, over: bool) -> np.ndarray:
+def _frame(loop: ClosedLoop, over: bool) -> np.ndarray:
     """The current state drawn as the figures are (RGB ``(H, W, 3)`` uint8), with the latest
     plans; the title gives the outcome once the episode is ``over``."""
     import matplotlib.pyplot as plt
@@ -123,7 +123,7 @@ def _frame(loop: ClosedLoop, ego: int | None, over: bool) -> np.ndarray:
 
     ep = loop.episode()
     ep.info["in_progress"] = not over
-    fig = viz.snapshot(ep, times=[loop.k * loop.scenario.ts], ego=ego, dpi=80)
+    fig = viz.snapshot(ep, times=[loop.k * loop.scenario.ts], dpi=80)
     try:
         fig.canvas.draw()
         return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
@@ -292,7 +292,7 @@ class NavEnv(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.loop, None, self._ep.finished)
+        return _frame(self._ep.loop, self._ep.finished)
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far (plans, predictions, outcome),
@@ -407,7 +407,7 @@ class ParallelNavEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.loop, None, self._ep.finished)
+        return _frame(self._ep.loop, self._ep.finished)
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far."""
