@@ -338,3 +338,37 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
     sweep(None, "--force", "--no-data")  # s's own default values, in metres
     runs = json.loads((out / "sweep.json").read_text())
     assert [r["value"] for r in runs["runs"]] == [0.8, 1.6, 2.4]
+
+
+def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, capsys) -> None:
+    """``ipgsim run --neighbors 1`` on the 3-agent open area (every agent sees both others
+    there at the start): each IPG ego predicts exactly one other agent, the nearest, and the
+    run records the setting; the option's default is the library's."""
+    import inspect
+
+    import numpy as np
+
+    from ipgsim import cli
+    from ipgsim.planners import PlannerConfig
+
+    for command in (cli.run_cmd, cli.generate):
+        default = inspect.signature(command).parameters["neighbors"].default
+        assert default == str(PlannerConfig().max_neighbors)
+    assert cli._planner("vmap", "2", "all") == PlannerConfig(
+        max_obstacle_agents=2, max_neighbors=None
+    )
+    out = tmp_path / "out"
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    argv = ["ipgsim", "run", "open_area", "--neighbors", "1", "--time-limit", "0.3"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--no-animation", "--out", str(out)])
+    cli.main()
+    ep = io.load_run(out)
+    assert ep.info["neighbors"] == "1"
+    predicted = np.isfinite(ep.predictions[..., 0]).all(axis=-1)  # (K, N, N)
+    assert (ep.visible[0] | np.eye(3, dtype=bool)).all()  # the limit binds at the start
+    assert (predicted.sum(-1) == 1).all()
+    p = ep.states[0, :, :2]
+    for ego in range(3):
+        d = np.linalg.norm(p - p[ego], axis=1)
+        d[ego] = np.inf
+        assert predicted[0, ego, np.argmin(d)]

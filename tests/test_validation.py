@@ -503,6 +503,11 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             ["generate", "narrow_way", "--obstacle-agents", "some", "--out", "g"],
             "error: --obstacle-agents must be a whole number >= 0 or 'all', not 'some'",
         ),
+        (["run", "narrow_way", "--neighbors", "0"], "error: --neighbors must be a whole number"),
+        (
+            ["generate", "narrow_way", "--neighbors", "1.5", "--out", "g"],
+            "error: --neighbors must be a whole number >= 1 or 'all', not '1.5'",
+        ),
         (
             ["bench", "--cases", "random", "--trials", "1", "--seed", "-1", "--json", "b.json"],
             "error: --seed must be a whole number in 0..9223372036854775807, not -1",

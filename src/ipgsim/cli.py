@@ -184,30 +184,47 @@ RowSolvesOption = Annotated[
 ObstacleAgentsOption = Annotated[
     str,
     typer.Option(
-        help="IPG in crowds: how many more seen agents, beyond the 4 nearest in its game, each "
-        "ego keeps clear of as constant-velocity obstacles: a number or 'all' (default 0)."
+        help="IPG in crowds: how many more seen agents, beyond the --neighbors nearest in its "
+        "game, each ego keeps clear of as constant-velocity obstacles: a number or 'all' "
+        "(default 0)."
+    ),
+]
+
+NeighborsOption = Annotated[
+    str,
+    typer.Option(
+        help="IPG in crowds: how many of the nearest seen agents each ego's imagined game holds "
+        "besides itself: a number >= 1 or 'all' (default 4; a step's cost grows with the cube "
+        "of the game's size)."
     ),
 ]
 
 
-def _planner(row_solves: str, obstacle_agents: str = "0"):
-    """Default planner settings with ``--row-solves`` and ``--obstacle-agents`` (checked)."""
+def _count_or_all(text: str, option: str, minimum: int) -> int | None:
+    """A whole number >= ``minimum``, or ``None`` for 'all'; a one-line error otherwise."""
+    if text.strip().lower() == "all":
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = minimum - 1
+    if n < minimum:
+        raise UsageError(f"{option} must be a whole number >= {minimum} or 'all', not {text!r}")
+    return n
+
+
+def _planner(row_solves: str, obstacle_agents: str = "0", neighbors: str = "4"):
+    """Default planner settings with ``--row-solves``, ``--obstacle-agents`` and
+    ``--neighbors`` (checked)."""
     from ipgsim.planners import ROW_SOLVES, PlannerConfig
 
     if row_solves not in ROW_SOLVES:
         raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
-    if obstacle_agents.strip().lower() == "all":
-        m = None
-    else:
-        try:
-            m = int(obstacle_agents)
-        except ValueError:
-            m = -1
-        if m < 0:
-            raise UsageError(
-                f"--obstacle-agents must be a whole number >= 0 or 'all', not {obstacle_agents!r}"
-            )
-    return PlannerConfig(row_solves=row_solves, max_obstacle_agents=m)  # type: ignore[arg-type]
+    return PlannerConfig(
+        row_solves=row_solves,  # type: ignore[arg-type]
+        max_obstacle_agents=_count_or_all(obstacle_agents, "--obstacle-agents", 0),
+        max_neighbors=_count_or_all(neighbors, "--neighbors", 1),
+    )
 
 
 def _progress() -> Progress:
@@ -580,13 +597,14 @@ def generate(
     ] = "auto",
     row_solves: RowSolvesOption = "vmap",
     obstacle_agents: ObstacleAgentsOption = "0",
+    neighbors: NeighborsOption = "4",
 ) -> None:
     """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset)."""
     _setup()
     from ipgsim import dataset
     from ipgsim.sim import SimConfig
 
-    sim = SimConfig(record_plans=False, planner=_planner(row_solves, obstacle_agents))
+    sim = SimConfig(record_plans=False, planner=_planner(row_solves, obstacle_agents, neighbors))
     _check_writable(out, "--out")
     try:
         spec = dataset.spec_from_options(
@@ -728,15 +746,17 @@ def run_cmd(
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
     obstacle_agents: ObstacleAgentsOption = "0",
+    neighbors: NeighborsOption = "4",
 ) -> None:
     """Simulate one scenario: figure, animation, summary.json and data into a folder."""
     _setup()
     from ipgsim import io
+    from ipgsim.planners import PlannerConfig
     from ipgsim.sim import SimConfig, run
 
     if seed is not None:
         _check_seed(seed)
-    planner = _planner("vmap", obstacle_agents)
+    planner = _planner("vmap", obstacle_agents, neighbors)
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
@@ -746,6 +766,8 @@ def run_cmd(
     ep.info.update(method=label, seed=seed)
     if planner.max_obstacle_agents != 0:
         ep.info.update(obstacle_agents=obstacle_agents)
+    if planner.max_neighbors != PlannerConfig().max_neighbors:
+        ep.info.update(neighbors=neighbors)
     with _staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, label, seed, animation)
     o = ep.outcome()
