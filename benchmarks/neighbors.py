@@ -1,6 +1,6 @@
 """The neighbour limit's trade: crowd outcomes against speed, per ``max_neighbors``.
 
-Run: ``python benchmarks/neighbors.py [--neighbors 1,2,4] [--row-solves vmap,map] [--jobs 2]
+Run: ``python benchmarks/neighbors.py [--neighbors 1,2,3,4] [--row-solves vmap,map] [--jobs 2]
 [--quick]``. Progress goes to stderr; the last line of stdout is one JSON object:
 
 * ``runs``: for each setting (``K:rows``, ``PlannerConfig(max_neighbors=K, row_solves=rows)``)
@@ -15,8 +15,9 @@ Run: ``python benchmarks/neighbors.py [--neighbors 1,2,4] [--row-solves vmap,map
   setting measured so far gets through; issue #6's target is >= 2 on 2 cores);
 * ``meta``: versions, load average, the settings.
 
-Every worker runs single-threaded (``executors.worker_setup``) on 2 cores; ``--quick`` (1 s
-runs, K 1 and 4, map only) checks the script in about 2 minutes. The README's table under
+Every worker runs single-threaded (``executors.worker_setup``); on 2 cores the whole run
+takes about 8 minutes, and ``--quick`` (1 s runs, K 1 and 4, map only) checks the script in
+under one. The README's table under
 "Crowds" ("The neighbour limit") is this benchmark's ``runs``.
 """
 
@@ -89,7 +90,7 @@ def _ints(text: str, ap: argparse.ArgumentParser) -> list[int]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--neighbors", default="1,2,4", help="max_neighbors values")
+    ap.add_argument("--neighbors", default="1,2,3,4", help="max_neighbors values")
     ap.add_argument("--row-solves", default="vmap,map", help="row_solves values")
     ap.add_argument("--cases", default=",".join(CASES), help="built-in scenarios")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
