@@ -185,8 +185,7 @@ ObstacleAgentsOption = Annotated[
     str,
     typer.Option(
         help="IPG in crowds: how many more seen agents, beyond the --neighbors nearest in its "
-        "game, each ego keeps clear of as constant-velocity obstacles: a number or 'all' "
-        "(default 0)."
+        "game, each ego keeps clear of as constant-velocity obstacles: a number or 'all'."
     ),
 ]
 
@@ -194,8 +193,8 @@ NeighborsOption = Annotated[
     str,
     typer.Option(
         help="IPG in crowds: how many of the nearest seen agents each ego's imagined game holds "
-        "besides itself: a number >= 1 or 'all' (default 4; a step's cost grows with the cube "
-        "of the game's size)."
+        "besides itself: a number >= 1 or 'all' (a step's cost grows with the cube of the "
+        "game's size)."
     ),
 ]
 
