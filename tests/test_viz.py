@@ -103,6 +103,8 @@ def test_ego_view_shows_only_that_planner() -> None:
     body1 = next(p for p in ax.patches if p.get_gid() == "body:1")
     assert body0.get_facecolor()[3] < body1.get_facecolor()[3]
     assert ln["path:0"].get_alpha() == 0.3 and ln["path:1"].get_alpha() == 1.0
+    (arrows,) = [c for c in ax.collections if c.get_gid() == "heading"]
+    assert arrows.get_facecolors()[:, 3].tolist() == [0.3, 1.0]  # per agent, in order
     assert "agent 1's planner view" in fig.get_suptitle()
     with pytest.raises(ValueError):
         viz.snapshot(ep, ego=2)

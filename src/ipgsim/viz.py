@@ -22,7 +22,7 @@ What a panel draws at state index ``k`` (time ``k * Ts``):
   its title.
 
 ``ego=i`` shows agent i's planner view only: its own plan and its predictions, with the agents
-it did not see at that step drawn faded (body, safety circle and past path).
+it did not see at that step drawn faded (body, heading arrow, safety circle and past path).
 
 Everything renders with the Agg canvas (no display needed). :func:`snapshot`,
 :func:`animate`, :func:`animate_compare` and :func:`sweep_figure` share one panel-drawing
@@ -315,8 +315,11 @@ class Panel:
             _set_path(line, p)
         if self.ego is not None and ep.n_steps:
             seen = np.asarray(ep.visible)[min(k, ep.n_steps - 1), self.ego]
+            alpha = np.where(seen | (np.arange(self.n) == self.ego), 1.0, 0.3)
+            # the heading arrow sits on the body: it fades with it
+            self.heading.set_color([(0.0, 0.0, 0.0, a) for a in alpha])
             for j in range(self.n):
-                a = 1.0 if (j == self.ego or seen[j]) else 0.3
+                a = float(alpha[j])
                 c = agent_color(j)
                 self.bodies[j].set_facecolor(mcolors.to_rgba(c, 0.55 * a))
                 self.bodies[j].set_edgecolor(mcolors.to_rgba(c, a))
