@@ -796,6 +796,20 @@ def test_sweep_refuses_a_value_twice_and_keeps_every_digit_in_folder_names(monke
     assert cli._value_folder("s", 0.1) == "s=0.1" and cli._value_folder("Q", 1e-7) == "Q=1e-07"
 
 
+def test_dask_info_logs_stay_out_of_the_cli_output_after_dask_is_imported():
+    """The CLI sets up logging before ``--dask`` imports distributed, whose import sets its
+    loggers to INFO again: its INFO records still stay out, its warnings do not."""
+    code = (
+        "import logging; from ipgsim import cli; cli._logging(); import distributed; "
+        "logging.getLogger('distributed.scheduler').info('noise'); "
+        "logging.getLogger('distributed.nanny').warning('real trouble'); "
+        "logging.getLogger('ipgsim.sim').info('ours, below warning')"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == "WARNING distributed.nanny: real trouble\n"
+
+
 def test_dask_info_logs_stay_out_of_the_cli_output():
     import logging
 

@@ -166,10 +166,19 @@ def _setup() -> None:
 
 def _logging() -> None:
     """Warnings and errors to stderr; Dask sets its own loggers to INFO, which flooded stderr
-    around the progress bar (33 lines for a 4-episode ``generate --dask local``)."""
+    around the progress bar (33 lines for a 4-episode ``generate --dask local``). Its import
+    (later, when ``--dask`` is used) sets those levels again, so a filter on the handler
+    keeps its INFO records out whatever the loggers' levels are."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     for name in ("distributed", "dask"):
         logging.getLogger(name).setLevel(logging.WARNING)
+    for handler in logging.getLogger().handlers:
+        if _quiet_dask not in handler.filters:
+            handler.addFilter(_quiet_dask)
+
+
+def _quiet_dask(record: logging.LogRecord) -> bool:
+    return record.levelno >= logging.WARNING or not record.name.startswith(("distributed", "dask"))
 
 
 RowSolvesOption = Annotated[
@@ -610,7 +619,11 @@ def generate(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
         )
         dataset.check_out(spec, out, resume, force)
-        with dataset.open_executor(jobs, dask) as ex, _progress() as prog:
+        where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
+        # a scheduler nobody answers at is refused only after Dask's connect timeout (30 s)
+        with err.status(f"{where}...") if dask else contextlib.nullcontext():
+            ex = dataset.open_executor(jobs, dask)
+        with ex, _progress() as prog:
             task = prog.add_task(f"{scenario} ({ex.label})", total=None)
             manifest = dataset.generate(
                 spec,
