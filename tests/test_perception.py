@@ -52,6 +52,14 @@ def test_segment_polygon_intersection():
     assert bool(line_of_sight_blocked(jnp.array([-2.0, 2.0]), jnp.array([2.0, 4.0]), w))
     # both on the same side
     assert not bool(line_of_sight_blocked(jnp.array([-3.0, 0.0]), jnp.array([-1.0, 1.0]), w))
+    # diagonals past a corner, where only the segment's own normal separates it from the
+    # wall (both axis ranges overlap the wall's): from (0, 4) to (2, 2), x + y = 4, passes the
+    # corner (0.5, 3) 0.35 m away (for x <= 0.5 it has y >= 3.5); the same at (-0.5, -3)
+    assert not bool(line_of_sight_blocked(jnp.array([0.0, 4.0]), jnp.array([2.0, 2.0]), w))
+    assert not bool(line_of_sight_blocked(jnp.array([-2.0, -2.0]), jnp.array([0.0, -4.0]), w))
+    # shifted 0.6 m towards the wall (x + y = 3.4) it cuts the corner: (0.2, 3.2) is outside,
+    # (0.45, 2.95) inside
+    assert bool(line_of_sight_blocked(jnp.array([0.0, 3.4]), jnp.array([2.0, 1.4]), w))
 
 
 def test_occlusion_needs_both_tangents_blocked():
