@@ -39,7 +39,7 @@ def test_every_planner_runs(short_case, method):
     # and, where the agent followed it (no fallback, no fault), the executed step is the
     # plan's first: the control applied is the agent's own first planned control
     own = ~(ep.fallback.astype(bool) | ep.faults)
-    assert own.sum() >= K  # most steps follow the fresh plan
+    assert own.sum() >= K  # at least half the agent-steps follow the fresh plan
     np.testing.assert_allclose(ep.states[1:][own], ep.plans[:, :, 1][own], atol=1e-9)
     assert ep.predictions.shape == (K, N, N, T + 1, 4)
     assert ep.visible.shape == (K, N, N) and ep.visible[:, [0, 1], [0, 1]].all()
@@ -51,8 +51,41 @@ def test_every_planner_runs(short_case, method):
         assert not pred01.any()
     else:
         assert (pred01 == seen).all()
+        _check_predictions(ep, method)
     assert ep.outcome().status in ("success", "deadlock", "collision")
     assert (ep.iterations > 0).all() and np.isfinite(ep.cost).all()
+
+
+def _check_predictions(ep, method: str) -> None:
+    """What each recorded prediction must be, by the predicting planner's rule."""
+    ts, sc = ep.scenario.ts, ep.scenario
+    for k, i, j in zip(*np.nonzero(np.isfinite(ep.predictions[..., 0, 0])), strict=True):
+        pred = ep.predictions[k, i, j]  # (T+1, 4): agent i's prediction of agent j
+        # every prediction starts where the predicted agent is
+        np.testing.assert_allclose(pred[0], ep.states[k, j], atol=1e-9)
+        if method in ("vanilla", "brake"):
+            # constant velocity, by hand: straight on at the current speed and heading
+            t = ts * np.arange(len(pred))
+            x, y, th, v = ep.states[k, j]
+            expect = np.stack(
+                [x + t * v * np.cos(th), y + t * v * np.sin(th), 0 * t + th, 0 * t + v], -1
+            )
+            np.testing.assert_allclose(pred, expect, atol=1e-9)
+            continue
+        if method == "centralized":
+            # one joint game: i's prediction of j is j's own plan
+            np.testing.assert_allclose(pred, ep.plans[k, j], atol=1e-9)
+        # a path of the game: Euler unicycle steps under controls within agent j's bounds
+        step = pred[:-1]
+        np.testing.assert_allclose(
+            pred[1:, :2],
+            step[:, :2]
+            + ts * step[:, 3:4] * np.stack([np.cos(step[:, 2]), np.sin(step[:, 2])], -1),
+            atol=1e-9,
+        )
+        u = np.diff(pred[:, [3, 2]], axis=0) / ts  # (accel, yaw rate)
+        a = sc.params[j]
+        assert (u >= np.asarray(a.u_min) - 1e-6).all() and (u <= np.asarray(a.u_max) + 1e-6).all()
 
 
 def test_same_seedless_run_is_repeatable(short_case):
