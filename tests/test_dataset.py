@@ -252,6 +252,17 @@ def test_episode_row_of_a_hand_made_run():
     x[:, 1, :2] = [5, 5]
     x[6, 1, :2] = [2.5, 0.0]
     z = np.zeros((K, 2))
+    # solver figures, each distinct: iterations 1..12 (mean 6.5, max 12); 9 of 12 rows
+    # converged; violations up to 0.25; agent 0 fell back at steps 1 and 4, agent 1 at step 4
+    # (two steps with a fallback); one fault (agent 1, step 2)
+    fallback = np.zeros((K, 2), bool)
+    fallback[[1, 4, 4], [0, 0, 1]] = True
+    faults = np.zeros((K, 2), bool)
+    faults[2, 1] = True
+    converged = np.ones((K, 2), bool)
+    converged[[0, 3, 5], [1, 0, 1]] = False
+    violation = np.zeros((K, 2))
+    violation[3] = [0.25, -0.5]
     ep = Episode(
         scenario=sc,
         states=x,
@@ -259,13 +270,14 @@ def test_episode_row_of_a_hand_made_run():
         plans=None,
         predictions=None,
         visible=np.ones((K, 2, 2), bool),
-        iterations=np.ones((K, 2)),
-        converged=np.ones((K, 2), bool),
-        violation=z,
+        iterations=np.arange(1, 2 * K + 1).reshape(K, 2).astype(float),
+        converged=converged,
+        violation=violation,
         cost=z,
-        fallback=np.zeros((K, 2), bool),
+        fallback=fallback,
         solve_ms=z,
         rules=OutcomeRules(),
+        faults=faults,
     )
     spec = DatasetSpec("narrow_way", 1)
     row = episode_record(ep, spec, 0, "ignore")
@@ -279,6 +291,16 @@ def test_episode_row_of_a_hand_made_run():
     assert row["min_obstacle_distance"] == pytest.approx(math.hypot(0.3, 1.45) - 1.0 - 0.4)
     lengths = [1.0 + math.hypot(0.7, 0.55) + math.hypot(0.3, 0.55), math.hypot(2.5, 5.0)]
     assert row["path_length"] == pytest.approx(lengths)
+    assert row["path_length_total"] == pytest.approx(sum(lengths))
+    # the run ends at the collision (step 6), before the 1.0 s limit
+    assert row["end_time"] == pytest.approx(0.6) and row["completion_time"] is None
+    assert row["n_steps"] == K and row["time_limit"] == 1.0
+    assert row["solver_iterations_mean"] == pytest.approx(6.5)
+    assert row["solver_iterations_max"] == 12
+    assert row["converged_fraction"] == pytest.approx(9 / 12)
+    assert row["fallback_steps"] == 2 and row["faults"] == 1
+    assert row["violation_max"] == pytest.approx(0.25)
+    assert row["safety"] == [a.safety for a in sc.params] and row["n_agents"] == 2
 
 
 def test_resume_with_another_count_leaves_no_stale_shard(tmp_path):
