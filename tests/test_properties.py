@@ -253,6 +253,17 @@ def test_outcomes_agree_with_brute_force(data):
     else:
         assert o.status == "deadlock" and o.completion_time is None
     event(o.status)
+    # arrivals, brute force: each agent's first state within arrive_tol of its goal, from
+    # the second state up to the one that ends the run (later ones do not count)
+    end = round(o.end_time / ts)
+    assume(np.abs(d[1 : end + 1] - rules.arrive_tol).min() > 1e-9)
+    expect = [
+        next((k * ts for k in range(1, end + 1) if d[k, i] < rules.arrive_tol), None)
+        for i in range(n)
+    ]
+    assert len(o.arrival_times) == n
+    for got_t, want in zip(o.arrival_times, expect, strict=True):
+        assert (got_t is None) == (want is None) and (want is None or math.isclose(got_t, want))
     # minimum clearance, brute force
     if n > 1:
         want = [
