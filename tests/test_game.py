@@ -221,7 +221,15 @@ def _three_agents():
             goal=(0.0, 3.0, 1.0, 0.0), safety=2.0, radius=0.5, D=10.0, Q=(0.1, 0.1, 0.2, 0.3)
         ),
         AgentParams(
-            goal=(-2.0, -1.0, 0.0, 0.0), safety=1.0, radius=0.3, D=20.0, R=(0.5, 2.0), B=4.0
+            goal=(-2.0, -1.0, 0.0, 0.0),
+            safety=1.0,
+            radius=0.3,
+            D=20.0,
+            R=(0.5, 2.0),
+            B=4.0,
+            v_bounds=(-1.0, 3.0),
+            u_min=(-1.5, -1.0),
+            u_max=(1.0, 1.2),
         ),
     ]
 
@@ -250,6 +258,10 @@ def test_imagined_game_by_hand(open_world):
         assert float(p.B[k]) == agents[1].B
         np.testing.assert_allclose(p.goal[k], agents[k].goal)
         assert float(p.radius[k]) == agents[k].radius
+        assert (float(p.v_min[k]), float(p.v_max[k])) == agents[k].v_bounds
+        np.testing.assert_allclose(p.u_min[k], agents[k].u_min)
+        np.testing.assert_allclose(p.u_max[k], agents[k].u_max)
+    assert agents[2].v_bounds != agents[1].v_bounds  # the check above can tell them apart
     rule = imagined_pairs(agents, 0)
     np.testing.assert_allclose(rule.d_safe[0, 1], 0.8 + 0.5)
     np.testing.assert_allclose(rule.d_safe[1, 2], 0.8 + 0.5)
