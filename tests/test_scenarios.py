@@ -1,5 +1,6 @@
 """Scenario files, the published cases and the random sampler."""
 
+import hashlib
 import json
 import math
 
@@ -34,13 +35,20 @@ def test_builtins_load():
         assert sc.n_agents >= 1 and sc.name == n
 
 
+# sha256 of the published reference/narrow_way_paper_cases.json, taken from the shared
+# reference folder (a clean clone, as in CI, has no such folder beside it)
+PUBLISHED_SHA256 = "3a51f44bb1033fd4af2fd45f92bc5f003d95dbc7396c5cfd7aae0536791fb88c"
+
+
 def test_paper_cases_match_the_published_file(narrow_cases, build_case):
     """Every field of the packaged cases against the published file (the shared reference
-    where present, else the package's copy), parsed independently (conftest.case_problem)."""
+    where present, else the package's copy), parsed independently (conftest.case_problem);
+    the package's copy is byte for byte the published file (its checksum)."""
     cases = paper_cases()
     assert len(cases) == 20
-    raw = json.loads((scenarios.DATA / "narrow_way_paper_cases.json").read_text())
-    assert raw == narrow_cases  # the package's copy is the published file
+    packaged = (scenarios.DATA / "narrow_way_paper_cases.json").read_bytes()
+    assert hashlib.sha256(packaged).hexdigest() == PUBLISHED_SHA256
+    assert json.loads(packaged) == narrow_cases  # the package's copy is the published file
     for sc, c in zip(cases, narrow_cases, strict=True):
         assert sc.name == c["name"] and sc.horizon == 40 and sc.ts == 0.1
         world, params, x0 = build_case(c)
