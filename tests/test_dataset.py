@@ -216,8 +216,8 @@ def test_spec_validation():
         spec = DatasetSpec(**{"scenario": "narrow_way", "count": 2, **kw})
         with pytest.raises(DatasetError, match=msg):
             spec.validate()
-    json.dumps(SPEC.definition(), allow_nan=False)
-    assert np.isfinite(SPEC.count)
+    SPEC.validate()  # a valid spec passes
+    json.dumps(SPEC.definition(), allow_nan=False)  # and its definition is strict JSON
 
 
 def test_episode_row_of_a_hand_made_run():

@@ -304,7 +304,15 @@ def test_shift_warm_start():
     T_, m = 4, 2
     U = jnp.arange(T_ * m, dtype=float).reshape(T_, m)
     lam = jnp.arange(T_ * 3, dtype=float).reshape(T_, 3)
-    duals = Duals(lam, 2 * lam, jnp.ones(1), jnp.ones(1), jnp.zeros(2), jnp.ones(2))
+    # terminal duals distinct from each other: they carry over as they are
+    duals = Duals(
+        lam,
+        2 * lam,
+        jnp.array([3.0]),
+        jnp.array([4.0]),
+        jnp.array([5.0, -6.0]),
+        jnp.array([7.0, 8.0]),
+    )
     sol = Solution(
         X=jnp.zeros((T_ + 1, 4)),
         U=U,
@@ -321,7 +329,8 @@ def test_shift_warm_start():
     np.testing.assert_array_equal(U2, [[2, 3], [4, 5], [6, 7], [6, 7]])
     np.testing.assert_array_equal(d2.lam, np.concatenate([lam[1:], lam[-1:]]))
     np.testing.assert_array_equal(d2.mu, 2 * np.concatenate([lam[1:], lam[-1:]]))
-    np.testing.assert_array_equal(d2.lam_eq, duals.lam_eq)
+    for name in ("lam_t", "mu_t", "lam_eq", "mu_eq"):
+        np.testing.assert_array_equal(getattr(d2, name), getattr(duals, name), err_msg=name)
 
 
 # ---------------------------------------------------------------------------------------------
