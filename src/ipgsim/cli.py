@@ -235,6 +235,20 @@ def _planner(row_solves: str, obstacle_agents: str = "0", neighbors: str = "4"):
     )
 
 
+def _planner_options(planner) -> dict[str, object]:
+    """The planner options of a run as the CLI takes them (``None`` shown as 'all'), so the
+    run can be repeated from its ``summary.json``."""
+
+    def shown(v):
+        return "all" if v is None else v
+
+    return {
+        "neighbors": shown(planner.max_neighbors),
+        "obstacle_agents": shown(planner.max_obstacle_agents),
+        "row_solves": planner.row_solves,
+    }
+
+
 def _progress() -> Progress:
     return Progress(
         TextColumn("{task.description}"),
@@ -759,27 +773,23 @@ def run_cmd(
     ] = False,
     obstacle_agents: ObstacleAgentsOption = "0",
     neighbors: NeighborsOption = "4",
+    row_solves: RowSolvesOption = "vmap",
 ) -> None:
     """Simulate one scenario: figure, animation, summary.json and data into a folder."""
     _setup()
     from ipgsim import io
-    from ipgsim.planners import PlannerConfig
     from ipgsim.sim import SimConfig, run
 
     if seed is not None:
         _check_seed(seed)
-    planner = _planner("vmap", obstacle_agents, neighbors)
+    planner = _planner(row_solves, obstacle_agents, neighbors)
     sc = _load_for_cli(scenario, method, time_limit)
     label = method or io.method_label(sc)
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
     _check_out(out, force)
     with console.status(f"simulating {sc.name} ({label}; the first run compiles)..."):
         ep = run(sc, SimConfig(planner=planner))
-    ep.info.update(method=label, seed=seed)
-    if planner.max_obstacle_agents != 0:
-        ep.info.update(obstacle_agents=obstacle_agents)
-    if planner.max_neighbors != PlannerConfig().max_neighbors:
-        ep.info.update(neighbors=neighbors)
+    ep.info.update(method=label, seed=seed, planner=_planner_options(planner))
     with _staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, label, seed, animation)
     o = ep.outcome()
