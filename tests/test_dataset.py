@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -135,10 +136,23 @@ def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
     del m["definition"]["sim"]["planner"]["max_obstacle_agents"]
     (out / MANIFEST).write_text(json.dumps(m))
     assert generate(SPEC, out, resume=True)["complete"]
-    for other in (PlannerConfig(row_solves="map"), PlannerConfig(max_obstacle_agents=2)):
+    for other, says in (
+        (
+            PlannerConfig(row_solves="map"),
+            'sim.planner.row_solves: "vmap" in the dataset, "map" now',
+        ),
+        (
+            PlannerConfig(max_obstacle_agents=2),
+            "sim.planner.max_obstacle_agents: 0 in the dataset, 2",
+        ),
+        (
+            PlannerConfig(max_neighbors=None),
+            "sim.planner.max_neighbors: 4 in the dataset, null now",
+        ),
+    ):
         changed = dataclasses.replace(SPEC, sim=dataclasses.replace(SPEC.sim, planner=other))
         assert isinstance(changed.sim, SimConfig)
-        with pytest.raises(DatasetError, match="sim"):
+        with pytest.raises(DatasetError, match=re.escape(says)):
             generate(changed, out, resume=True)
 
 
@@ -365,7 +379,7 @@ def test_a_dataset_of_an_older_sampler_is_not_resumed_with_the_new_one(tmp_path)
         del definition["family_version"]
         (out / MANIFEST).write_text(json.dumps({"definition": definition, "shards": []}))
         if refused:
-            with pytest.raises(DatasetError, match=r"different dataset \(family_version differ"):
+            with pytest.raises(DatasetError, match=r"dataset \(family_version: 1 in the data"):
                 check_out(spec, out, resume=True)
         else:
             assert check_out(spec, out, resume=True)["shards"] == []

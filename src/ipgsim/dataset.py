@@ -505,13 +505,26 @@ def check_out(
             f"{out} already holds a dataset; pass --resume to complete it or --force to replace it"
         )
     mine, theirs = spec.definition(), _upgraded(dict(old.get("definition", {})))
-    diff = [k for k in mine if k != "count" and mine[k] != theirs.get(k)]
+    mine.pop("count", None)
+    diff = _differences(mine, theirs)
     if diff:
+        shown = "; ".join(diff[:3]) + (f"; {len(diff) - 3} more" if len(diff) > 3 else "")
         raise DatasetError(
-            f"{out} holds a different dataset ({', '.join(diff)} differ); use another --out "
-            "or --force"
+            f"{out} holds a different dataset ({shown}); use another --out or --force"
         )
     return old
+
+
+def _differences(mine: Any, theirs: Any, path: str = "") -> list[str]:
+    """Where two definitions differ, as ``key.sub: theirs in the dataset, mine now``."""
+    if isinstance(mine, dict) and isinstance(theirs, dict):
+        out: list[str] = []
+        for k in mine:
+            out += _differences(mine[k], theirs.get(k), f"{path}.{k}" if path else k)
+        return out
+    if mine == theirs:
+        return []
+    return [f"{path}: {json.dumps(theirs)} in the dataset, {json.dumps(mine)} now"]
 
 
 # Planner settings added after datasets were first written, at the values that earlier
