@@ -824,3 +824,25 @@ def test_dask_info_logs_stay_out_of_the_cli_output():
     finally:
         for n, level in saved.items():
             logging.getLogger(n).setLevel(level)
+
+
+def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp_path):
+    """The README's set-up runs the demo and its "Use" runs it again: a folder holding only
+    an earlier demo's files is replaced without --force; one with anything else is not."""
+    monkeypatch.chdir(tmp_path)
+    demo = tmp_path / "ipgsim-demo"
+    demo.mkdir()
+    summary = {"run": {"scenario": "narrow_way", "info": {"method": "ipg", "seed": None}}}
+    (demo / "summary.json").write_text(json.dumps(summary))
+    (demo / "snapshot.png").write_text("old")
+    assert cli._an_earlier_demo(demo)
+    (demo / "notes.txt").write_text("mine")
+    assert not cli._an_earlier_demo(demo)  # something of the user's: --force needed
+    (demo / "notes.txt").unlink()
+    summary["run"]["scenario"] = "t_intersection"  # an `ipgsim run` of another scenario
+    (demo / "summary.json").write_text(json.dumps(summary))
+    assert not cli._an_earlier_demo(demo)
+    (demo / "summary.json").write_text("{not json")
+    assert not cli._an_earlier_demo(demo)
+    code, _, err = _main(monkeypatch, capsys, "demo")
+    assert code == 2 and "exists and is not empty; pass --force" in err

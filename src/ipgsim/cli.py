@@ -669,7 +669,7 @@ def demo(
 
     The trajectory data go in the formats of `ipgsim run`."""
     t0 = time.perf_counter()
-    _check_out(out, force)
+    _check_out(out, force or _an_earlier_demo(out))
     _setup()
     from ipgsim import scenarios
     from ipgsim.sim import run
@@ -688,6 +688,21 @@ def demo(
         f"{time.perf_counter() - t0:.1f} s)"
     )
     _print_files(out, files)
+
+
+def _an_earlier_demo(out: Path) -> bool:
+    """Whether ``out`` holds only what an earlier ``ipgsim demo`` wrote: a demo run again
+    replaces it (with the same result) instead of asking for ``--force``."""
+    if not out.is_dir():
+        return False
+    names = {p.name for p in out.iterdir()}
+    if not names or not names <= set(RUN_FILES) or "summary.json" not in names:
+        return False
+    try:
+        run = json.loads((out / "summary.json").read_text())["run"]
+        return run["scenario"] == "narrow_way" and run["info"]["method"] == "ipg"
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 # ---------------------------------------------------------------------------------------------
