@@ -504,6 +504,7 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: --obstacle-agents must be a whole number >= 0 or 'all', not 'some'",
         ),
         (["run", "narrow_way", "--neighbors", "0"], "error: --neighbors must be a whole number"),
+        (["sweep", "narrow_way", "--values", "", "--out", "sw"], "error: --values must be comma"),
         (
             ["generate", "narrow_way", "--neighbors", "1.5", "--out", "g"],
             "error: --neighbors must be a whole number >= 1 or 'all', not '1.5'",

@@ -890,7 +890,8 @@ def sweep(
 
     if param not in SWEEP_PARAMS:
         raise UsageError(f"--param must be one of {', '.join(SWEEP_PARAMS)}, not {param!r}")
-    vals = _parse_values(values or SWEEP_DEFAULTS[param])
+    # an empty --values (an unset shell variable) is refused, not taken for the defaults
+    vals = _parse_values(SWEEP_DEFAULTS[param] if values is None else values)
     _setup()
     from ipgsim import io, viz
     from ipgsim.sim import run
