@@ -180,7 +180,9 @@ def _cli(out: Path, *extra: str, cache: Path) -> subprocess.Popen:
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_interrupted_generate_resumes_without_gaps_or_duplicates(reference, tmp_path, jax_cache):
+def test_interrupted_generate_resumes_without_gaps_or_duplicates(
+    reference, tmp_path, jax_cache, caplog
+):
     out = tmp_path / "ds"
     p = _cli(out, cache=jax_cache)
     deadline = time.monotonic() + 600
@@ -195,6 +197,12 @@ def test_interrupted_generate_resumes_without_gaps_or_duplicates(reference, tmp_
     p.communicate()
     m = read_manifest(out)
     assert 1 <= len(m["shards"]) < 5 and not m["complete"], "killed too late to test resume"
+    # read as it is, it gives the finished episodes, and says it is incomplete
+    with caplog.at_level("WARNING", logger="ipgsim.dataset"):
+        eps, _ = load_dataset(out)
+    assert eps.num_rows == len(m["shards"])  # one episode per shard here
+    assert f"incomplete dataset ({eps.num_rows} of 5 episodes)" in caplog.text
+    caplog.clear()
     # finish it on a process pool: the remaining shards, nothing twice
     p = _cli(out, "--resume", "--jobs", "2", cache=jax_cache)
     _, err = p.communicate(timeout=600)
@@ -207,6 +215,7 @@ def test_interrupted_generate_resumes_without_gaps_or_duplicates(reference, tmp_
     )
     eps, _ = load_dataset(out)
     assert eps.column("case_id").to_pylist() == list(range(5))
+    assert "incomplete" not in caplog.text
 
 
 def test_corrupt_shard_is_recomputed_on_resume(reference, tmp_path):

@@ -54,6 +54,7 @@ import dataclasses
 import datetime as _dt
 import hashlib
 import json
+import logging
 import math
 import os
 import platform
@@ -75,6 +76,8 @@ from ipgsim.io import MAX_SEED
 from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
 from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError
 from ipgsim.sim import Episode, SimConfig
+
+log = logging.getLogger(__name__)
 
 FORMAT = "ipgsim-dataset"
 FORMAT_VERSION = 1
@@ -650,7 +653,8 @@ def _remove_stale_tmp(out: Path) -> None:
 def load_dataset(out: str | Path, verify: bool = True) -> tuple[pa.Table, pa.Table]:
     """The dataset in ``out`` as two tables ``(episodes, trajectories)``, shards in manifest
     order (by first case, then by method as listed); ``verify`` checks every file's sha256
-    first."""
+    first. An incomplete dataset (an interrupted ``generate``) gives the episodes finished so
+    far, with a logged warning."""
     out = Path(out)
     m = read_manifest(out)
     if m is None:
@@ -661,6 +665,16 @@ def load_dataset(out: str | Path, verify: bool = True) -> tuple[pa.Table, pa.Tab
             raise DatasetError(f"{out}: shard {e['name']} is missing or corrupt")
         eps.append(pq.read_table(out / e["episodes"]["file"]))
         trs.append(pq.read_table(out / e["trajectories"]["file"]))
+    if not m.get("complete"):
+        done = sum(e["episodes"]["rows"] for e in m["shards"])
+        planned = m.get("count", 0) * len(m.get("methods", ()))
+        log.warning(
+            "%s is an incomplete dataset (%d of %d episodes); 'ipgsim generate ... --resume' "
+            "with its options completes it",
+            out,
+            done,
+            planned,
+        )
     if not eps:
         return EPISODE_SCHEMA.empty_table(), io.TRAJECTORY_SCHEMA.empty_table()
     return pa.concat_tables(eps), pa.concat_tables(trs)
