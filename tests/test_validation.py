@@ -847,3 +847,21 @@ def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp
     assert not cli._an_earlier_demo(demo)
     code, _, err = _main(monkeypatch, capsys, "demo")
     assert code == 2 and "exists and is not empty; pass --force" in err
+
+
+def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tmp_path):
+    """Ctrl-C (or a kill) during ``generate`` ends with where the finished shards are and
+    that --resume completes them, as bench says of its runs."""
+    from ipgsim import dataset
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_ON_ABORT", {"hint": None})
+    monkeypatch.setattr(dataset, "generate", interrupted)
+    out = tmp_path / "ds"
+    code, _, err = _main(monkeypatch, capsys, "generate", "narrow_way", "--out", str(out))
+    assert code == 130
+    assert err.splitlines()[-1] == (
+        f"aborted; finished shards are kept in {out}; the same command with --resume completes it"
+    )

@@ -633,6 +633,9 @@ def generate(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
         )
         dataset.check_out(spec, out, resume, force)
+        _ON_ABORT["hint"] = (
+            f"finished shards are kept in {out}; the same command with --resume completes it"
+        )
         where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
         # a scheduler nobody answers at is refused only after Dask's connect timeout (30 s)
         with err.status(f"{where}...") if dask else contextlib.nullcontext():
@@ -651,8 +654,9 @@ def generate(
     except dataset.DatasetError as e:
         raise UsageError(str(e)) from None
     n = sum(e["episodes"]["rows"] for e in manifest["shards"])
+    k = len(manifest["shards"])
     console.print(
-        f"{n} episodes in {len(manifest['shards'])} shards written to {out}/ "
+        f"{n} episode{'s' * (n != 1)} in {k} shard{'s' * (k != 1)} written to {out}/ "
         f"({manifest['wall_s']:.1f} s)",
         highlight=False,
     )
