@@ -24,9 +24,10 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
+
+from _meta import run_meta
 
 CASES = ("builtin", "1", "2")
 SIZES = (8, 16)
@@ -144,10 +145,6 @@ def main() -> None:
         for k, r in enumerate(pool.imap_unordered(_step_ms, costs)):
             steps.append(r)
             log(f"step cost {k + 1}/{len(costs)} {r['setting']} N={r['n']}: {r['ms']} ms")
-    import jax
-
-    import ipgsim
-
     result = {
         "outcomes": {s: {o["case"]: o for o in outs if o["setting"] == s} for s in settings},
         "step_ms": {
@@ -157,16 +154,7 @@ def main() -> None:
             s: {str(r["n"]): r["first_run_ms"] for r in steps if r["setting"] == s}
             for s in settings
         },
-        "meta": {
-            "ipgsim": ipgsim.__version__,
-            "jax": jax.__version__,
-            "cpu_count": os.cpu_count(),
-            "load_avg": os.getloadavg(),
-            "jobs": args.jobs,
-            "time_limit": max_time,
-            "cost_time_s": cost_time,
-            "wall_s": round(time.perf_counter() - t0, 1),
-        },
+        "meta": run_meta(t0, jobs=args.jobs, time_limit=max_time, cost_time_s=cost_time),
     }
     print(json.dumps(result))
 

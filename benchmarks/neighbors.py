@@ -26,9 +26,10 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
+
+from _meta import run_meta
 
 CASES = ("counterflow_16", "corridor_crowd", "circle_swap_8", "circle_swap_16")
 ROWS = ("vmap", "map")
@@ -115,10 +116,6 @@ def main() -> None:
                 f"{n + 1}/{len(tasks)} {o['setting']} {o['case']}: {o['status']} "
                 f"{o['time_s']} s, {o['ms_per_step']} ms/step"
             )
-    import jax
-
-    import ipgsim
-
     settings = [f"{k}:{r}" for k in ks for r in rows]
     result = {
         "runs": {s: {o["case"]: o for o in runs if o["setting"] == s} for s in settings},
@@ -128,15 +125,7 @@ def main() -> None:
             for o in runs
             if o["setting"] == s and o["case"] == "counterflow_16"
         },
-        "meta": {
-            "ipgsim": ipgsim.__version__,
-            "jax": jax.__version__,
-            "cpu_count": os.cpu_count(),
-            "load_avg": os.getloadavg(),
-            "jobs": args.jobs,
-            "time_limit": max_time,
-            "wall_s": round(time.perf_counter() - t0, 1),
-        },
+        "meta": run_meta(t0, jobs=args.jobs, time_limit=max_time),
     }
     print(json.dumps(result))
 
