@@ -24,6 +24,9 @@ from rich.table import Table
 
 app = typer.Typer(
     add_completion=False,
+    # Markdown joins a paragraph's lines: the docstrings' line breaks (kept short for the
+    # source) would otherwise break the help text mid-sentence
+    rich_markup_mode="markdown",
     no_args_is_help=True,
     help="Multi-agent navigation interactions with Imagined Potential Games.",
     epilog="Add --debug to any command for the traceback of an internal error.",
@@ -298,7 +301,7 @@ def bench(
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
-    With --json, every finished run is also appended to <json>.runs.jsonl (first line: the
+    With --json, every finished run is also appended to JSON.runs.jsonl (first line: the
     settings); after an interruption the same command with --resume continues from there and
     gives the same final numbers."""
     _setup()
@@ -779,7 +782,7 @@ def run_cmd(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default ./ipgsim-run/<scenario>-<method>/)."),
+        typer.Option(help="Output folder (default ./ipgsim-run/SCENARIO-METHOD/)."),
     ] = None,
     animation: Annotated[
         bool, typer.Option("--animation/--no-animation", help="Write animation.gif and .mp4.")
@@ -874,7 +877,7 @@ def sweep(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default ./ipgsim-sweep/<scenario>-<param>/)."),
+        typer.Option(help="Output folder (default ./ipgsim-sweep/SCENARIO-PARAM/)."),
     ] = None,
     time_limit: Annotated[
         float | None, typer.Option(help="Run this long (s); default the scenario's limit.")
