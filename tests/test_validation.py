@@ -833,10 +833,16 @@ def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp
     monkeypatch.chdir(tmp_path)
     demo = tmp_path / "ipgsim-demo"
     demo.mkdir()
-    summary = {"run": {"scenario": "narrow_way", "info": {"method": "ipg", "seed": None}}}
+    info = {"method": "ipg", "seed": None, "command": "demo"}
+    summary = {"run": {"scenario": "narrow_way", "info": info}}
     (demo / "summary.json").write_text(json.dumps(summary))
     (demo / "snapshot.png").write_text("old")
     assert cli._an_earlier_demo(demo)
+    del info["command"]  # an `ipgsim run narrow_way --out ipgsim-demo` of the user's
+    (demo / "summary.json").write_text(json.dumps(summary))
+    assert not cli._an_earlier_demo(demo)
+    info["command"] = "demo"
+    (demo / "summary.json").write_text(json.dumps(summary))
     (demo / "notes.txt").write_text("mine")
     assert not cli._an_earlier_demo(demo)  # something of the user's: --force needed
     (demo / "notes.txt").unlink()

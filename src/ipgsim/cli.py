@@ -684,7 +684,7 @@ def demo(
     sc = scenarios.load_scenario("narrow_way")
     with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
         ep = run(sc)
-    ep.info.update(method="ipg", seed=None)
+    ep.info.update(method="ipg", seed=None, command="demo")
     with _staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, "ipg", None, animation=True, mp4=False)
     o = ep.outcome()
@@ -707,7 +707,7 @@ def _an_earlier_demo(out: Path) -> bool:
         return False
     try:
         run = json.loads((out / "summary.json").read_text())["run"]
-        return run["scenario"] == "narrow_way" and run["info"]["method"] == "ipg"
+        return run["scenario"] == "narrow_way" and run["info"]["command"] == "demo"
     except (OSError, ValueError, KeyError, TypeError):
         return False
 
