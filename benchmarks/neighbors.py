@@ -8,12 +8,12 @@ Run: ``python benchmarks/neighbors.py [--neighbors 1,2,3,4] [--row-solves vmap,m
   ``circle_swap_16``), the outcome, its time, the collision's depth, the smallest gap between
   two bodies (centre distance minus both radii, m; negative: they overlapped, which the
   collision rule counts beyond 0.15 m), wall ms per step and the real-time factor (simulated
-  over wall time). Each run goes whole (up to the scenario's limit, ``--time`` to change it)
-  twice in one worker; the second is timed (the first compiles every shape it meets,
-  rescues included);
+  over wall time). Each run goes whole (up to the scenario's limit, ``--time`` to change it;
+  a run cut short there reads ``deadlock``) twice in one worker; the second is timed (the
+  first compiles every shape it meets, rescues included: ``first_run_wall_s``);
 * ``realtime_factor_16``: per setting, that of ``counterflow_16`` (the 16-agent crowd every
   setting measured so far gets through; issue #6's target is >= 2 on 2 cores);
-* ``meta``: versions, load average, the settings.
+* ``meta``: versions, load average, the settings (K values, rows, cases, jobs, time limit).
 
 Every worker runs single-threaded (``executors.worker_setup``); on 2 cores the whole run
 takes about 8 minutes, and ``--quick`` (1 s runs, K 1 and 4, map only) checks the script in
@@ -90,7 +90,9 @@ def _ints(text: str, ap: argparse.ArgumentParser) -> list[int]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--neighbors", default="1,2,3,4", help="max_neighbors values")
     ap.add_argument("--row-solves", default="vmap,map", help="row_solves values")
     ap.add_argument("--cases", default=",".join(CASES), help="built-in scenarios")
@@ -125,7 +127,9 @@ def main() -> None:
             for o in runs
             if o["setting"] == s and o["case"] == "counterflow_16"
         },
-        "meta": run_meta(t0, jobs=args.jobs, time_limit=max_time),
+        "meta": run_meta(
+            t0, neighbors=ks, row_solves=rows, cases=cases, jobs=args.jobs, time_limit=max_time
+        ),
     }
     print(json.dumps(result))
 

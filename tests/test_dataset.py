@@ -392,3 +392,21 @@ def test_a_dataset_of_an_older_sampler_is_not_resumed_with_the_new_one(tmp_path)
                 check_out(spec, out, resume=True)
         else:
             assert check_out(spec, out, resume=True)["shards"] == []
+
+
+def test_resume_refuses_a_family_option_left_off_and_resume_with_force(tmp_path):
+    """A dataset of 3-agent circle swaps resumed without --agents would mix in 8-agent
+    swaps (the family's default): refused, naming the option; so is --resume with --force,
+    which would delete the shards the resume was meant to keep."""
+    from ipgsim.dataset import MANIFEST, check_out
+
+    spec = DatasetSpec("circle_swap", count=2, options=(("agents", 3),))
+    out = tmp_path / "cs"
+    out.mkdir()
+    (out / MANIFEST).write_text(json.dumps({"definition": spec.definition(), "shards": []}))
+    assert check_out(spec, out, resume=True)["shards"] == []
+    plain = DatasetSpec("circle_swap", count=2)
+    with pytest.raises(DatasetError, match=r"\(options\.agents: 3 in the dataset, not set now\)"):
+        check_out(plain, out, resume=True)
+    with pytest.raises(DatasetError, match="--resume keeps .* and --force deletes them"):
+        check_out(spec, out, resume=True, force=True)

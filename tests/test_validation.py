@@ -505,6 +505,8 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         ),
         (["run", "narrow_way", "--neighbors", "0"], "error: --neighbors must be a whole number"),
         (["sweep", "narrow_way", "--values", "", "--out", "sw"], "error: --values must be comma"),
+        (["run", "narrow_way", "--neighbors", "2_0"], "error: --neighbors must be a whole"),
+        (["run", "narrow_way", "--obstacle-agents", "+2"], "error: --obstacle-agents must be"),
         (
             ["generate", "narrow_way", "--neighbors", "1.5", "--out", "g"],
             "error: --neighbors must be a whole number >= 1 or 'all', not '1.5'",
@@ -853,6 +855,30 @@ def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp
     assert not cli._an_earlier_demo(demo)
     code, _, err = _main(monkeypatch, capsys, "demo")
     assert code == 2 and "exists and is not empty; pass --force" in err
+
+
+def test_demo_twice_and_a_one_shard_dataset_end_to_end(monkeypatch, capsys, tmp_path):
+    """The demo (cut to 0.3 s) run twice into its default folder: the second replaces the
+    first without --force; a dataset of one episode says so in the singular."""
+    import dataclasses
+
+    from ipgsim import scenarios
+
+    builtin = scenarios.load_scenario
+    short = dataclasses.replace(builtin("narrow_way"), time_limit=0.3)
+    monkeypatch.setattr(scenarios, "load_scenario", lambda name: short)
+    monkeypatch.chdir(tmp_path)
+    for _ in range(2):
+        code, out, err = _main(monkeypatch, capsys, "demo")
+        assert code == 0, err
+        assert "narrow_way: deadlock" in out
+    summary = json.loads((tmp_path / "ipgsim-demo" / "summary.json").read_text())
+    assert summary["run"]["info"]["command"] == "demo"
+    monkeypatch.setattr(scenarios, "load_scenario", builtin)
+    argv = ["generate", "narrow_way", "--count", "1", "--time-limit", "0.3", "--out", "ds"]
+    code, out, err = _main(monkeypatch, capsys, *argv)
+    assert code == 0, err
+    assert out.startswith("1 episode in 1 shard written to ds/")
 
 
 def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tmp_path):

@@ -215,10 +215,8 @@ def _count_or_all(text: str, option: str, minimum: int) -> int | None:
     """A whole number >= ``minimum``, or ``None`` for 'all'; a one-line error otherwise."""
     if text.strip().lower() == "all":
         return None
-    try:
-        n = int(text)
-    except ValueError:
-        n = minimum - 1
+    # plain digits only: int() would also take "2_0", "+2" and other scripts' digits
+    n = int(text) if text.strip().isascii() and text.strip().isdigit() else minimum - 1
     if n < minimum:
         raise UsageError(f"{option} must be a whole number >= {minimum} or 'all', not {text!r}")
     return n

@@ -492,6 +492,10 @@ def check_out(
     """Check ``spec`` and the output folder before any work; returns the manifest already
     in ``out`` (None if there is none). Raises :class:`DatasetError`."""
     spec.validate()
+    if resume and force:  # one keeps the finished shards, the other deletes them
+        raise DatasetError(
+            "--resume keeps a dataset's finished shards and --force deletes them: pass one"
+        )
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out} exists and is not a folder")
@@ -509,6 +513,7 @@ def check_out(
         )
     mine, theirs = spec.definition(), _upgraded(dict(old.get("definition", {})))
     mine.pop("count", None)
+    theirs.pop("count", None)
     diff = _differences(mine, theirs)
     if diff:
         shown = "; ".join(diff[:3]) + (f"; {len(diff) - 3} more" if len(diff) > 3 else "")
@@ -518,16 +523,25 @@ def check_out(
     return old
 
 
+_UNSET = object()  # a key one of two definitions does not have
+
+
 def _differences(mine: Any, theirs: Any, path: str = "") -> list[str]:
-    """Where two definitions differ, as ``key.sub: theirs in the dataset, mine now``."""
+    """Where two definitions differ, as ``key.sub: theirs in the dataset, mine now``; a key
+    either side lacks (a family option left off) counts as a difference."""
     if isinstance(mine, dict) and isinstance(theirs, dict):
         out: list[str] = []
-        for k in mine:
-            out += _differences(mine[k], theirs.get(k), f"{path}.{k}" if path else k)
+        for k in [*mine, *(k for k in theirs if k not in mine)]:
+            sub = f"{path}.{k}" if path else k
+            out += _differences(mine.get(k, _UNSET), theirs.get(k, _UNSET), sub)
         return out
     if mine == theirs:
         return []
-    return [f"{path}: {json.dumps(theirs)} in the dataset, {json.dumps(mine)} now"]
+
+    def shown(v: Any) -> str:
+        return "not set" if v is _UNSET else json.dumps(v)
+
+    return [f"{path}: {shown(theirs)} in the dataset, {shown(mine)} now"]
 
 
 # Planner settings added after datasets were first written, at the values that earlier
