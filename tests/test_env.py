@@ -375,8 +375,12 @@ def test_render_draws_the_latest_plans_mid_episode(monkeypatch):
     title, lines = drawn[-1]
     assert title == "t = 0.5 s" and lines["plan:0"] > 0 and lines["plan:1"] == 0
     assert lines["pred:0->1"] > 0  # the IPG agent's prediction of yours
-    *_, truncated, _ = env.step([0.5, 0.0])
-    assert truncated
+    # mid-episode the recording is unfinished, not a deadlock: its limit is still ahead
+    assert env.unwrapped.episode().outcome().status == "unfinished"
+    *_, truncated, info = env.step([0.5, 0.0])
+    assert truncated and info["stop"] == "time_limit"
+    o = env.unwrapped.episode().outcome()  # the limit of the episode is max_time
+    assert o.status == "deadlock" and o.time_limit == 0.6 and o.end_time == 0.6
     env.render()
     title, lines = drawn[-1]
     assert title == "t = 0.6 s (end: deadlock)" and lines["plan:0"] == 0

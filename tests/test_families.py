@@ -98,3 +98,13 @@ def test_unknown_family_and_bad_options():
         get_family("nope")
     with pytest.raises(ScenarioError, match="even"):
         get_family("corridor").case(0, 0, agents=5)
+
+
+def test_a_jitter_too_large_is_refused_with_the_case_and_its_problem():
+    """Every draw of a 5 m jitter leaves the T-intersection's corridors: the refusal names the
+    case, the last draw's first placement problem and the option to change."""
+    with pytest.raises(ScenarioError) as e:
+        get_family("t_intersection").case(0, 0, jitter=5)
+    msg = str(e.value)
+    assert msg.startswith("t_intersection_s0_0000: no valid case in 100 draws (the last: agents.")
+    assert msg.endswith("; --jitter 5 may be too large for t_intersection") and "\n" not in msg

@@ -76,6 +76,40 @@ def test_extra_times_by_hand(payload):
     assert payload["methods"]["ipg"]["aet_s"] == pytest.approx(0.35)
 
 
+def test_empty_reasons(payload):
+    """Why a method has no extra time to show: by hand from the payload's runs."""
+    assert report.empty_reasons(payload)["vanilla"] == "no success"  # at 10 s
+    # vanilla succeeds in b at 15 s, and so does centralized there: b is its extra time, but
+    # with b's centralized run failing it would have none though it succeeded
+    late = dict(
+        payload,
+        runs=[r for r in payload["runs"] if (r["case"], r["method"]) != ("b", "centralized")],
+    )
+    assert report.empty_reasons(late, 15.0)["vanilla"] == "no case where both succeed"
+    alone = dict(payload, runs=[r for r in payload["runs"] if r["method"] != "centralized"])
+    alone["methods"] = {m: v for m, v in payload["methods"].items() if m != "centralized"}
+    assert report.empty_reasons(alone) == {
+        "ipg": "no centralized runs",
+        "vanilla": "no centralized runs",
+    }
+
+
+def test_extra_time_figure_notes(payload, tmp_path, monkeypatch):
+    """The figure writes each empty method's note, not a blanket "no success"."""
+    notes = []
+    real = report.plt.Axes.text
+
+    def spy(self, x, y, s, *a, **k):
+        notes.append(s)
+        return real(self, x, y, s, *a, **k)
+
+    monkeypatch.setattr(report.plt.Axes, "text", spy)
+    alone = dict(payload, runs=[r for r in payload["runs"] if r["method"] != "centralized"])
+    alone["methods"] = {m: v for m, v in payload["methods"].items() if m != "centralized"}
+    report.write_report(alone, tmp_path / "rep")
+    assert notes.count("no centralized runs") == 2 and "no success" not in notes
+
+
 def test_report_files(payload, tmp_path):
     files = report.write_report(
         payload,

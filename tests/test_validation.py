@@ -494,6 +494,10 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             ["bench", "--methods", "ipg,magic", "--json", "b.json"],
             "error: unknown method 'magic'; valid: ipg, centralized, vanilla, brake, ignore",
         ),
+        (
+            ["bench", "--methods", "ipg,ipg", "--json", "b.json"],
+            "error: --methods lists a method twice",
+        ),
         (["bench", "--time-limit", "-1", "--json", "b.json"], "error: --time-limit must be"),
         (["bench", "--cases", "some", "--json", "b.json"], "error: --cases must be 'paper'"),
         (["bench", "--row-solves", "loop", "--json", "b.json"], "error: --row-solves must be"),
@@ -568,6 +572,7 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(monkeypatch,
         (["bench", "--json", str(under / "r.json")], "--json", under / "r.json"),
         (["bench", "--report", str(under)], "--report", under),
         (["generate", "narrow_way", "--out", str(under)], "--out", under),
+        (["schema", "--out", str(under / "s.json")], "--out", under / "s.json"),
     ]
     for args, option, path in cases:
         code, out, err = _main(monkeypatch, capsys, *args)

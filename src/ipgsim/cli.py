@@ -312,6 +312,8 @@ def bench(
     bad = [m for m in ms if m not in scenarios.PLANNER_NAMES]
     if bad:
         raise UsageError(f"unknown method {bad[0]!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
+    if len(set(ms)) != len(ms):
+        raise UsageError("--methods lists a method twice")
     if cases == "paper":
         case_list = scenarios.paper_cases()
     elif cases == "random":
@@ -780,7 +782,10 @@ def run_cmd(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default ./ipgsim-run/SCENARIO-METHOD/)."),
+        typer.Option(
+            help="Output folder (default: SCENARIO-METHOD in ./ipgsim-run, by the scenario "
+            "and method names)."
+        ),
     ] = None,
     animation: Annotated[
         bool, typer.Option("--animation/--no-animation", help="Write animation.gif and .mp4.")
@@ -875,7 +880,10 @@ def sweep(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default ./ipgsim-sweep/SCENARIO-PARAM/)."),
+        typer.Option(
+            help="Output folder (default: SCENARIO-PARAM in ./ipgsim-sweep, by the scenario "
+            "and parameter names)."
+        ),
     ] = None,
     time_limit: Annotated[
         float | None, typer.Option(help="Run this long (s); default the scenario's limit.")
@@ -993,6 +1001,7 @@ def schema(
 
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder")
+    _check_writable(out, "--out")
     io.write_text(out, text)
     err.print(f"schema written to {out}", highlight=False, soft_wrap=True)
 

@@ -45,6 +45,7 @@ them).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -167,6 +168,11 @@ class _Episode:
         collision_penalty: float,
         arrival_bonus: float,
     ) -> None:
+        if config.max_time is not None:
+            # the episode's time limit: the recorded scenario carries it, so the recording's
+            # outcome at truncation is the deadlock it is, not a run cut short of its limit
+            scenario = dataclasses.replace(scenario, time_limit=config.max_time)
+            config = dataclasses.replace(config, max_time=None)
         self.scenario = scenario
         self.mine = list(mine)
         self.loop = ClosedLoop(scenario, config, external=mine)
@@ -175,8 +181,7 @@ class _Episode:
         self.arrival_bonus = arrival_bonus
         self.dist = goal_distances(self.loop.x, scenario.goals)
         self.arrived = self.dist < self.rules.arrive_tol
-        limit = scenario.time_limit if config.max_time is None else config.max_time
-        self.n_steps = steps_in(limit, scenario.ts)
+        self.n_steps = steps_in(scenario.time_limit, scenario.ts)
         self.over = False  # the run ended for everyone: collision, success or solver failure
         self.reason: str | None = None
 
@@ -222,7 +227,8 @@ class _Episode:
             "arrived": bool(self.arrived[i]),
             # the key Stable-Baselines3 logs: this agent arrived (whatever the run's rule)
             "is_success": bool(self.arrived[i]),
-            "stop": self.reason,  # why the run ended: collision, success, failure (or None)
+            # why the run ended: collision, success, failure, time_limit (None: it runs on)
+            "stop": self.reason or ("time_limit" if self.loop.k >= self.n_steps else None),
         }
 
 

@@ -198,20 +198,23 @@ def _circle(rng, name, agents: int | None = None, **_):
     n = 8 if agents is None else int(agents)
     if n < 2:
         raise ScenarioError(f"circle_swap needs at least 2 agents, not {n}")
-    return _redraw(lambda: circle_swap(n, rng, name))
+    return _redraw(lambda: circle_swap(n, rng, name), name)
 
 
 def _corridor(rng, name, agents: int | None = None, **_):
     n = 6 if agents is None else int(agents)
-    return _redraw(lambda: corridor(n, rng, name))
+    return _redraw(lambda: corridor(n, rng, name), name)
 
 
-def _redraw(draw: Callable[[], Scenario], tries: int = 100) -> Scenario:
+def _redraw(draw: Callable[[], Scenario], name: str, hint: str = "", tries: int = 100) -> Scenario:
+    """The first of ``tries`` draws that passes the placement checks; the refusal names the
+    case and the last draw's first problem."""
     for _ in range(tries):
         sc = draw()
-        if not geometry_problems(sc):
+        problems = geometry_problems(sc)
+        if not problems:
             return sc
-    raise ScenarioError("could not draw a valid case")
+    raise ScenarioError(f"{name}: no valid case in {tries} draws (the last: {problems[0]}){hint}")
 
 
 def _jittered(base: str) -> Callable[..., Scenario]:
@@ -231,7 +234,7 @@ def _jittered(base: str) -> Callable[..., Scenario]:
                 agents.append(replace(a, start=(x + dx, y + dy, th + dth, v)))
             return replace(sc, name=name, agents=tuple(agents))
 
-        return _redraw(draw)
+        return _redraw(draw, name, f"; --jitter {j:g} may be too large for {base}")
 
     return sample
 

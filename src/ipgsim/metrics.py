@@ -143,7 +143,9 @@ class Outcome:
     """Outcome of a run under one time limit.
 
     Attributes:
-        status: ``success``, ``collision``, ``deadlock`` or ``solver_failure``.
+        status: ``success``, ``collision``, ``deadlock`` or ``solver_failure``; an
+            :class:`~ipgsim.sim.Episode` recorded short of its time limit (stepped by hand)
+            reports ``unfinished`` (see :meth:`~ipgsim.sim.Episode.outcome`).
         completion_time: s, when success was reached (None otherwise).
         end_time: s, when the run ended (success, collision, or the time limit).
         arrival_times: per agent, s, first time within ``arrive_tol`` of its goal (None: never).

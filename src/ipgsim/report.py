@@ -111,16 +111,43 @@ def outcome_figure(table: Mapping[str, Mapping[str, Any]], title: str, path: Pat
     return path
 
 
-def extra_time_figure(extra: Mapping[str, list], title: str, path: Path) -> Path:
+def empty_reasons(payload: Mapping[str, Any], time_limit: float | None = None) -> dict[str, str]:
+    """Per method of :func:`extra_times`, why it has no extra time to show where it has none:
+    no centralized runs to compare with, no success of its own, or no case where both it and
+    the centralized game succeed."""
+    t = payload["time_limit"] if time_limit is None else time_limit
+    runs = payload["runs"]
+    central = [r for r in runs if r["method"] == "centralized"]
+    out = {}
+    for m in payload["methods"]:
+        if m == "centralized":
+            continue
+        if not central:
+            out[m] = "no centralized runs"
+        elif not any(r["method"] == m and _status(r, t) == "success" for r in runs):
+            out[m] = "no success"
+        else:
+            out[m] = "no case where both succeed"
+    return out
+
+
+def extra_time_figure(
+    extra: Mapping[str, list],
+    title: str,
+    path: Path,
+    empty: Mapping[str, str] | None = None,
+) -> Path:
     """Per method: every case's extra time over centralized (points) over a box plot, the
-    mean (AET) marked."""
+    mean (AET) marked. ``empty``: per method, the note drawn where it has no extra time
+    (default ``no success``); see :func:`empty_reasons`."""
     methods = list(extra)
     fig, ax = plt.subplots(figsize=(1.4 * max(len(methods), 1) + 2.5, 3.4), layout="constrained")
     rng = np.random.default_rng(0)  # horizontal jitter of the points only
     for i, m in enumerate(methods):
         v = np.array([e for _, e in extra[m]], float)
         if v.size == 0:
-            ax.text(i, 0.0, "no success", ha="center", va="bottom", fontsize=8)
+            note = (empty or {}).get(m, "no success")
+            ax.text(i, 0.0, note, ha="center", va="bottom", fontsize=8)
             continue
         ax.boxplot(v, positions=[i], widths=0.5, showfliers=False, medianprops={"color": "k"})
         ax.scatter(
@@ -241,6 +268,7 @@ def write_report(
             extra_times(payload),
             f"extra time over centralized ({t:g} s limit)",
             out / "extra_time.png",
+            empty_reasons(payload),
         ),
     }
     lines = [
