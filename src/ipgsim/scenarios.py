@@ -920,7 +920,8 @@ class NarrowWaySampler:
     side of each agent's start drawn on its own: the two agents meet head-on or travel the
     same way, as in the published cases (7 of the 20 start on one side); start and goal
     headings are within +-90 degrees of the start-to-goal bearing; the safety parameter ``s``
-    is drawn from ``safety_range`` (rounded to 0.1 m as in the published cases); placements
+    is drawn uniformly from ``safety_range`` and rounded to 0.1 m as in the published cases
+    (so the two end values, 0.8 and 2.3, come half as often as each value between); placements
     whose bodies overlap an obstacle or leave the boundary, and starts (goals) closer than
     ``min_separation`` (default 0.8 m: two bodies of 0.4 m touching) to another agent's start
     (goal), are
