@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from ipgsim.metrics import OutcomeRules, min_clearance
-from ipgsim.scenarios import PLANNER_NAMES, load_scenario, paper_cases
+from ipgsim.scenarios import PLANNER_NAMES, geometry_problems, load_scenario, paper_cases
 from ipgsim.sim import SimConfig, run
 
 
@@ -99,10 +99,15 @@ def test_t_intersection_ipg_backs_off_centralized_waits():
     ipg = run(sc.with_method("ipg"))
     cen = run(sc.with_method("centralized"))
     assert ipg.outcome().status == "success" and cen.outcome().status == "success"
-    # IPG: agent 0 (from the stem) first sees agent 1 only at the junction (y > -1.2 m),
-    # then reverses for a stretch (at least 0.5 s below -0.1 m/s) to let it pass.
+    # IPG: agent 0 (from the stem) enters the junction (the square |x|, |y| < 0.6 m) first,
+    # and first sees agent 1 only then: its body (r = 0.4 m) already in the junction
+    # (y > -1.0 m) while agent 1's is not yet (x > 1.0 m); then it reverses for a stretch (at
+    # least 0.5 s below -0.1 m/s) to let agent 1 pass.
+    enter0 = int(np.argmax(ipg.states[:, 0, 1] > -1.0))
+    enter1 = int(np.argmax(ipg.states[:, 1, 0] < 1.0))
+    assert 0 < enter0 < enter1
     first = int(np.argmax(ipg.visible[:, 0, 1]))
-    assert ipg.visible[:, 0, 1].any() and ipg.states[first, 0, 1] > -1.2
+    assert ipg.visible[:, 0, 1].any() and enter0 <= first < enter1
     v = ipg.states[first:, 0, 3]
     assert v.min() < -0.3
     runs = np.diff(np.flatnonzero(np.diff(np.r_[0, v < -0.1, 0])))[::2]
@@ -170,6 +175,69 @@ def test_vanilla_keeps_its_previous_plan_and_brake_stops_when_the_plan_collides(
         assert ep.controls[k, i, 0] == pytest.approx(max(a_min, -v / ts))
         assert ep.states[k + 1, i, 3] == pytest.approx(v + ts * ep.controls[k, i, 0])
         assert ep.states[k + 1, i, 3] < v  # slowing down
+
+
+def test_ipg_warm_starts_from_its_previous_solution(short_case, monkeypatch):
+    """Each step's solve starts from the solution of the step before (the memory it is given
+    holds it), shifted by one step: controls, and the multipliers of every stage."""
+    from ipgsim import planners
+    from ipgsim.sim import ClosedLoop
+
+    calls = []
+    real = planners.solve_rows
+
+    def spy(params, x0, memory, config, *a, **k):
+        out = real(params, x0, memory, config, *a, **k)
+        calls.append((params, x0, memory, config, out[0]))
+        return out
+
+    monkeypatch.setattr(planners, "solve_rows", spy)
+    loop = ClosedLoop(short_case.with_method("ipg"))
+    for _ in range(3):
+        loop.step()
+    assert len(calls) == 3 and not np.asarray(calls[0][2].started).any()
+    for before, (params, x0, memory, config, _) in zip(calls, calls[1:], strict=False):
+        sol = before[4]
+        assert np.asarray(memory.started).all() and np.asarray(memory.dual_ok).all()
+        np.testing.assert_array_equal(np.asarray(memory.U), np.asarray(sol.U))
+        prepare = planners._batched(config.solver, config.warm_duals, "vmap")[0]
+        U0, duals0, _ = prepare(params, x0, memory)
+        U, lam = np.asarray(sol.U), np.asarray(sol.duals.lam)
+        np.testing.assert_array_equal(np.asarray(U0)[:, :-1], U[:, 1:])
+        np.testing.assert_array_equal(np.asarray(U0)[:, -1], U[:, -1])
+        np.testing.assert_array_equal(np.asarray(duals0.lam)[:, :-1], lam[:, 1:])
+        np.testing.assert_array_equal(np.asarray(duals0.lam_eq), np.asarray(sol.duals.lam_eq))
+
+
+def test_vanilla_resolve_executes_a_solve_from_zero():
+    """``fallback="resolve"`` (the published code): where vanilla's plan collides it follows
+    a solve from zero controls instead of its previous plan. Without rescues, that is the plan
+    a vanilla agent with no memory makes at the same joint state, so a fresh closed loop
+    started there gives it back."""
+    from ipgsim.planners import PlannerConfig
+    from ipgsim.sim import ClosedLoop
+
+    sc = replace(paper_cases()[0], time_limit=2.2).with_method("vanilla")
+    cfg = SimConfig(planner=PlannerConfig(fallback="resolve", rescue_iter=0))
+    ep = run(sc, cfg)
+    fb = [(int(k), int(i)) for k, i in np.argwhere(ep.fallback.astype(bool)) if k >= 1]
+    assert fb
+    for k, i in fb:
+        np.testing.assert_allclose(ep.states[k + 1, i], ep.plans[k, i, 1], atol=1e-12)
+        # not the previous plan shifted (the paper's rule)
+        assert np.abs(ep.plans[k, i, :-1] - ep.plans[k - 1, i, 1:]).max() > 1e-3
+
+    def started_at(k):  # the case from the joint state of step k (None: not a valid start)
+        starts = [tuple(float(v) for v in ep.states[k, j]) for j in range(sc.n_agents)]
+        agents = tuple(replace(a, start=s) for a, s in zip(sc.agents, starts, strict=True))
+        there = replace(sc, agents=agents)
+        return None if geometry_problems(there) else there
+
+    # (a body within the collision tolerance of a post is not a valid start)
+    k, i, there = next((k, i, t) for k, i in fb if (t := started_at(k)) is not None)
+    fresh = ClosedLoop(there, cfg)
+    fresh.step()
+    np.testing.assert_allclose(fresh.episode().plans[0, i], ep.plans[k, i], atol=1e-9)
 
 
 def test_a_rescue_solves_only_the_row_whose_plan_collides():

@@ -9,6 +9,7 @@ import pytest
 from PIL import Image
 
 from ipgsim import cli, experiments, report
+from ipgsim.scenarios import paper_cases
 
 
 def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
@@ -154,3 +155,39 @@ def test_report_refuses_bad_input(tmp_path, monkeypatch, capsys, text, message):
     code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval, written out here from its formula."""
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return centre - half, centre + half
+
+
+def test_bench_on_the_published_cases_end_to_end(monkeypatch, capsys, tmp_path):
+    """`ipgsim bench narrow_way --cases paper --json F` on the 20 published cases (with the
+    cheap `ignore` planner): the printed Table I, the JSON's documented keys, one record per
+    case, counts that add up to the records, and Wilson 95% intervals on every rate."""
+    out = tmp_path / "r.json"
+    code, stdout, _ = _main(
+        monkeypatch,
+        capsys,
+        *("bench", "narrow_way", "--cases", "paper", "--methods", "ignore"),
+        *("--max-time", "10", "--json", str(out)),
+    )
+    assert code == 0
+    d = json.loads(out.read_text())
+    runs = d["runs"]
+    assert d["cases"] == "paper" and d["trials"] == 20 and len(runs) == 20
+    assert [r["case"] for r in runs] == [sc.name for sc in paper_cases()]
+    row = d["methods"]["ignore"]
+    assert {"trials", "success", "deadlock", "collision", "aet_s"} <= set(row)
+    status = [experiments.CaseResult.from_dict(r).status(10.0) for r in runs]
+    for k in ("success", "deadlock", "collision"):
+        assert row[k] == status.count(k)
+        lo, hi = _wilson(row[k], 20)
+        assert row[f"{k}_ci95"] == pytest.approx([lo, hi], abs=1e-12)
+    assert row["trials"] == 20 and row["aet_s"] is None  # no centralized runs to compare with
+    line = next(ln for ln in stdout.splitlines() if "ignore" in ln)
+    assert f"{row['success']}/20" in line and f"{row['collision']}/20" in line
