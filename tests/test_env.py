@@ -87,6 +87,19 @@ def test_the_recorded_episode_names_your_agent_external(tmp_path):
     assert [a["planner"] for a in s["agents"]] == ["ipg", "external"]
     assert s["run"]["method"] == "ipg+external" and s["agents"][1]["solver"] is None
     assert s["solver"]["iterations"]["mean"] == ep.iterations[:, 0].mean() > 0
+    assert s["run"]["seed"] == 0  # the reset's seed, as the trajectories' seed column has it
+    assert set(table.column("seed").to_pylist()) == {0}
+    # driving agent 0 instead (against the vanilla agent): external still comes last
+    mine0 = NavEnv("hetero_vanilla", agent=0)
+    _, info = mine0.reset()
+    mine0.step([1.0, 0.0])
+    assert io.summary(mine0.episode())["run"]["method"] == "vanilla+external"
+    assert io.summary(mine0.episode())["run"]["seed"] is None  # none given
+    assert info["scenario"] == "hetero_vanilla"
+    par = ParallelNavEnv("hetero_vanilla", controlled=[1])
+    _, infos = par.reset(seed=3)
+    assert infos["agent_1"]["scenario"] == "hetero_vanilla"  # both environments' info keys
+    assert par.episode().info["seed"] == 3
 
 
 def test_the_planning_agent_keeps_clear_of_a_policy_that_ignores_it():

@@ -167,7 +167,9 @@ class _Episode:
         mine: Sequence[int],
         collision_penalty: float,
         arrival_bonus: float,
+        seed: int | None = None,
     ) -> None:
+        self.seed = seed  # the reset's seed, recorded with the episode's files
         if config.max_time is not None:
             # the episode's time limit: the recorded scenario carries it, so the recording's
             # outcome at truncation is the deadlock it is, not a run cut short of its limit
@@ -219,8 +221,17 @@ class _Episode:
         shows their latest plans and no outcome.)"""
         return self.over or self.loop.k >= self.n_steps
 
+    def recording(self):
+        """The :class:`~ipgsim.sim.Episode` so far, with the reset's seed (if one was given)
+        in its ``info``, so that its files record it as ``ipgsim run`` records its own."""
+        ep = self.loop.episode()
+        if self.seed is not None:
+            ep.info["seed"] = int(self.seed)
+        return ep
+
     def info(self, i: int, hit: np.ndarray | None) -> dict[str, Any]:
         return {
+            "scenario": self.scenario.name,
             "time_s": round(self.loop.k * self.scenario.ts, 10),
             "distance_to_goal_m": float(self.dist[i]),
             "collision": bool(hit is not None and hit[i]),  # this agent is in one
@@ -274,7 +285,7 @@ class NavEnv(gymnasium.Env):
         self._scenario = sc
         self._done = False
         self._ep = _Episode(
-            sc, self.config, [self.agent], self.collision_penalty, self.arrival_bonus
+            sc, self.config, [self.agent], self.collision_penalty, self.arrival_bonus, seed
         )
         return self._ep.obs(self.agent), self._info()
 
@@ -291,9 +302,7 @@ class NavEnv(gymnasium.Env):
         return ep.obs(i), rewards[i], terminated, bool(truncated), self._info(hit)
 
     def _info(self, hit: np.ndarray | None = None) -> dict[str, Any]:
-        info = self._ep.info(self.agent, hit)
-        info["scenario"] = self._ep.scenario.name
-        return info
+        return self._ep.info(self.agent, hit)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
@@ -306,7 +315,7 @@ class NavEnv(gymnasium.Env):
         :mod:`ipgsim.io`."""
         if self._ep is None:
             raise RuntimeError("call reset() first")
-        return self._ep.loop.episode()
+        return self._ep.recording()
 
 
 class ParallelNavEnv(ParallelEnv):
@@ -370,7 +379,12 @@ class ParallelNavEnv(ParallelEnv):
         spaces_ = {i: self._act_spaces[a] for a, i in self._index.items()}
         _check_case(sc, self.n_agents, spaces_, self._first.ts)
         self._ep = _Episode(
-            sc, self.config, list(self._index.values()), self.collision_penalty, self.arrival_bonus
+            sc,
+            self.config,
+            list(self._index.values()),
+            self.collision_penalty,
+            self.arrival_bonus,
+            seed,
         )
         self.agents = [a for a in self.possible_agents if not self._ep.arrived[self._index[a]]]
         obs = {a: self._ep.obs(self._index[a]) for a in self.agents}
@@ -419,7 +433,7 @@ class ParallelNavEnv(ParallelEnv):
         """The :class:`~ipgsim.sim.Episode` recorded so far."""
         if self._ep is None:
             raise RuntimeError("call reset() first")
-        return self._ep.loop.episode()
+        return self._ep.recording()
 
     def close(self) -> None:
         self._ep = None

@@ -185,9 +185,12 @@ def method_label(scenario: Scenario) -> str:
 
 
 def _drivers_label(ep: Episode) -> str:
-    """:func:`method_label` of what actually drove the agents: ``external`` for a policy's
-    agent (``ipg+external``), as the trajectories' ``planner`` column names them."""
-    return "+".join(dict.fromkeys(ep.planner_of(i) for i in range(ep.scenario.n_agents)))
+    """:func:`method_label` of what actually drove the agents, with ``external`` (a policy's
+    agents, as the trajectories' ``planner`` column names them) last: ``ipg+external``
+    whichever agent is yours, so that one experiment has one label."""
+    drivers = [ep.planner_of(i) for i in range(ep.scenario.n_agents)]
+    planners = [d for d in drivers if d != "external"]
+    return "+".join(dict.fromkeys(planners + [d for d in drivers if d == "external"]))
 
 
 def _meta(ep: Episode, key: str, default: Any = None) -> Any:
