@@ -166,6 +166,30 @@ def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path, jax_cache,
     assert len(workers) >= 1 and all(str(os.getpid()) not in w for w in workers)
 
 
+def test_joining_a_dask_scheduler_by_address_gives_the_same_bytes(tmp_path, jax_cache):
+    """``--dask tcp://host:port``: a scheduler someone else started (here a LocalCluster of two
+    worker processes). Its workers send the shards' bytes back (no shared disk assumed) and
+    this process checks and writes them: the same files as the in-process executor."""
+    from distributed import LocalCluster
+
+    spec = DatasetSpec("narrow_way", count=3, seed=1, methods=("ignore",), batch=1, time_limit=0.5)
+    here = tmp_path / "here"
+    generate(spec, here)
+    env = {"IPGSIM_CACHE": str(jax_cache)}
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, env=env
+    ) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://")
+        with DaskExecutor(cluster.scheduler_address) as ex:
+            assert ex.workers == 2 and not ex.shared_fs
+            generate(spec, tmp_path / "joined", ex)
+    assert _shas(tmp_path / "joined") == _shas(here)
+    workers = {e["worker"] for e in read_manifest(tmp_path / "joined")["shards"]}
+    assert workers and all(str(os.getpid()) not in w for w in workers)  # the cluster ran them
+    for f in sorted(p.name for p in here.glob("*.parquet")):
+        assert (tmp_path / "joined" / f).read_bytes() == (here / f).read_bytes()
+
+
 def _cli(out: Path, *extra: str, cache: Path) -> subprocess.Popen:
     env = {**os.environ, "IPGSIM_CACHE": str(cache)}
     cmd = [

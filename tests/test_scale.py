@@ -382,3 +382,20 @@ def test_warm_starts_follow_their_agents_to_new_slots():
     assert np.asarray(new.dual_ok).tolist() == [False, True]
     assert new.slots.tolist() == [[0, 2, 3], [1, 0, 2]]
     assert _follow_slots(new, new.slots) is new  # the same layout: nothing to do
+
+
+def test_engine_auto_picks_lockstep_only_on_an_accelerator_for_big_enough_shards():
+    """``--engine auto`` (README: lockstep loses on CPU at every batch size measured)."""
+    from ipgsim.batched import AUTO_MIN_EPISODES, choose_engine
+    from ipgsim.dataset import spec_from_options
+
+    assert AUTO_MIN_EPISODES == 4
+    assert [choose_engine(b, "cpu") for b in (1, 4, 64)] == ["loop"] * 3
+    assert [choose_engine(b, "gpu") for b in (1, 3, 4, 64)] == [
+        "loop",
+        "loop",
+        "lockstep",
+        "lockstep",
+    ]
+    assert choose_engine(64) == "loop"  # the tests run on CPU
+    assert spec_from_options("narrow_way", 8, 0, "ipg", batch=8).engine == "loop"
