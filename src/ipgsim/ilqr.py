@@ -323,11 +323,17 @@ def shift_warm_start(sol: Solution) -> tuple[jax.Array, Duals]:
 
     The last control is repeated; stage multipliers shift with their time steps.
     """
-    U = jnp.concatenate([sol.U[1:], sol.U[-1:]], axis=0)
-    d = sol.duals
-    lam = jnp.concatenate([d.lam[1:], d.lam[-1:]], axis=0)
-    mu = jnp.concatenate([d.mu[1:], d.mu[-1:]], axis=0)
-    return U, d._replace(lam=lam, mu=mu)
+    return shift(sol.U, sol.duals)
+
+
+def shift(U: jax.Array, duals: Duals) -> tuple[jax.Array, Duals]:
+    """Controls ``(T, m)`` and stage multipliers and penalties ``(T, nc)`` one step on (the
+    last repeated); the terminal ones stay. See :func:`shift_warm_start`."""
+
+    def on(a):
+        return jnp.concatenate([a[1:], a[-1:]], axis=0)
+
+    return on(U), duals._replace(lam=on(duals.lam), mu=on(duals.mu))
 
 
 class _Model(NamedTuple):

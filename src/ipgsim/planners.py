@@ -258,15 +258,8 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool, rows: str = "vmap"):
     solver = ilqr.make_solver(GAME, cfg)
 
     def prepare(p: GameParams, x0, mem: Memory):
-        T = mem.U.shape[0]
         fresh_U, fresh = _fresh_start(p, x0, mem.U, cfg)
-        shifted_U = jnp.concatenate([mem.U[1:], mem.U[-1:]], axis=0)
-        shifted_duals = jax.tree.map(
-            lambda a: (
-                jnp.concatenate([a[1:], a[-1:]], axis=0) if a.ndim == 2 and a.shape[0] == T else a
-            ),
-            mem.duals,
-        )
+        shifted_U, shifted_duals = ilqr.shift(mem.U, mem.duals)
         U0 = jnp.where(mem.started, shifted_U, fresh_U)
         duals0 = jax.tree.map(
             lambda a, b: jnp.where(mem.started & mem.dual_ok & warm_duals, a, b),
