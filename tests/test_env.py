@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
 
 from ipgsim import scenarios
-from ipgsim.env import NavEnv, ParallelNavEnv, observation
+from ipgsim.env import ENV_CONFIG, NavEnv, ParallelNavEnv, observation
 from ipgsim.scenarios import load_scenario, scenario_from_dict
 from ipgsim.sim import run
 
@@ -376,7 +376,6 @@ def test_render_draws_the_latest_plans_mid_episode(monkeypatch):
         return fig
 
     monkeypatch.setattr(viz, "snapshot", spy)
-    from ipgsim.env import ENV_CONFIG
 
     config = dataclasses.replace(ENV_CONFIG, max_time=0.6)
     env = NavEnv("hetero_vanilla", agent=1, config=config, render_mode="rgb_array")
@@ -400,3 +399,31 @@ def test_render_draws_the_latest_plans_mid_episode(monkeypatch):
     assert env.metadata["render_fps"] == 10  # one frame per step of 0.1 s
     slow = NavEnv(scenario_from_dict(_two_ignore_agents([3, 0, 0, 0], ts=0.2)))
     assert slow.metadata["render_fps"] == 5 and NavEnv.metadata["render_fps"] == 10
+
+
+def test_recordings_say_unfinished_only_while_the_run_goes_on(tmp_path):
+    """An environment's recording taken mid-run reads ``unfinished`` (and is saved and loaded
+    back so), one taken at truncation a deadlock; a ``sim.run`` stopped by a shorter
+    ``max_time`` is a deadlock at its end, as before. A reset seed the files' int64 column
+    cannot hold is left out of the files instead of breaking them; a ``max_time`` shorter
+    than one step is refused when the environment is made."""
+    from ipgsim import io
+    from ipgsim.sim import SimConfig, run
+
+    sc = scenario_from_dict(_two_ignore_agents([10.0, 0, 0, 0]))
+    env = NavEnv(sc, agent=1, config=dataclasses.replace(ENV_CONFIG, max_time=0.5))
+    env.reset(seed=2**64)
+    env.step([0.5, 0.0])
+    mid = env.episode()
+    assert mid.outcome().status == "unfinished" and mid.info["in_progress"]
+    io.write_run(mid, tmp_path / "mid")
+    assert io.load_run(tmp_path / "mid").outcome().status == "unfinished"
+    assert io.summary(mid)["run"]["seed"] is None  # 2**64 does not fit the seed column
+    for _ in range(4):
+        *_, truncated, info = env.step([0.5, 0.0])
+    assert truncated and env.episode().outcome().status == "deadlock"
+    ep = run(sc, SimConfig(max_time=0.5))
+    o = ep.outcome()
+    assert (o.status, o.end_time, o.time_limit) == ("deadlock", 0.5, sc.time_limit)
+    with pytest.raises(ValueError, match=r"^max_time 0.05 s is shorter than one step \(0.1 s\)$"):
+        NavEnv(sc, agent=1, config=SimConfig(max_time=0.05))

@@ -373,3 +373,24 @@ def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, ca
         d = np.linalg.norm(p - p[ego], axis=1)
         d[ego] = np.inf
         assert predicted[0, ego, np.argmin(d)]
+
+
+def test_a_policys_agents_are_labelled_last_in_the_scenarios_order():
+    """One experiment, one label: whichever agents are yours, the planners that still drive
+    someone come in the scenario's order (its method label), then ``external``."""
+    from types import SimpleNamespace
+
+    from ipgsim.io import _drivers_label
+
+    def label(planners, yours):
+        sc = SimpleNamespace(planners=planners, n_agents=len(planners))
+        return _drivers_label(
+            SimpleNamespace(
+                scenario=sc, planner_of=lambda i: "external" if i in yours else planners[i]
+            )
+        )
+
+    three = ("ignore", "brake", "ignore")
+    assert label(three, {0}) == label(three, {2}) == "ignore+brake+external"
+    assert label(three, {1}) == "ignore+external" and label(three, set()) == "ignore+brake"
+    assert label(("ipg", "vanilla"), {0}) == "vanilla+external"

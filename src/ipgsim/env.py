@@ -31,7 +31,8 @@ keep the per-agent rule, start from them, ``dataclasses.replace(ENV_CONFIG, max_
 ``time_s`` and ``stop`` (why the run ended, else None). In :class:`ParallelNavEnv` an
 arrived agent leaves ``env.agents`` and brakes to a stop where it is (one that arrives fast
 stops past its goal: at 4 m/s, 4 m past, and then the recorded run's outcome, which needs
-every agent within 0.5 m at once, can read deadlock; its ``arrived`` stays true), a step
+every agent within 0.5 m at once, can read deadlock at the time limit, or ``unfinished``
+before it; its ``arrived`` stays true), a step
 with no agent left changes nothing, and an action for an agent that is not yours is refused
 (one for an agent of yours that has finished is ignored); :class:`NavEnv` refuses a step
 after the end.
@@ -56,6 +57,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from ipgsim.io import MAX_SEED
 from ipgsim.metrics import OutcomeRules, goal_distances, overlaps, steps_in
 from ipgsim.planners import brake_accel
 from ipgsim.scenarios import Scenario, load_scenario
@@ -115,16 +117,15 @@ def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box], ts: 
             raise ValueError(f"agent {i}'s input bounds changed between cases")
 
 
-def _frame(loop: ClosedLoop, over: bool) -> np.ndarray:
-    """The current state drawn as the figures are (RGB ``(H, W, 3)`` uint8), with the latest
-    plans; the title gives the outcome once the episode is ``over``."""
+def _frame(ep) -> np.ndarray:
+    """The recording's last state drawn as the figures are (RGB ``(H, W, 3)`` uint8), with
+    the latest plans; the title gives the outcome once the run is over (not
+    ``info["in_progress"]``)."""
     import matplotlib.pyplot as plt
 
     from ipgsim import viz
 
-    ep = loop.episode()
-    ep.info["in_progress"] = not over
-    fig = viz.snapshot(ep, times=[loop.k * loop.scenario.ts], dpi=80)
+    fig = viz.snapshot(ep, times=[ep.n_steps * ep.scenario.ts], dpi=80)
     try:
         fig.canvas.draw()
         return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
@@ -141,6 +142,9 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     # a rendered frame is one step of the scenario: real time at 1 / ts frames a second
     env.metadata = {**type(env).metadata, "render_fps": round(1.0 / first.ts, 6)}
     env.config = config or ENV_CONFIG
+    limit = env.config.max_time
+    if limit is not None and steps_in(limit, first.ts) < 1:  # it becomes the case's limit
+        raise ValueError(f"max_time {limit:g} s is shorter than one step ({first.ts:g} s)")
     env.render_mode = render_mode
     env.collision_penalty = float(collision_penalty)
     env.arrival_bonus = float(arrival_bonus)
@@ -222,10 +226,13 @@ class _Episode:
         return self.over or self.loop.k >= self.n_steps
 
     def recording(self):
-        """The :class:`~ipgsim.sim.Episode` so far, with the reset's seed (if one was given)
-        in its ``info``, so that its files record it as ``ipgsim run`` records its own."""
+        """The :class:`~ipgsim.sim.Episode` so far. Its ``info`` has ``in_progress`` (the run
+        has not ended: no collision, success or failure yet and its time limit ahead; its
+        outcome then reads ``unfinished``) and the reset's seed, if one was given that the
+        files' int64 seed column holds, so that its files record it as ``ipgsim run``'s do."""
         ep = self.loop.episode()
-        if self.seed is not None:
+        ep.info["in_progress"] = not self.finished
+        if self.seed is not None and 0 <= int(self.seed) <= MAX_SEED:
             ep.info["seed"] = int(self.seed)
         return ep
 
@@ -307,7 +314,7 @@ class NavEnv(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.loop, self._ep.finished)
+        return _frame(self._ep.recording())
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far (plans, predictions, outcome),
@@ -427,7 +434,7 @@ class ParallelNavEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.loop, self._ep.finished)
+        return _frame(self._ep.recording())
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far."""

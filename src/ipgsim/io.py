@@ -186,11 +186,13 @@ def method_label(scenario: Scenario) -> str:
 
 def _drivers_label(ep: Episode) -> str:
     """:func:`method_label` of what actually drove the agents, with ``external`` (a policy's
-    agents, as the trajectories' ``planner`` column names them) last: ``ipg+external``
-    whichever agent is yours, so that one experiment has one label."""
-    drivers = [ep.planner_of(i) for i in range(ep.scenario.n_agents)]
-    planners = [d for d in drivers if d != "external"]
-    return "+".join(dict.fromkeys(planners + [d for d in drivers if d == "external"]))
+    agents, as the trajectories' ``planner`` column names them) last: ``ipg+external``, in
+    the scenario's order of planners whichever agents are yours, so that one experiment has
+    one label."""
+    drivers = {ep.planner_of(i) for i in range(ep.scenario.n_agents)}
+    # the scenario's own order (its method_label), whichever agents are yours
+    planners = [p for p in dict.fromkeys(ep.scenario.planners) if p in drivers]
+    return "+".join(planners + (["external"] if "external" in drivers else []))
 
 
 def _meta(ep: Episode, key: str, default: Any = None) -> Any:

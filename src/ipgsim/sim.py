@@ -122,17 +122,19 @@ class Episode:
         """Outcome under ``time_limit`` (s; default the scenario's). A run that ended in a
         solver failure within the limit reports ``solver_failure`` and the reason. A limit
         longer than the recording is refused (``ValueError``) unless the run ended before it
-        (success, collision, failure): what came after is unknown. With the default limit such
-        a recording (e.g. a :class:`ClosedLoop` or an environment stepped by hand and stopped
-        early) reports ``unfinished``, not a deadlock: its time limit has not been reached."""
+        (success, collision, failure): what came after is unknown. With the default limit, a
+        recording marked ``info["in_progress"]`` (an environment's episode taken before its
+        run ended, see :mod:`ipgsim.env`) reports ``unfinished``, not a deadlock: its time
+        limit has not been reached; any other recording reads as it stands (a run that
+        :func:`run` stopped at a shorter ``SimConfig.max_time`` is a deadlock at its end)."""
         o = outcome(self.states, self.scenario, self.rules, time_limit)
         end = self.n_steps * self.scenario.ts
         if self.failure and o.status == "deadlock" and end <= o.time_limit + 1e-9:
             return replace(o, status="solver_failure", end_time=round(end, 10), reason=self.failure)
         short = o.status == "deadlock" and steps_in(o.time_limit, self.scenario.ts) > self.n_steps
-        if short and time_limit is None:
+        if short and time_limit is None and self.info.get("in_progress"):
             return replace(o, status="unfinished")
-        if short:
+        if short and time_limit is not None:
             raise ValueError(
                 f"the run was recorded for {end:g} s, not to the time limit {o.time_limit:g} s; "
                 "run it with SimConfig(max_time=...) at least that long"
