@@ -185,12 +185,10 @@ def method_label(scenario: Scenario) -> str:
 
 
 def _drivers_label(ep: Episode) -> str:
-    """:func:`method_label` of what actually drove the agents, with ``external`` (a policy's
-    agents, as the trajectories' ``planner`` column names them) last: ``ipg+external``, in
-    the scenario's order of planners whichever agents are yours, so that one experiment has
-    one label."""
+    """:func:`method_label` of what actually drove the agents, then ``external`` (a policy's
+    agents, as the trajectories' ``planner`` column names them): ``ipg+external`` whichever
+    agents are yours, so that one experiment has one label."""
     drivers = {ep.planner_of(i) for i in range(ep.scenario.n_agents)}
-    # the scenario's own order (its method_label), whichever agents are yours
     planners = [p for p in dict.fromkeys(ep.scenario.planners) if p in drivers]
     return "+".join(planners + (["external"] if "external" in drivers else []))
 

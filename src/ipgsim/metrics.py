@@ -144,7 +144,7 @@ class Outcome:
 
     Attributes:
         status: ``success``, ``collision``, ``deadlock`` or ``solver_failure``; an
-            :class:`~ipgsim.sim.Episode` recorded short of its time limit (stepped by hand)
+            environment's recording taken while its run goes on (``info["in_progress"]``)
             reports ``unfinished`` (see :meth:`~ipgsim.sim.Episode.outcome`).
         completion_time: s, when success was reached (None otherwise).
         end_time: s, when the run ended (success, collision, or the time limit).
