@@ -41,6 +41,15 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 @pytest.fixture(scope="session")
+def jax_cache(tmp_path_factory) -> Path:
+    """One persistent compilation cache for every ``ipgsim`` subprocess of this test session
+    (the first to need a shape compiles it, the others load it)."""
+    p = tmp_path_factory.getbasetemp() / "ipgsim-jax-cache"
+    p.mkdir(exist_ok=True)
+    return p
+
+
+@pytest.fixture(scope="session")
 def narrow_cases() -> list[dict]:
     """The 20 published narrow-way cases (reference/narrow_way_paper_cases.json)."""
     for d in _reference_dirs():

@@ -52,14 +52,6 @@ CLI_ARGS = [
 ]
 
 
-@pytest.fixture(scope="session")
-def jax_cache(tmp_path_factory) -> Path:
-    """One persistent compilation cache for every subprocess of this test session."""
-    p = tmp_path_factory.getbasetemp() / "ipgsim-jax-cache"
-    p.mkdir(exist_ok=True)
-    return p
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
     """The dataset computed here, in this process, one shard after another."""

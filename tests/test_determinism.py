@@ -11,22 +11,12 @@ import sys
 import zipfile
 from pathlib import Path
 
-import pytest
 import yaml
 
 from ipgsim import scenarios
 
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 TIMING = {"wall_s", "solve_ms"}  # wall-clock measurements: the only records allowed to differ
-
-
-@pytest.fixture(scope="session")
-def jax_cache(tmp_path_factory) -> Path:
-    """One persistent compilation cache for every `ipgsim` subprocess of this test session
-    (the first compiles, the others load)."""
-    p = tmp_path_factory.getbasetemp() / "ipgsim-jax-cache"
-    p.mkdir(exist_ok=True)
-    return p
 
 
 def _without_timing(x):

@@ -35,14 +35,6 @@ BENCH = [
 TIMING = {"wall_s"}
 
 
-@pytest.fixture(scope="session")
-def jax_cache(tmp_path_factory) -> Path:
-    """One persistent compilation cache for every `ipgsim` subprocess of this test session."""
-    p = tmp_path_factory.getbasetemp() / "ipgsim-jax-cache"
-    p.mkdir(exist_ok=True)
-    return p
-
-
 def _bench(json_out: Path, *extra: str, cache: Path) -> subprocess.Popen:
     env = {**os.environ, "IPGSIM_CACHE": str(cache)}
     # A shell starts background jobs with SIGINT ignored and children inherit that (Python

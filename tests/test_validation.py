@@ -585,15 +585,15 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(monkeypatch,
     assert list(work.iterdir()) == [] and (tmp_path / "afile").read_text() == ""
 
 
-def test_sigterm_leaves_no_partial_output(tmp_path):
+def test_sigterm_leaves_no_partial_output(tmp_path, jax_cache):
     """A ``kill`` while the outputs are being written (an animation takes seconds) removes the
     staging folder, as Ctrl-C does; exit status 143."""
     import signal
     import time
 
-    env = {**os.environ, "IPGSIM_CACHE": ""}
+    env = {**os.environ, "IPGSIM_CACHE": str(jax_cache)}
     p = subprocess.Popen(
-        [str(IPGSIM), "run", "t_intersection", "--out", "r"],
+        [str(IPGSIM), "run", "narrow_way", "--time-limit", "3", "--out", "r"],
         cwd=tmp_path,
         env=env,
         stdout=subprocess.DEVNULL,

@@ -182,7 +182,9 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
         cache = ""
     if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        # every executable, not only those over JAX's default second: a step compiles ~45,
+        # most in well under a second, and together they were half of a cached run's start
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     if threads and jax.config.jax_platforms in (None, "", "cpu"):
         _start_cpu_backend(core)
     if threads:

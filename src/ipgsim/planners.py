@@ -43,6 +43,7 @@ from ipgsim.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_p
 from ipgsim.dynamics import constant_velocity, rollout
 from ipgsim.game import GAME, GameOptions, GameParams, TerminalMode, build_game
 from ipgsim.scenarios import PLANNER_NAMES, Scenario
+from ipgsim.tracecache import DiskJit
 
 log = logging.getLogger(__name__)
 
@@ -281,10 +282,12 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool, rows: str = "vmap"):
             return jax.lax.map(lambda a: solve(*a, max_iter), (p, x0, U0, duals0, reg0))
     else:
         solve_rows_ = jax.vmap(solve, (0, 0, 0, 0, 0, None))
+    # traced once per machine, not once per process (the solve: 2-3 s per shape; tracecache)
+    key = (cfg, warm_duals, rows)
     return (
-        jax.jit(jax.vmap(prepare)),
-        jax.jit(solve_rows_),
-        jax.jit(jax.vmap(fresh)),
+        DiskJit(jax.vmap(prepare), "prepare", key),
+        DiskJit(solve_rows_, "solve_rows", key),
+        DiskJit(jax.vmap(fresh), "fresh", key),
     )
 
 
@@ -312,7 +315,7 @@ def _merit(p: GameParams, X, U, duals: ilqr.Duals):
     )
 
 
-_batched_merit = jax.jit(jax.vmap(_merit))
+_batched_merit = DiskJit(jax.vmap(_merit), "merit")
 
 
 def solve_rows(

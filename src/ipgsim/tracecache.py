@@ -1,0 +1,179 @@
+"""Traced functions kept on disk, so that a new process does not trace them again.
+
+JAX's persistent compilation cache (``IPGSIM_CACHE``, see :mod:`ipgsim.executors`) keeps the
+compiled executables, but a new process still traces and lowers every function before it can
+look one up. For the batched iLQR solve that is 2-3 s per shape on 2 cores, most of what is
+left of a cached run's start, and every worker process of a pool or a Dask cluster pays it
+again. :class:`DiskJit` keeps the lowered function itself (``jax.export``: StableHLO, ~100 kB
+per shape) in ``<compilation cache>/ipgsim-traced``, keyed by ipgsim's own source, the JAX
+version and the arguments' shapes, and calls the stored function instead of tracing. A file's
+first line names the NamedTuple classes of its pytrees (ipgsim's only), which ``jax.export``
+needs registered before it can read the rest.
+
+A stored function is the same computation: its results are bit for bit those of the traced
+one (a test compares them). Anything that goes wrong with the files (unwritable folder,
+damaged or foreign file) falls back to tracing, with a debug log line; with the compilation
+cache switched off (``IPGSIM_CACHE=""``) nothing is stored.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import importlib
+import json
+import logging
+import os
+import uuid
+from collections.abc import Callable, Hashable
+from pathlib import Path
+from typing import Any
+
+import jax
+
+log = logging.getLogger(__name__)
+
+SUBDIR = "ipgsim-traced"
+MAGIC = b"ipgsim-trace-1"  # first line: this, then the NamedTuple classes to register
+
+
+def _namedtuples(tree: Any) -> set[type]:
+    """The NamedTuple classes in a pytree structure."""
+    found = set()
+    data = tree.node_data()
+    if data is not None and issubclass(data[0], tuple) and hasattr(data[0], "_fields"):
+        found.add(data[0])
+    for child in tree.children():
+        found |= _namedtuples(child)
+    return found
+
+
+@functools.cache
+def _register(cls: type) -> None:
+    """Name a NamedTuple class for ``jax.export``, which stores a name for each node type of
+    a pytree (once per process; a name registered elsewhere already is kept)."""
+    from jax import export
+
+    with contextlib.suppress(ValueError):
+        export.register_namedtuple_serialization(cls, serialized_name=_class_path(cls))
+
+
+def _class_path(cls: type) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _import_class(path: str) -> type:
+    module, _, name = path.partition(":")
+    if module.split(".")[0] != "ipgsim":  # a cache file names only ipgsim's own classes
+        raise ValueError(f"not an ipgsim class: {path}")
+    obj: Any = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+@functools.cache
+def source_key() -> str:
+    """A digest of everything a stored trace depends on besides its arguments: ipgsim's
+    source files, the JAX and jaxlib versions, float64 mode and the backend."""
+    import jaxlib
+
+    h = hashlib.sha256()
+    for p in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    h.update(f"{jax.__version__} {jaxlib.__version__} {jax.config.jax_enable_x64}".encode())
+    h.update(jax.default_backend().encode())
+    return h.hexdigest()
+
+
+def default_folder() -> Path | None:
+    """The folder of stored traces: inside JAX's compilation cache folder, or ``None`` when
+    that cache is off."""
+    cache = jax.config.jax_compilation_cache_dir
+    return Path(cache) / SUBDIR if cache else None
+
+
+class DiskJit:
+    """``jax.jit(fn)``, with each shape's trace stored on disk and loaded in later processes.
+
+    ``name`` and ``key`` (hashable, with a stable ``repr``: the configuration that ``fn``
+    closes over) identify the function among the stored ones; ``folder`` overrides
+    :func:`default_folder`. Arguments are pytrees of arrays (no static arguments).
+    """
+
+    def __init__(
+        self,
+        fn: Callable,
+        name: str,
+        key: Hashable = (),
+        folder: Path | None | bool = True,
+    ) -> None:
+        self.fn = fn
+        self._jit = jax.jit(fn)
+        self._name = name
+        self._key = key
+        self._folder = folder
+        self._by_signature: dict[Any, Callable] = {}
+
+    def __call__(self, *args: Any) -> Any:
+        folder = default_folder() if self._folder is True else self._folder
+        if not folder:
+            return self._jit(*args)
+        leaves, tree = jax.tree.flatten(args)
+        avals = tuple(jax.typeof(x) for x in leaves)
+        sig = (tree, avals)
+        f = self._by_signature.get(sig)
+        if f is None:
+            f = self._by_signature[sig] = self._stored(Path(folder), args, tree, avals)
+        return f(*args)
+
+    def _stored(self, folder: Path, args: tuple, tree: Any, avals: tuple) -> Callable:
+        from jax import export
+
+        sig = f"{tree}|{','.join(f'{a.str_short()}:{a.weak_type}' for a in avals)}"
+        digest = hashlib.sha256(
+            f"{source_key()}|{self._name}|{self._key!r}|{sig}".encode()
+        ).hexdigest()[:32]
+        path = folder / f"{self._name}-{digest}.jaxexport"
+        if path.is_file():
+            try:
+                header, _, blob = path.read_bytes().partition(b"\n")
+                magic, classes = header.split(b" ", 1)
+                if magic != MAGIC:
+                    raise ValueError("not a stored trace")
+                for name in json.loads(classes):
+                    _register(_import_class(name))
+                exp = export.deserialize(bytearray(blob))
+                if exp.in_tree != jax.tree.structure((args, {})) or [
+                    (a.shape, a.dtype) for a in exp.in_avals
+                ] != [(a.shape, a.dtype) for a in avals]:
+                    raise ValueError("stored for other arguments")
+                log.debug("trace of %s loaded from %s", self._name, path)
+                return jax.jit(exp.call)
+            except Exception as e:  # damaged or foreign: trace again and replace it
+                log.debug("stored trace %s not used (%s); tracing", path, e)
+        try:
+            exp = export.export(self._jit)(*args)
+            classes = sorted(
+                _namedtuples(exp.in_tree) | _namedtuples(exp.out_tree), key=_class_path
+            )
+            for cls in classes:
+                _register(cls)
+            header = MAGIC + b" " + json.dumps([_class_path(c) for c in classes]).encode()
+            blob = header + b"\n" + exp.serialize()
+        except Exception as e:  # a type jax.export cannot store: plain jit
+            log.debug("trace of %s not stored (%s)", self._name, e)
+            return self._jit
+        tmp = folder / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp.write_bytes(blob)
+            os.replace(tmp, path)  # atomic: concurrent workers never read half a file
+        except OSError as e:
+            log.debug("trace of %s not stored (%s)", self._name, e)
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+        # the exported function also in this process, so that every process runs the same
+        return jax.jit(exp.call)

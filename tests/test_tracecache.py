@@ -1,0 +1,104 @@
+"""Traces stored on disk (:mod:`ipgsim.tracecache`): loaded instead of traced, the same
+results bit for bit, and every file problem falls back to tracing."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ipgsim import ilqr, planners, tracecache
+from ipgsim.families import get_family
+from ipgsim.sim import SimConfig, run
+from ipgsim.tracecache import DiskJit
+
+
+def _counted(calls: list):
+    """A new function object each call (as in a new process), counting its traces."""
+
+    def f(d: ilqr.Duals, x):
+        calls.append(1)  # runs only while JAX traces f
+        return ilqr.Duals(*(jnp.sin(a) * x for a in d)), jnp.sum(x)
+
+    return f
+
+
+def _args():
+    d = ilqr.Duals(*(np.linspace(0.0, 1.0, 3) + k for k in range(len(ilqr.Duals._fields))))
+    return d, np.arange(3.0)
+
+
+def _same(a, b) -> bool:
+    return all(
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
+
+
+def test_a_stored_trace_is_loaded_not_traced_and_gives_the_same_result(tmp_path):
+    calls: list = []
+    expected = jax.jit(_counted(calls))(*_args())
+    first = DiskJit(_counted(calls), "f", ("cfg", 1), folder=tmp_path)(*_args())
+    assert len(calls) == 2 and len(list(tmp_path.glob("f-*.jaxexport"))) == 1
+    out = DiskJit(_counted(calls), "f", ("cfg", 1), folder=tmp_path)(*_args())
+    assert len(calls) == 2  # loaded, not traced
+    assert isinstance(out[0], ilqr.Duals) and _same(out, first) and _same(out, expected)
+    # another configuration, or other shapes, are other files
+    DiskJit(_counted(calls), "f", ("cfg", 2), folder=tmp_path)(*_args())
+    d, x = _args()
+    DiskJit(_counted(calls), "f", ("cfg", 1), folder=tmp_path)(
+        jax.tree.map(lambda a: a[:2], d), x[:2]
+    )
+    assert len(calls) == 4 and len(list(tmp_path.glob("f-*.jaxexport"))) == 3
+    assert not list(tmp_path.glob(".*"))  # no temporary file left
+
+
+def test_damaged_unwritable_or_no_folder_fall_back_to_tracing(tmp_path):
+    calls: list = []
+    expected = DiskJit(_counted(calls), "f", folder=None)(*_args())
+    assert len(calls) == 1 and not list(tmp_path.iterdir())  # nothing stored without a folder
+    DiskJit(_counted(calls), "f", folder=tmp_path)(*_args())
+    (stored,) = tmp_path.glob("f-*.jaxexport")
+    stored.write_bytes(b"not a trace")
+    out = DiskJit(_counted(calls), "f", folder=tmp_path)(*_args())
+    assert len(calls) == 3 and _same(out, expected)
+    assert stored.read_bytes() != b"not a trace"  # replaced by a good one
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = DiskJit(_counted(calls), "f", folder=blocker / "sub")(*_args())  # cannot be made
+    assert len(calls) == 4 and _same(out, expected) and blocker.read_text() == "x"
+
+
+def test_a_closed_loop_with_stored_traces_is_bit_identical(monkeypatch, tmp_path):
+    """2 s of a narrow-way IPG case three ways: traced as usual (no cache folder), traced and
+    stored, and loaded by new solver objects (what a new process does). The loaded run never
+    traces the solve, and all three agree bit for bit."""
+    sc = get_family("narrow_way").case(5, 1)
+    cfg = SimConfig(max_time=2.0)
+    plain = run(sc, cfg)
+
+    def fresh_solvers():  # new DiskJit objects, whose memory of shapes is empty
+        monkeypatch.setattr(planners, "_batched", functools.cache(planners._batched.__wrapped__))
+
+    traced = []
+    original = planners._plan_violation
+
+    def spy(*a):
+        traced.append(1)  # the solve calls it while it is traced
+        return original(*a)
+
+    monkeypatch.setattr(planners, "_plan_violation", spy)
+    monkeypatch.setattr(tracecache, "default_folder", lambda: tmp_path)
+    fresh_solvers()
+    stored = run(sc, cfg)
+    n_traces = len(traced)
+    assert n_traces >= 1 and len(list(tmp_path.glob("solve_rows-*.jaxexport"))) == n_traces
+    fresh_solvers()
+    loaded = run(sc, cfg)
+    assert len(traced) == n_traces  # every shape loaded, none traced
+    for ep in (stored, loaded):
+        assert ep.n_steps == plain.n_steps == 20
+        for name in ("states", "controls", "plans", "predictions", "iterations"):
+            np.testing.assert_array_equal(getattr(ep, name), getattr(plain, name), err_msg=name)
