@@ -101,6 +101,10 @@ class DiskJit:
     ``name`` and ``key`` (hashable, with a stable ``repr``: the configuration that ``fn``
     closes over) identify the function among the stored ones; ``folder`` overrides
     :func:`default_folder`. Arguments are pytrees of arrays (no static arguments).
+
+    The stored function is called inside an outer ``jax.jit``, so a call costs what a plain
+    jitted call does (JAX's own dispatch finds the shape); only the outer trace, one
+    ``call_exported`` per shape, happens in each process.
     """
 
     def __init__(
@@ -115,23 +119,30 @@ class DiskJit:
         self._name = name
         self._key = key
         self._folder = folder
-        self._by_signature: dict[Any, Callable] = {}
+        self._outer: dict[Path, Callable] = {}
 
     def __call__(self, *args: Any) -> Any:
         folder = default_folder() if self._folder is True else self._folder
         if not folder:
             return self._jit(*args)
-        leaves, tree = jax.tree.flatten(args)
-        avals = tuple(jax.typeof(x) for x in leaves)
-        sig = (tree, avals)
-        f = self._by_signature.get(sig)
-        if f is None:
-            f = self._by_signature[sig] = self._stored(Path(folder), args, tree, avals)
-        return f(*args)
+        folder = Path(folder)
+        outer = self._outer.get(folder)
+        if outer is None:
+            outer = self._outer[folder] = jax.jit(functools.partial(self._traced, folder))
+        return outer(*args)
 
-    def _stored(self, folder: Path, args: tuple, tree: Any, avals: tuple) -> Callable:
+    def _traced(self, folder: Path, *args: Any) -> Any:
+        """The outer function's body, run while JAX traces it (once per shape)."""
+        exp = self._exported(folder, args)
+        return self.fn(*args) if exp is None else exp.call(*args)
+
+    def _exported(self, folder: Path, args: tuple) -> Any:
+        """The stored function for these arguments (tracers): loaded, or traced and stored;
+        ``None`` where it cannot be stored."""
         from jax import export
 
+        leaves, tree = jax.tree.flatten(args)
+        avals = [jax.typeof(x) for x in leaves]
         sig = f"{tree}|{','.join(f'{a.str_short()}:{a.weak_type}' for a in avals)}"
         digest = hashlib.sha256(
             f"{source_key()}|{self._name}|{self._key!r}|{sig}".encode()
@@ -151,11 +162,14 @@ class DiskJit:
                 ] != [(a.shape, a.dtype) for a in avals]:
                     raise ValueError("stored for other arguments")
                 log.debug("trace of %s loaded from %s", self._name, path)
-                return jax.jit(exp.call)
+                return exp
             except Exception as e:  # damaged or foreign: trace again and replace it
                 log.debug("stored trace %s not used (%s); tracing", path, e)
+        specs = jax.tree.unflatten(
+            tree, [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in avals]
+        )
         try:
-            exp = export.export(self._jit)(*args)
+            exp = export.export(self._jit)(*specs)
             classes = sorted(
                 _namedtuples(exp.in_tree) | _namedtuples(exp.out_tree), key=_class_path
             )
@@ -163,9 +177,9 @@ class DiskJit:
                 _register(cls)
             header = MAGIC + b" " + json.dumps([_class_path(c) for c in classes]).encode()
             blob = header + b"\n" + exp.serialize()
-        except Exception as e:  # a type jax.export cannot store: plain jit
+        except Exception as e:  # a type jax.export cannot store: traced as usual
             log.debug("trace of %s not stored (%s)", self._name, e)
-            return self._jit
+            return None
         tmp = folder / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
         try:
             folder.mkdir(parents=True, exist_ok=True)
@@ -176,4 +190,4 @@ class DiskJit:
             with contextlib.suppress(OSError):
                 tmp.unlink(missing_ok=True)
         # the exported function also in this process, so that every process runs the same
-        return jax.jit(exp.call)
+        return exp
