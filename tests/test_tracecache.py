@@ -65,10 +65,74 @@ def test_damaged_unwritable_or_no_folder_fall_back_to_tracing(tmp_path):
     out = DiskJit(_counted(calls), "f", folder=tmp_path)(*_args())
     assert len(calls) == 3 and _same(out, expected)
     assert stored.read_bytes() != b"not a trace"  # replaced by a good one
+    good = stored.read_bytes()
+    header, _, payload = good.partition(b"\n")
+    damaged = {
+        "truncated": good[: len(good) // 2],
+        "payload changed, header intact": header + b"\n" + payload[:-9] + b"x" * 9,
+        "header only": header,
+    }
+    for what, data in damaged.items():
+        stored.write_bytes(data)
+        n = len(calls)
+        out = DiskJit(_counted(calls), "f", folder=tmp_path)(*_args())
+        assert len(calls) == n + 1 and _same(out, expected), what  # traced again
+        assert stored.read_bytes() == good, what  # and stored again
     blocker = tmp_path / "file"
     blocker.write_text("x")
+    n = len(calls)
     out = DiskJit(_counted(calls), "f", folder=blocker / "sub")(*_args())  # cannot be made
-    assert len(calls) == 4 and _same(out, expected) and blocker.read_text() == "x"
+    assert len(calls) == n + 1 and _same(out, expected) and blocker.read_text() == "x"
+
+
+def test_weak_typed_results_are_not_stored(tmp_path):
+    """``jax.export`` drops weak types, so a stored trace would change the dtype promotion of
+    what a caller does with the result: such functions are traced in every process."""
+
+    def f(x):
+        return x * 2.0, 3.0  # the second result is weakly typed under jit
+
+    out = DiskJit(f, "weak", folder=tmp_path)(np.arange(3.0))
+    ref = jax.jit(f)(np.arange(3.0))
+    assert not list(tmp_path.iterdir())
+    assert [jax.typeof(a) for a in out] == [jax.typeof(a) for a in ref]
+    assert jax.typeof(out[1]).weak_type
+
+
+_NEW_PROCESS = """
+import sys
+import jax.numpy as jnp, numpy as np
+from ipgsim import ilqr
+from ipgsim.tracecache import DiskJit
+calls = []
+def f(d, x):
+    calls.append(1)
+    return ilqr.Duals(*(jnp.sin(a) * x for a in d)), jnp.sum(x)
+d = ilqr.Duals(*(np.linspace(0.0, 1.0, 3) + k for k in range(len(ilqr.Duals._fields))))
+out = DiskJit(f, "f", folder=sys.argv[1])(d, np.arange(3.0))
+print(len(calls), type(out[0]).__name__, repr(float(out[1])), repr(float(out[0].mu[1])))
+"""
+
+
+def test_a_new_process_loads_the_stored_trace(tmp_path):
+    """In a process of its own (nothing registered, nothing traced before) the stored
+    function is loaded, with its NamedTuple results, and not traced."""
+    import subprocess
+    import sys
+
+    def new_process() -> list[str]:
+        r = subprocess.run(
+            [sys.executable, "-c", _NEW_PROCESS, str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert r.returncode == 0, r.stderr
+        return r.stdout.split()
+
+    first, second = new_process(), new_process()
+    assert first[0] == "1" and second[0] == "0"  # traced once, then loaded
+    assert first[1:] == second[1:] and second[1] == "Duals"
 
 
 def test_a_closed_loop_with_stored_traces_is_bit_identical(monkeypatch, tmp_path):
@@ -77,10 +141,11 @@ def test_a_closed_loop_with_stored_traces_is_bit_identical(monkeypatch, tmp_path
     traces the solve, and all three agree bit for bit."""
     sc = get_family("narrow_way").case(5, 1)
     cfg = SimConfig(max_time=2.0)
-    plain = run(sc, cfg)
+    merit = planners._batched_merit.fn
 
-    def fresh_solvers():  # new DiskJit objects, whose memory of shapes is empty
+    def fresh_solvers():  # new DiskJit objects, which look up their folder when first called
         monkeypatch.setattr(planners, "_batched", functools.cache(planners._batched.__wrapped__))
+        monkeypatch.setattr(planners, "_batched_merit", DiskJit(merit, "merit"))
 
     traced = []
     original = planners._plan_violation
@@ -90,8 +155,12 @@ def test_a_closed_loop_with_stored_traces_is_bit_identical(monkeypatch, tmp_path
         return original(*a)
 
     monkeypatch.setattr(planners, "_plan_violation", spy)
+    monkeypatch.setattr(tracecache, "default_folder", lambda: None)
+    fresh_solvers()
+    plain = run(sc, cfg)
     monkeypatch.setattr(tracecache, "default_folder", lambda: tmp_path)
     fresh_solvers()
+    traced.clear()
     stored = run(sc, cfg)
     n_traces = len(traced)
     assert n_traces >= 1 and len(list(tmp_path.glob("solve_rows-*.jaxexport"))) == n_traces

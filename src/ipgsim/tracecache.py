@@ -7,8 +7,10 @@ left of a cached run's start, and every worker process of a pool or a Dask clust
 again. :class:`DiskJit` keeps the lowered function itself (``jax.export``: StableHLO, ~100 kB
 per shape) in ``<compilation cache>/ipgsim-traced``, keyed by ipgsim's own source, the JAX
 version and the arguments' shapes, and calls the stored function instead of tracing. A file's
-first line names the NamedTuple classes of its pytrees (ipgsim's only), which ``jax.export``
-needs registered before it can read the rest.
+first line holds a checksum of the rest and names the NamedTuple classes of its pytrees
+(ipgsim's only), which ``jax.export`` needs registered before it can read the rest.
+Functions with weak-typed results are not stored (``jax.export`` does not keep weak types).
+The folder must be as trusted as the compilation cache itself: a stored function is code.
 
 A stored function is the same computation: its results are bit for bit those of the traced
 one (a test compares them). Anything that goes wrong with the files (unwritable folder,
@@ -35,7 +37,7 @@ import jax
 log = logging.getLogger(__name__)
 
 SUBDIR = "ipgsim-traced"
-MAGIC = b"ipgsim-trace-1"  # first line: this, then the NamedTuple classes to register
+MAGIC = b"ipgsim-trace-2"  # first line: this, the payload's sha256, the classes to register
 
 
 def _namedtuples(tree: Any) -> set[type]:
@@ -73,19 +75,31 @@ def _import_class(path: str) -> type:
     return obj
 
 
-@functools.cache
-def source_key() -> str:
-    """A digest of everything a stored trace depends on besides its arguments: ipgsim's
-    source files, the JAX and jaxlib versions, float64 mode and the backend."""
-    import jaxlib
-
+def _source_digest() -> str:
     h = hashlib.sha256()
     for p in sorted(Path(__file__).parent.glob("*.py")):
         h.update(p.name.encode())
         h.update(p.read_bytes())
-    h.update(f"{jax.__version__} {jaxlib.__version__} {jax.config.jax_enable_x64}".encode())
-    h.update(jax.default_backend().encode())
     return h.hexdigest()
+
+
+# ipgsim's source as imported (hashed now: an edit after the import must not be stored under
+# the edited source's key); the JAX side is added at first use, once the backend is set up
+_SOURCE = _source_digest()
+
+
+@functools.cache
+def source_key() -> str:
+    """A digest of everything a stored trace depends on besides its arguments: ipgsim's
+    source files, the JAX and jaxlib versions, float64 mode, the partitioner and the
+    backend."""
+    import jaxlib
+
+    c = jax.config
+    return hashlib.sha256(
+        f"{_SOURCE} {jax.__version__} {jaxlib.__version__} {c.jax_enable_x64} "
+        f"{c.jax_use_shardy_partitioner} {jax.default_backend()}".encode()
+    ).hexdigest()
 
 
 def default_folder() -> Path | None:
@@ -100,7 +114,8 @@ class DiskJit:
 
     ``name`` and ``key`` (hashable, with a stable ``repr``: the configuration that ``fn``
     closes over) identify the function among the stored ones; ``folder`` overrides
-    :func:`default_folder`. Arguments are pytrees of arrays (no static arguments).
+    :func:`default_folder` (which is looked up at the first call). Arguments are pytrees of
+    arrays (no static arguments).
 
     The stored function is called inside an outer ``jax.jit``, so a call costs what a plain
     jitted call does (JAX's own dispatch finds the shape); only the outer trace, one
@@ -119,17 +134,18 @@ class DiskJit:
         self._name = name
         self._key = key
         self._folder = folder
-        self._outer: dict[Path, Callable] = {}
+        self._call: Callable | None = None
+        self._unstorable: set[str] = set()
 
     def __call__(self, *args: Any) -> Any:
-        folder = default_folder() if self._folder is True else self._folder
-        if not folder:
-            return self._jit(*args)
-        folder = Path(folder)
-        outer = self._outer.get(folder)
-        if outer is None:
-            outer = self._outer[folder] = jax.jit(functools.partial(self._traced, folder))
-        return outer(*args)
+        if self._call is None:
+            # decided at the first call, for the object's life: a cache switched on later
+            # (an in-process CLI call in a test session) must not compile every shape twice
+            folder = default_folder() if self._folder is True else self._folder
+            self._call = (
+                jax.jit(functools.partial(self._traced, Path(folder))) if folder else self._jit
+            )
+        return self._call(*args)
 
     def _traced(self, folder: Path, *args: Any) -> Any:
         """The outer function's body, run while JAX traces it (once per shape)."""
@@ -151,9 +167,11 @@ class DiskJit:
         if path.is_file():
             try:
                 header, _, blob = path.read_bytes().partition(b"\n")
-                magic, classes = header.split(b" ", 1)
+                magic, checksum, classes = header.split(b" ", 2)
                 if magic != MAGIC:
                     raise ValueError("not a stored trace")
+                if hashlib.sha256(blob).hexdigest().encode() != checksum:
+                    raise ValueError("damaged (checksum)")
                 for name in json.loads(classes):
                     _register(_import_class(name))
                 exp = export.deserialize(bytearray(blob))
@@ -168,17 +186,24 @@ class DiskJit:
         specs = jax.tree.unflatten(
             tree, [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in avals]
         )
+        if sig in self._unstorable:
+            return None
         try:
             exp = export.export(self._jit)(*specs)
+            if any(a.weak_type for a in exp.out_avals):
+                raise ValueError("weak-typed results (a stored trace would make them strong)")
             classes = sorted(
                 _namedtuples(exp.in_tree) | _namedtuples(exp.out_tree), key=_class_path
             )
             for cls in classes:
                 _register(cls)
-            header = MAGIC + b" " + json.dumps([_class_path(c) for c in classes]).encode()
-            blob = header + b"\n" + exp.serialize()
-        except Exception as e:  # a type jax.export cannot store: traced as usual
+            payload = exp.serialize()
+            names = json.dumps([_class_path(c) for c in classes], separators=(",", ":"))
+            checksum = hashlib.sha256(payload).hexdigest()
+            blob = f"{MAGIC.decode()} {checksum} {names}\n".encode() + payload
+        except Exception as e:  # what jax.export cannot store: traced as usual
             log.debug("trace of %s not stored (%s)", self._name, e)
+            self._unstorable.add(sig)  # not tried again in this process
             return None
         tmp = folder / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
         try:
