@@ -135,7 +135,6 @@ class DiskJit:
         self._key = key
         self._folder = folder
         self._call: Callable | None = None
-        self._unstorable: set[str] = set()
 
     def __call__(self, *args: Any) -> Any:
         if self._call is None:
@@ -186,8 +185,6 @@ class DiskJit:
         specs = jax.tree.unflatten(
             tree, [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in avals]
         )
-        if sig in self._unstorable:
-            return None
         try:
             exp = export.export(self._jit)(*specs)
             if any(a.weak_type for a in exp.out_avals):
@@ -201,9 +198,9 @@ class DiskJit:
             names = json.dumps([_class_path(c) for c in classes], separators=(",", ":"))
             checksum = hashlib.sha256(payload).hexdigest()
             blob = f"{MAGIC.decode()} {checksum} {names}\n".encode() + payload
-        except Exception as e:  # what jax.export cannot store: traced as usual
+        except Exception as e:  # what jax.export cannot store: traced as usual (the outer
+            # jit traces each shape once, so a failed export is not tried again)
             log.debug("trace of %s not stored (%s)", self._name, e)
-            self._unstorable.add(sig)  # not tried again in this process
             return None
         tmp = folder / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
         try:
