@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import jax
@@ -34,19 +36,34 @@ def _reference_dirs() -> list[Path]:
     return dirs
 
 
+_CACHE_ENV = "IPGSIM_TEST_CACHE"
+
+
 def pytest_configure(config: pytest.Config) -> None:
     assert jax.config.jax_enable_x64, "ipgsim must switch JAX to float64"
-    # the settings every worker and CLI run uses (one XLA thread), no persistent cache
-    worker_setup("")
+    # One persistent compilation cache (and stored traces) for the whole test session: this
+    # process, the CLI runs in it, the ``ipgsim`` subprocesses of the tests and, under
+    # pytest-xdist, every worker (they inherit the variables), so each shape is compiled once
+    # per session, not once per process. Made fresh for each session, so a run never depends
+    # on (nor writes to) the user's own cache, and removed at its end.
+    if not os.environ.get(_CACHE_ENV):
+        os.environ[_CACHE_ENV] = tempfile.mkdtemp(prefix="ipgsim-test-cache-")
+        config._ipgsim_owns_cache = True  # type: ignore[attr-defined]
+    os.environ["IPGSIM_CACHE"] = os.environ[_CACHE_ENV]
+    # the settings every worker and CLI run uses (one XLA thread)
+    worker_setup(os.environ[_CACHE_ENV])
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if getattr(config, "_ipgsim_owns_cache", False):
+        shutil.rmtree(os.environ.pop(_CACHE_ENV), ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
-def jax_cache(tmp_path_factory) -> Path:
-    """One persistent compilation cache for every ``ipgsim`` subprocess of this test session
-    (the first to need a shape compiles it, the others load it)."""
-    p = tmp_path_factory.getbasetemp() / "ipgsim-jax-cache"
-    p.mkdir(exist_ok=True)
-    return p
+def jax_cache() -> Path:
+    """The session's persistent compilation cache, for the ``ipgsim`` subprocesses of the
+    tests (the first process to need a shape compiles it, the others load it)."""
+    return Path(os.environ[_CACHE_ENV])
 
 
 @pytest.fixture(scope="session")
