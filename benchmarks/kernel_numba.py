@@ -28,12 +28,14 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 
 from ipgsim.executors import worker_setup
 
 worker_setup("")
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 
 try:
     import numba as nb
@@ -840,10 +842,35 @@ def cfg_tuple(c) -> tuple:
     )
 
 
+def _options(cfg, items: list[str]) -> dict:
+    """``KEY=VALUE`` strings as SolverConfig field values (typed as the defaults are)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not hasattr(cfg, key):
+            sys.exit(f"--option {item!r}: expected KEY=VALUE with KEY a SolverConfig field")
+        default = getattr(cfg, key)
+        if value == "None":
+            out[key] = None
+        elif isinstance(default, float):
+            out[key] = float(value)
+        else:  # int fields (max_outer_eq's default may be None)
+            out[key] = int(float(value))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=5, help="published cases to record")
     ap.add_argument("--repeats", type=int, default=3, help="timed replays (best is kept)")
+    ap.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="replay with this SolverConfig field changed (both solvers; repeatable), e.g. "
+        "penalty_max=1e5; recorded penalties above a lowered cap are clipped to it",
+    )
     args = ap.parse_args()
 
     from ipgsim import ilqr
@@ -865,14 +892,22 @@ def main() -> None:
     log(f"recorded {len(captured)} batched solves in {time.perf_counter() - t:.1f} s")
 
     config = captured[0][3]
-    cfg = config.solver
-    prepare, vsolve, _ = planners._batched(cfg, config.warm_duals, planners.row_mode(config))
+    rec = config.solver  # the warm starts are the recorded ones
+    options = _options(rec, args.option)
+    cfg = replace(rec, **options)
+    prepare = planners._batched(rec, config.warm_duals, planners.row_mode(config))[0]
+    vsolve = planners._batched(cfg, config.warm_duals, planners.row_mode(config))[1]
     jsolve = ilqr.make_solver(GAME, cfg)
     ncfg = cfg_tuple(cfg)
     rows = []  # (jax inputs, numba inputs)
     batches = []
     for params, x0, memory, _ in captured:
         U0, d0, r0 = prepare(params, x0, memory)
+        d0 = d0._replace(
+            mu=jnp.minimum(d0.mu, cfg.penalty_max),
+            mu_t=jnp.minimum(d0.mu_t, cfg.penalty_max),
+            mu_eq=jnp.minimum(d0.mu_eq, cfg.penalty_max_eq),
+        )
         batches.append((params, x0, U0, d0, r0))
         for r in range(x0.shape[0]):
             take = lambda tr: jax.tree.map(lambda a: a[r], tr)  # noqa: B023,E731
@@ -926,6 +961,7 @@ def main() -> None:
     best = {k: min(v) for k, v in times.items()}
     out = {
         "cases": args.cases,
+        "options": options,
         "solves": len(rows),
         "steps": len(batches),
         "seconds_best_of": args.repeats,
