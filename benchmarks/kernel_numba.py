@@ -57,99 +57,86 @@ def log(msg: str) -> None:
 # ----------------------------------------------------------------------------- the kernel
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _cons(x, k, T, radius, v_min, v_max, active, bnd, circ, c, Jt, want_j):
-    """Stage constraints at ``k`` (the game's order: velocity, boundary, circles, pairs);
-    with ``want_j`` also their transposed Jacobian ``Jt (4N, nc)``."""
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _cons(x, k, radius, v_min, v_max, active, bnd, circ, c):
+    """Stage constraints ``c (nc,)`` at stage ``k``, in the game's order (velocity bounds,
+    boundary, circles, pairs); switched-off ones held at ``INACTIVE``."""
     N = radius.shape[0]
     M = circ.shape[0]
     vel_on = k >= 1
     pos_on = k >= 2
-    if want_j:
-        Jt[:, :] = 0.0
     o = 0
-    for i in range(N):  # velocity bounds
+    for i in range(N):
         on = active[i] > 0 and vel_on
         v = x[4 * i + 3]
         c[o] = v_min[i] - v if on else INACTIVE
         c[o + 1] = v - v_max[i] if on else INACTIVE
-        if want_j and on:
-            Jt[4 * i + 3, o] = -1.0
-            Jt[4 * i + 3, o + 1] = 1.0
         o += 2
-    for i in range(N):  # boundary
+    for i in range(N):
         on = active[i] > 0 and pos_on
-        px, py = x[4 * i], x[4 * i + 1]
-        r = radius[i]
-        if on:
-            c[o] = r - (px - bnd[0])
-            c[o + 1] = r - (py - bnd[1])
-            c[o + 2] = r - (bnd[2] - px)
-            c[o + 3] = r - (bnd[3] - py)
-            if want_j:
-                Jt[4 * i, o] = -1.0
-                Jt[4 * i + 1, o + 1] = -1.0
-                Jt[4 * i, o + 2] = 1.0
-                Jt[4 * i + 1, o + 3] = 1.0
-        else:
-            for q in range(4):
-                c[o + q] = INACTIVE
+        px, py, r = x[4 * i], x[4 * i + 1], radius[i]
+        c[o] = r - (px - bnd[0]) if on else INACTIVE
+        c[o + 1] = r - (py - bnd[1]) if on else INACTIVE
+        c[o + 2] = r - (bnd[2] - px) if on else INACTIVE
+        c[o + 3] = r - (bnd[3] - py) if on else INACTIVE
         o += 4
-    for i in range(N):  # circle obstacles
+    for i in range(N):
         on = active[i] > 0 and pos_on
-        px, py = x[4 * i], x[4 * i + 1]
         for q in range(M):
-            dx, dy = px - circ[q, 0], py - circ[q, 1]
-            d = math.sqrt(dx * dx + dy * dy + EPS)
             if on:
-                c[o] = radius[i] - (d - circ[q, 2])
-                if want_j:
-                    Jt[4 * i, o] = -dx / d
-                    Jt[4 * i + 1, o] = -dy / d
+                dx, dy = x[4 * i] - circ[q, 0], x[4 * i + 1] - circ[q, 1]
+                c[o] = radius[i] - (math.sqrt(dx * dx + dy * dy + EPS) - circ[q, 2])
             else:
                 c[o] = INACTIVE
             o += 1
-    for i in range(N):  # bodies apart
+    for i in range(N):
         for j in range(i + 1, N):
-            on = active[i] * active[j] > 0 and pos_on
-            dx, dy = x[4 * i] - x[4 * j], x[4 * i + 1] - x[4 * j + 1]
-            d = math.sqrt(dx * dx + dy * dy + EPS)
-            if on:
-                c[o] = radius[i] + radius[j] - d
-                if want_j:
-                    Jt[4 * i, o] = -dx / d
-                    Jt[4 * i + 1, o] = -dy / d
-                    Jt[4 * j, o] = dx / d
-                    Jt[4 * j + 1, o] = dy / d
+            if active[i] * active[j] > 0 and pos_on:
+                dx, dy = x[4 * i] - x[4 * j], x[4 * i + 1] - x[4 * j + 1]
+                c[o] = radius[i] + radius[j] - math.sqrt(dx * dx + dy * dy + EPS)
             else:
                 c[o] = INACTIVE
             o += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _stage_cost(x, u, goal, Q, R, B, active, d_safe, D):
-    N = goal.shape[0]
-    s = 0.0
+def _cons_jacobian(x, k, radius, active, circ, Jt):
+    """Transposed Jacobian ``Jt (4N, nc)`` of :func:`_cons` (zero where switched off)."""
+    N = radius.shape[0]
+    M = circ.shape[0]
+    Jt[:, :] = 0.0
+    o = 0
     for i in range(N):
-        uu = R[i, 0] * u[2 * i] ** 2 + R[i, 1] * u[2 * i + 1] ** 2
-        if active[i] > 0:
-            t = 0.0
-            for q in range(4):
-                e = x[4 * i + q] - goal[i, q]
-                t += Q[i, q] * e * e
-            v = x[4 * i + 3]
-            s += t + uu + B[i] * max(-v, 0.0)
-        else:
-            s += uu
-    p = 0
+        if active[i] > 0 and k >= 1:
+            Jt[4 * i + 3, o] = -1.0
+            Jt[4 * i + 3, o + 1] = 1.0
+        o += 2
+    pos_on = k >= 2
+    for i in range(N):
+        if active[i] > 0 and pos_on:
+            Jt[4 * i, o] = -1.0
+            Jt[4 * i + 1, o + 1] = -1.0
+            Jt[4 * i, o + 2] = 1.0
+            Jt[4 * i + 1, o + 3] = 1.0
+        o += 4
+    for i in range(N):
+        for q in range(M):
+            if active[i] > 0 and pos_on:
+                dx, dy = x[4 * i] - circ[q, 0], x[4 * i + 1] - circ[q, 1]
+                d = math.sqrt(dx * dx + dy * dy + EPS)
+                Jt[4 * i, o] = -dx / d
+                Jt[4 * i + 1, o] = -dy / d
+            o += 1
     for i in range(N):
         for j in range(i + 1, N):
-            if active[i] * active[j] > 0:
+            if active[i] * active[j] > 0 and pos_on:
                 dx, dy = x[4 * i] - x[4 * j], x[4 * i + 1] - x[4 * j + 1]
-                gap = min(math.sqrt(dx * dx + dy * dy + EPS) - d_safe[p], 0.0)
-                s += D[p] * gap * gap
-            p += 1
-    return s
+                d = math.sqrt(dx * dx + dy * dy + EPS)
+                Jt[4 * i, o] = -dx / d
+                Jt[4 * i + 1, o] = -dy / d
+                Jt[4 * j, o] = dx / d
+                Jt[4 * j + 1, o] = dy / d
+            o += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -161,50 +148,6 @@ def _dyn(x, u, ts, out):
         out[4 * i + 1] = py + ts * v * math.sin(th)
         out[4 * i + 2] = th + ts * u[2 * i + 1]
         out[4 * i + 3] = v + ts * u[2 * i]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _values(X, U, P, C, ct, h, scratch):
-    """Objective; fills stage constraints ``C (T, nc)``, terminal ``ct``, equality ``h``."""
-    (
-        goal,
-        Q,
-        R,
-        B,
-        Qf,
-        eq_on,
-        radius,
-        v_min,
-        v_max,
-        u_min,
-        u_max,
-        active,
-        d_safe,
-        D,
-        ts,
-        bnd,
-        circ,
-    ) = P
-    T = U.shape[0]
-    N = goal.shape[0]
-    cost = 0.0
-    for k in range(T):
-        cost += _stage_cost(X[k], U[k], goal, Q, R, B, active, d_safe, D)
-        _cons(X[k], k, T, radius, v_min, v_max, active, bnd, circ, C[k], scratch, False)
-    xT = X[T]
-    for i in range(N):
-        if active[i] != 0.0:
-            t = 0.0
-            for q in range(4):
-                e = xT[4 * i + q] - goal[i, q]
-                t += Qf[i, q] * e * e
-            cost += active[i] * t
-    _cons(xT, T, T, radius, v_min, v_max, active, bnd, circ, ct, scratch, False)
-    for i in range(N):
-        on = eq_on[i] * active[i]
-        for q in range(4):
-            h[4 * i + q] = on * (xT[4 * i + q] - goal[i, q])
-    return cost
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -232,25 +175,8 @@ def _derivs(X, U, C, ct, h, P, lam, mu, lam_t, mu_t, lam_eq, mu_eq, gz, Hz, Fc, 
     """Quadratic model of the merit: stage gradients ``gz (T, nz)`` and Hessians ``Hz (T, nz,
     nz)`` with the Gauss-Newton constraint terms, the dynamics' varying entries ``Fc (T, N,
     4)``, terminal ``vx, vxx``."""
-    (
-        goal,
-        Q,
-        R,
-        B,
-        Qf,
-        eq_on,
-        radius,
-        v_min,
-        v_max,
-        u_min,
-        u_max,
-        active,
-        d_safe,
-        D,
-        ts,
-        bnd,
-        circ,
-    ) = P
+    goal, Q, R, B, Qf, eq_on, radius, v_min, v_max = P[:9]
+    u_min, u_max, active, d_safe, D, ts, bnd, circ = P[9:]
     T = U.shape[0]
     N = goal.shape[0]
     n = 4 * N
@@ -310,7 +236,8 @@ def _derivs(X, U, C, ct, h, P, lam, mu, lam_t, mu_t, lam_eq, mu_eq, gz, Hz, Fc, 
             F[i, 1] = tv * math.cos(th)
             F[i, 2] = ts * math.cos(th)
             F[i, 3] = ts * math.sin(th)
-        _cons(x, k, T, radius, v_min, v_max, active, bnd, circ, C[k], Jt, True)
+        _cons(x, k, radius, v_min, v_max, active, bnd, circ, C[k])
+        _cons_jacobian(x, k, radius, active, circ, Jt)
         for q in range(nc):
             f = max(0.0, lam[k, q] + mu[k, q] * C[k, q])
             if f > 0:
@@ -329,7 +256,8 @@ def _derivs(X, U, C, ct, h, P, lam, mu, lam_t, mu_t, lam_eq, mu_eq, gz, Hz, Fc, 
             w = active[i] * Qf[i, q]
             vx[4 * i + q] = 2.0 * w * (xT[4 * i + q] - goal[i, q])
             vxx[4 * i + q, 4 * i + q] = 2.0 * w
-    _cons(xT, T, T, radius, v_min, v_max, active, bnd, circ, ct, Jt, True)
+    _cons(xT, T, radius, v_min, v_max, active, bnd, circ, ct)
+    _cons_jacobian(xT, T, radius, active, circ, Jt)
     for q in range(ct.shape[0]):
         f = max(0.0, lam_t[q] + mu_t[q] * ct[q])
         if f > 0:
@@ -469,31 +397,10 @@ def _backward(gz, Hz, Fc, ts, vx0, vxx0, reg, U, lo, hi, S, W):
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def _stage_fused(x, u, k, P, c, lam_k, mu_k):
-    """Stage cost, constraints (into ``c``) and their PHR term, in one pass: the pair
-    distance serves both the collision cost and the body constraint."""
-    (
-        goal,
-        Q,
-        R,
-        B,
-        Qf,
-        eq_on,
-        radius,
-        v_min,
-        v_max,
-        u_min,
-        u_max,
-        active,
-        d_safe,
-        D,
-        ts,
-        bnd,
-        circ,
-    ) = P
+    """Stage cost, constraints (into ``c``) and their PHR term."""
+    goal, Q, R, B, Qf, eq_on, radius, v_min, v_max = P[:9]
+    u_min, u_max, active, d_safe, D, ts, bnd, circ = P[9:]
     N = goal.shape[0]
-    M = circ.shape[0]
-    vel_on = k >= 1
-    pos_on = k >= 2
     cost = 0.0
     for i in range(N):
         uu = R[i, 0] * u[2 * i] ** 2 + R[i, 1] * u[2 * i + 1] ** 2
@@ -505,47 +412,15 @@ def _stage_fused(x, u, k, P, c, lam_k, mu_k):
             cost += t + uu + B[i] * max(-x[4 * i + 3], 0.0)
         else:
             cost += uu
-    o = 0
-    for i in range(N):
-        on = active[i] > 0 and vel_on
-        v = x[4 * i + 3]
-        c[o] = v_min[i] - v if on else INACTIVE
-        c[o + 1] = v - v_max[i] if on else INACTIVE
-        o += 2
-    for i in range(N):
-        on = active[i] > 0 and pos_on
-        px, py = x[4 * i], x[4 * i + 1]
-        r = radius[i]
-        if on:
-            c[o] = r - (px - bnd[0])
-            c[o + 1] = r - (py - bnd[1])
-            c[o + 2] = r - (bnd[2] - px)
-            c[o + 3] = r - (bnd[3] - py)
-        else:
-            c[o] = c[o + 1] = c[o + 2] = c[o + 3] = INACTIVE
-        o += 4
-    for i in range(N):
-        on = active[i] > 0 and pos_on
-        px, py = x[4 * i], x[4 * i + 1]
-        for q in range(M):
-            if on:
-                dx, dy = px - circ[q, 0], py - circ[q, 1]
-                c[o] = radius[i] - (math.sqrt(dx * dx + dy * dy + EPS) - circ[q, 2])
-            else:
-                c[o] = INACTIVE
-            o += 1
     p = 0
     for i in range(N):
         for j in range(i + 1, N):
-            both = active[i] * active[j] > 0
-            dx, dy = x[4 * i] - x[4 * j], x[4 * i + 1] - x[4 * j + 1]
-            d = math.sqrt(dx * dx + dy * dy + EPS)
-            if both:
-                gap = min(d - d_safe[p], 0.0)
+            if active[i] * active[j] > 0:
+                dx, dy = x[4 * i] - x[4 * j], x[4 * i + 1] - x[4 * j + 1]
+                gap = min(math.sqrt(dx * dx + dy * dy + EPS) - d_safe[p], 0.0)
                 cost += D[p] * gap * gap
-            c[o] = radius[i] + radius[j] - d if both and pos_on else INACTIVE
-            o += 1
             p += 1
+    _cons(x, k, radius, v_min, v_max, active, bnd, circ, c)
     phr = 0.0
     for q in range(c.shape[0]):
         lq = lam_k[q]
@@ -558,25 +433,8 @@ def _stage_fused(x, u, k, P, c, lam_k, mu_k):
 @nb.njit(cache=True, error_model="numpy")
 def _trial(X, U, S, alpha, lo, hi, P, lam, mu, lam_t, mu_t, lam_eq, mu_eq, Xn, Un, Cn, ctn, hn, dx):
     """Forward pass at step ``alpha`` with its objective and merit, in one sweep."""
-    (
-        goal,
-        Q,
-        R,
-        B,
-        Qf,
-        eq_on,
-        radius,
-        v_min,
-        v_max,
-        u_min,
-        u_max,
-        active,
-        d_safe,
-        D,
-        ts,
-        bnd,
-        circ,
-    ) = P
+    goal, Q, R, B, Qf, eq_on, radius, v_min, v_max = P[:9]
+    u_min, u_max, active, d_safe, D, ts, bnd, circ = P[9:]
     T, m = U.shape
     n = X.shape[1]
     N = n // 4
@@ -641,25 +499,8 @@ def solve(P, x0, U0, lam, mu, lam_t, mu_t, lam_eq, mu_eq, reg0, max_iter, cfg):
         n_alphas,
         armijo,
     ) = cfg
-    (
-        goal,
-        Q,
-        R,
-        B,
-        Qf,
-        eq_on,
-        radius,
-        v_min,
-        v_max,
-        u_min,
-        u_max,
-        active,
-        d_safe,
-        D,
-        ts,
-        bnd,
-        circ,
-    ) = P
+    goal, Q, R, B, Qf, eq_on, radius, v_min, v_max = P[:9]
+    u_min, u_max, active, d_safe, D, ts, bnd, circ = P[9:]
     T, m = U0.shape
     n = x0.shape[0]
     nz = n + m
@@ -672,26 +513,27 @@ def solve(P, x0, U0, lam, mu, lam_t, mu_t, lam_eq, mu_eq, reg0, max_iter, cfg):
     for k in range(T):
         for i in range(m):
             U[k, i] = min(max(U0[k, i], lo[i]), hi[i])
-    X = np.empty((T + 1, n))
-    X[0] = x0
-    for k in range(T):
-        _dyn(X[k], U[k], ts, X[k + 1])
     C = np.empty((T, nc))
     ct = np.empty(nc)
     h = np.empty(n)
     Jt = np.zeros((n, nc))
-    cost = _values(X, U, P, C, ct, h, Jt)
-    merit = _merit(cost, C, ct, h, lam, mu, lam_t, mu_t, lam_eq, mu_eq)
-    # trial buffers
-    Xn, Un = np.empty_like(X), np.empty_like(U)
-    Cn, ctn, hn = np.empty_like(C), np.empty_like(ct), np.empty_like(h)
     dx = np.empty(n)
+    # the starting point: a trial with no step from a zero reference is the rollout of U
+    S = np.zeros((T, m, 1 + n))
+    Xn = np.zeros((T + 1, n))
+    Xn[0] = x0
+    X, Un = np.empty_like(Xn), np.empty_like(U)
+    cost, merit = _trial(
+        Xn, U, S, 0.0, lo, hi, P, lam, mu, lam_t, mu_t, lam_eq, mu_eq, X, Un, C, ct, h, dx
+    )
+    U, Un = Un, U
+    # trial buffers
+    Cn, ctn, hn = np.empty_like(C), np.empty_like(ct), np.empty_like(h)
     gz = np.empty((T, nz))
     Hz = np.empty((T, nz, nz))
     Fc = np.empty((T, n // 4, 4))
     vx = np.empty(n)
     vxx = np.empty((n, n))
-    S = np.empty((T, m, 1 + n))
     W = (
         np.empty(n),
         np.empty((n, n)),
