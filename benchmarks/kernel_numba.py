@@ -229,7 +229,7 @@ def _derivs(X, U, C, ct, h, P, lam, mu, lam_t, mu_t, lam_eq, mu_eq, gz, Hz, Fc, 
                     H[a_ + 1, b_] += sgn * hxy
                     H[a_ + 1, b_ + 1] += sgn * hyy
                 p += 1
-        for i in range(N):  # the varying entries of A: [A B]^T is 1 / ts elsewhere
+        for i in range(N):  # the entries of A that vary; the rest of [A B] is 1, ts or 0
             th, v = x[4 * i + 2], x[4 * i + 3]
             tv = ts * v
             F[i, 0] = -tv * math.sin(th)
