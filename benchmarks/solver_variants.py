@@ -1,0 +1,179 @@
+"""Closed-loop A/B of closed-loop solver settings: outcomes, arrival times, iterations, speed.
+
+Every change to the solver's iterations moves knife-edge outcomes (README, "Benchmarks"), so
+a faster setting has to be judged on the published cases and on fresh random ones, not on
+replayed solves alone. This script runs the ``ipg`` planner with the default
+:data:`ipgsim.planners.CLOSED_LOOP_SOLVER` and with each variant you name, on the same
+cases, in two worker processes (each on a CPU of its own), and prints one JSON object as its
+last line: per variant the success / deadlock / collision counts, the mean completion time of
+its successes, iterations and wall milliseconds per step, and the cases that did not succeed.
+
+Usage::
+
+    python benchmarks/solver_variants.py --variant cap=penalty_max=1e4 \\
+        [--variant NAME=KEY=VALUE[,KEY=VALUE...]] [--cases paper|random] [--count N]
+        [--seed S] [--time-limit 10] [--jobs 2]
+
+Each worker compiles and runs two published cases with every variant before its timed
+episodes, so compilation stays out of the per-step figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import multiprocessing as mp
+import sys
+import time
+from dataclasses import fields, replace
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    """``NAME=KEY=VALUE[,KEY=VALUE...]`` -> (name, SolverConfig overrides)."""
+    from ipgsim.planners import CLOSED_LOOP_SOLVER
+
+    name, sep, rest = text.partition("=")
+    if not sep or not name or not rest:
+        raise ValueError(f"--variant {text!r}: expected NAME=KEY=VALUE[,KEY=VALUE...]")
+    known = {f.name for f in fields(CLOSED_LOOP_SOLVER)}
+    out: dict = {}
+    for item in rest.split(","):
+        key, sep, value = item.partition("=")
+        if not sep or key not in known:
+            raise ValueError(f"--variant {text!r}: {key!r} is not a SolverConfig field")
+        default = getattr(CLOSED_LOOP_SOLVER, key)
+        if value == "None":
+            out[key] = None
+        elif isinstance(default, float):
+            out[key] = float(value)
+        else:  # int fields (max_outer_eq may be None)
+            out[key] = int(float(value))
+    return name, out
+
+
+@functools.lru_cache(1)
+def _cases(kind: str, count: int, seed: int):
+    from ipgsim import scenarios
+
+    if kind == "paper":
+        return scenarios.paper_cases()[:count]
+    return scenarios.random_narrow_way(count, seed)
+
+
+_VARIANTS: dict[str, dict] = {}
+_SPEC: tuple = ()
+
+
+def _episode(case: int, name: str, time_limit: float) -> dict:
+    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
+    from ipgsim.sim import SimConfig, run
+
+    solver = replace(CLOSED_LOOP_SOLVER, **_VARIANTS[name])
+    cfg = SimConfig(max_time=time_limit, planner=PlannerConfig(solver=solver))
+    sc = _cases(*_SPEC)[case]
+    t = time.perf_counter()
+    ep = run(sc.with_method("ipg"), cfg)
+    wall = time.perf_counter() - t
+    o = ep.outcome()
+    return {
+        "case": sc.name,
+        "variant": name,
+        "status": o.status,
+        "completion_s": o.completion_time,
+        "wall_s": wall,
+        "steps": ep.n_steps,
+        "iterations": float(ep.iterations.sum()),
+    }
+
+
+def _setup(variants, spec, time_limit, cores) -> None:
+    global _VARIANTS, _SPEC
+    from ipgsim import executors
+
+    executors.worker_setup("", core=None if cores is None else cores.get(timeout=5))
+    _VARIANTS, _SPEC = dict(variants), spec
+    from ipgsim import scenarios
+    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
+    from ipgsim.sim import SimConfig, run
+
+    for over in _VARIANTS.values():  # compile every shape, rescues too, untimed
+        solver = replace(CLOSED_LOOP_SOLVER, **over)
+        for sc in scenarios.paper_cases()[:2]:
+            run(
+                sc.with_method("ipg"),
+                SimConfig(max_time=time_limit, planner=PlannerConfig(solver=solver)),
+            )
+
+
+def _task(item) -> dict:
+    return _episode(*item)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME=KEY=VALUE[,...]")
+    ap.add_argument("--cases", choices=("paper", "random"), default="paper")
+    ap.add_argument("--count", type=int, default=20, help="cases (paper: the first N of 20)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random cases")
+    ap.add_argument("--time-limit", type=float, default=10.0)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    try:
+        variants = [("default", {})] + [parse_variant(v) for v in args.variant]
+    except ValueError as e:
+        sys.exit(str(e))
+    names = [n for n, _ in variants]
+    if len(set(names)) != len(names):
+        sys.exit("variant names must differ (and not be 'default')")
+    spec = (args.cases, args.count, args.seed)
+    n_cases = len(_cases(*spec))
+    items = [(i, n, args.time_limit) for i in range(n_cases) for n in names]
+
+    ctx = mp.get_context("spawn")
+    from ipgsim.executors import worker_cores
+
+    cores = None
+    if worker_cores(args.jobs):
+        cores = ctx.Queue()
+        for c in worker_cores(args.jobs):
+            cores.put(c)
+    t0 = time.perf_counter()
+    results = []
+    init = (variants, spec, args.time_limit, cores)
+    with ctx.Pool(args.jobs, initializer=_setup, initargs=init) as pool:
+        for k, r in enumerate(pool.imap_unordered(_task, items)):
+            results.append(r)
+            log(f"{k + 1}/{len(items)} {r['variant']} {r['case']}: {r['status']}")
+    out: dict = {
+        "cases": args.cases,
+        "count": n_cases,
+        "seed": args.seed if args.cases == "random" else None,
+        "time_limit": args.time_limit,
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "variants": {},
+    }
+    for name, over in variants:
+        rs = [r for r in results if r["variant"] == name]
+        status = [r["status"] for r in rs]
+        done = [r["completion_s"] for r in rs if r["status"] == "success"]
+        steps = sum(r["steps"] for r in rs)
+        out["variants"][name] = {
+            "solver": over,
+            "success": status.count("success"),
+            "deadlock": status.count("deadlock"),
+            "collision": status.count("collision"),
+            "mean_completion_s": round(sum(done) / len(done), 3) if done else None,
+            "iterations_per_step": round(sum(r["iterations"] for r in rs) / max(steps, 1), 2),
+            "ms_per_step": round(1e3 * sum(r["wall_s"] for r in rs) / max(steps, 1), 2),
+            "not_success": sorted((r["case"], r["status"]) for r in rs if r["status"] != "success"),
+        }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
