@@ -43,6 +43,7 @@ except ImportError:
     sys.exit("kernel_numba.py needs numba: .venv/bin/pip install -e '.[bench]'")
 import numpy as np  # noqa: E402
 
+from _meta import solver_overrides  # noqa: E402
 from ipgsim import planners, scenarios  # noqa: E402
 from ipgsim.sim import SimConfig, run  # noqa: E402
 
@@ -684,23 +685,6 @@ def cfg_tuple(c) -> tuple:
     )
 
 
-def _options(cfg, items: list[str]) -> dict:
-    """``KEY=VALUE`` strings as SolverConfig field values (typed as the defaults are)."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not hasattr(cfg, key):
-            sys.exit(f"--option {item!r}: expected KEY=VALUE with KEY a SolverConfig field")
-        default = getattr(cfg, key)
-        if value == "None":
-            out[key] = None
-        elif isinstance(default, float):
-            out[key] = float(value)
-        else:  # int fields (max_outer_eq's default may be None)
-            out[key] = int(float(value))
-    return out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=5, help="published cases to record")
@@ -714,6 +698,10 @@ def main() -> None:
         "penalty_max=1e5; recorded penalties above a lowered cap are clipped to it",
     )
     args = ap.parse_args()
+    try:
+        options = solver_overrides(args.option)
+    except ValueError as e:
+        sys.exit(f"--option {e}")
 
     from ipgsim import ilqr
     from ipgsim.game import GAME
@@ -735,7 +723,6 @@ def main() -> None:
 
     config = captured[0][3]
     rec = config.solver  # the warm starts are the recorded ones
-    options = _options(rec, args.option)
     cfg = replace(rec, **options)
     prepare = planners._batched(rec, config.warm_duals, planners.row_mode(config))[0]
     vsolve = planners._batched(cfg, config.warm_duals, planners.row_mode(config))[1]

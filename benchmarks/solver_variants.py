@@ -26,7 +26,7 @@ import json
 import multiprocessing as mp
 import sys
 import time
-from dataclasses import fields, replace
+from dataclasses import replace
 
 
 def log(msg: str) -> None:
@@ -35,25 +35,15 @@ def log(msg: str) -> None:
 
 def parse_variant(text: str) -> tuple[str, dict]:
     """``NAME=KEY=VALUE[,KEY=VALUE...]`` -> (name, SolverConfig overrides)."""
-    from ipgsim.planners import CLOSED_LOOP_SOLVER
+    from _meta import solver_overrides
 
     name, sep, rest = text.partition("=")
     if not sep or not name or not rest:
         raise ValueError(f"--variant {text!r}: expected NAME=KEY=VALUE[,KEY=VALUE...]")
-    known = {f.name for f in fields(CLOSED_LOOP_SOLVER)}
-    out: dict = {}
-    for item in rest.split(","):
-        key, sep, value = item.partition("=")
-        if not sep or key not in known:
-            raise ValueError(f"--variant {text!r}: {key!r} is not a SolverConfig field")
-        default = getattr(CLOSED_LOOP_SOLVER, key)
-        if value == "None":
-            out[key] = None
-        elif isinstance(default, float):
-            out[key] = float(value)
-        else:  # int fields (max_outer_eq may be None)
-            out[key] = int(float(value))
-    return name, out
+    try:
+        return name, solver_overrides(rest.split(","))
+    except ValueError as e:
+        raise ValueError(f"--variant {text!r}: {e}") from None
 
 
 @functools.lru_cache(1)
