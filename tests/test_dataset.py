@@ -155,7 +155,9 @@ def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path, jax_cache,
         generate(SPEC, tmp_path, ex)
     assert _shas(tmp_path) == _shas(reference)
     workers = {e["worker"] for e in read_manifest(tmp_path)["shards"]}
-    assert len(workers) >= 1 and all(w.rsplit(":", 1)[1] != str(os.getpid()) for w in workers)
+    # both worker processes ran shards (a worker is "host:pid"): the scheduler hands the five
+    # tasks to both idle workers at once, and each task outlasts the hand-out
+    assert len(workers) == 2 and all(w.rsplit(":", 1)[1] != str(os.getpid()) for w in workers)
 
 
 def test_joining_a_dask_scheduler_by_address_gives_the_same_bytes(tmp_path, jax_cache):
@@ -177,8 +179,8 @@ def test_joining_a_dask_scheduler_by_address_gives_the_same_bytes(tmp_path, jax_
             generate(spec, tmp_path / "joined", ex)
     assert _shas(tmp_path / "joined") == _shas(here)
     workers = {e["worker"] for e in read_manifest(tmp_path / "joined")["shards"]}
-    # the cluster ran them (a worker is "host:pid")
-    assert workers and all(w.rsplit(":", 1)[1] != str(os.getpid()) for w in workers)
+    # both of the cluster's workers ran them (a worker is "host:pid")
+    assert len(workers) == 2 and all(w.rsplit(":", 1)[1] != str(os.getpid()) for w in workers)
     for f in sorted(p.name for p in here.glob("*.parquet")):
         assert (tmp_path / "joined" / f).read_bytes() == (here / f).read_bytes()
 

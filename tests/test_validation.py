@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -545,6 +546,11 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: cannot reach --dask foo: ",
         ),
         (
+            ["generate", "narrow_way", "--dask", "tcp://127.0.0.1:1", "--dask-timeout", "nan"]
+            + ["--out", "g"],
+            "error: --dask-timeout must be a number of seconds > 0, not nan",
+        ),
+        (
             ["generate", "narrow_way", "--dask", "", "--out", "g"],
             "error: --dask needs 'local' or a scheduler address tcp://host:port",
         ),
@@ -559,6 +565,27 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         assert code == 2 and err.startswith(message), (args, err)
         assert "Traceback" not in err
     assert list(work.iterdir()) == []
+
+
+def test_a_scheduler_nobody_answers_at_is_refused_after_the_dask_timeout(
+    monkeypatch, capsys, tmp_path
+):
+    import socket
+
+    with socket.socket() as sock:  # a port that was free a moment ago: nobody listens there
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    monkeypatch.chdir(tmp_path)
+    address = f"tcp://127.0.0.1:{port}"
+    t0 = time.perf_counter()
+    code, out, err = _main(
+        monkeypatch, capsys, "generate", "narrow_way", "--dask", address, "--dask-timeout", "1",
+        "--out", "g",
+    )  # fmt: skip
+    assert code == 2 and err.startswith(f"error: cannot reach --dask {address}: "), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert time.perf_counter() - t0 < 15  # Dask's own connect timeout is 30 s
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_outputs_that_cannot_be_written_are_refused_before_any_work(monkeypatch, capsys, tmp_path):

@@ -608,6 +608,9 @@ def generate(
         str | None,
         typer.Option(help="'local' (a LocalCluster) or a scheduler address tcp://host:port."),
     ] = None,
+    dask_timeout: Annotated[
+        float, typer.Option(help="Seconds to wait for the --dask scheduler to answer.")
+    ] = 10.0,
     resume: Annotated[bool, typer.Option(help="Complete an interrupted dataset in --out.")] = False,
     force: Annotated[bool, typer.Option(help="Replace a dataset already in --out.")] = False,
     agents: Annotated[int | None, typer.Option(help="Agents (circle_swap, corridor).")] = None,
@@ -640,9 +643,9 @@ def generate(
             f"finished shards are kept in {out}; the same command with --resume completes it"
         )
         where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
-        # a scheduler nobody answers at is refused only after Dask's connect timeout (30 s)
+        # a scheduler nobody answers at is refused only after --dask-timeout
         with err.status(f"{where}...") if dask else contextlib.nullcontext():
-            ex = dataset.open_executor(jobs, dask)
+            ex = dataset.open_executor(jobs, dask, dask_timeout)
         with ex, _progress() as prog:
             task = prog.add_task(f"{scenario} ({ex.label})", total=None)
             manifest = dataset.generate(

@@ -733,19 +733,24 @@ def spec_from_options(
     return spec
 
 
-def open_executor(jobs: int | None = None, dask: str | None = None) -> Executor:
-    """The executor of ``--jobs`` / ``--dask``: ``--dask local`` defaults to one worker per
-    CPU, everything else to one process. With one local process the work runs here, with
-    the workers' single-thread settings (so it shares their compilation cache entries)."""
+def open_executor(
+    jobs: int | None = None, dask: str | None = None, dask_timeout: float = 10.0
+) -> Executor:
+    """The executor of ``--jobs`` / ``--dask`` / ``--dask-timeout`` (seconds to wait for a
+    scheduler to answer): ``--dask local`` defaults to one worker per CPU, everything else to
+    one process. With one local process the work runs here, with the workers' single-thread
+    settings (so it shares their compilation cache entries)."""
     from ipgsim.executors import make_executor, worker_setup
 
     if jobs is not None and jobs < 1:
         raise DatasetError("--jobs must be at least 1")
     if dask is not None and not dask.strip():  # an unset shell variable, not "no Dask"
         raise DatasetError("--dask needs 'local' or a scheduler address tcp://host:port")
+    if not (math.isfinite(dask_timeout) and dask_timeout > 0):
+        raise DatasetError(f"--dask-timeout must be a number of seconds > 0, not {dask_timeout}")
     if dask:
         try:
-            return make_executor(jobs or (os.cpu_count() or 1), dask)
+            return make_executor(jobs or (os.cpu_count() or 1), dask, dask_timeout=dask_timeout)
         except (OSError, ValueError, TimeoutError) as e:  # a bad address, nobody listening
             where = "start a local Dask cluster" if dask == "local" else f"reach --dask {dask}"
             raise DatasetError(f"cannot {where}: {e}") from None

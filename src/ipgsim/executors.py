@@ -331,11 +331,18 @@ class PoolExecutor(Executor):
 
 class DaskExecutor(Executor):
     """``dask.distributed``: ``address = "local"`` starts a ``LocalCluster`` of ``jobs``
-    process workers (one thread each); any other address joins that scheduler."""
+    process workers (one thread each); any other address joins that scheduler, giving up
+    after ``timeout`` seconds (Dask's own default is 30 s) when nobody answers there."""
 
     kind = "dask"
 
-    def __init__(self, address: str = "local", jobs: int = 2, cache: str | None = None):
+    def __init__(
+        self,
+        address: str = "local",
+        jobs: int = 2,
+        cache: str | None = None,
+        timeout: float = 10.0,
+    ):
         try:
             from distributed import Client, LocalCluster
         except ImportError as e:  # pragma: no cover - dask is a dependency
@@ -362,7 +369,7 @@ class DaskExecutor(Executor):
             self.cache = cache
             self.shared_fs = False
             self._pin = False  # someone else's machines: their owner decides placement
-            self._client = Client(address)
+            self._client = Client(address, timeout=timeout)
         info = self._client.scheduler_info()
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
 
@@ -399,14 +406,19 @@ class DaskExecutor(Executor):
                 self._cluster.close()
 
 
-def make_executor(jobs: int = 1, dask: str | None = None, cache: str | None = None) -> Executor:
+def make_executor(
+    jobs: int = 1,
+    dask: str | None = None,
+    cache: str | None = None,
+    dask_timeout: float = 10.0,
+) -> Executor:
     """``dask`` given: a :class:`DaskExecutor` (``"local"`` with ``jobs`` workers, or a
-    scheduler address); else :class:`SerialExecutor` for ``jobs = 1`` and
-    :class:`PoolExecutor` for more."""
+    scheduler address, waited for at most ``dask_timeout`` seconds); else
+    :class:`SerialExecutor` for ``jobs = 1`` and :class:`PoolExecutor` for more."""
     if jobs < 1:
         raise ValueError("--jobs must be at least 1")
     if dask:
-        return DaskExecutor(dask, max(jobs, 1), cache)
+        return DaskExecutor(dask, max(jobs, 1), cache, dask_timeout)
     if jobs == 1:
         return SerialExecutor()
     return PoolExecutor(jobs, cache)
