@@ -929,3 +929,25 @@ def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tm
     assert err.splitlines()[-1] == (
         f"aborted; finished shards are kept in {out}; the same command with --resume completes it"
     )
+
+
+def test_planner_options_that_no_agent_of_the_run_reads_get_a_note(capsys):
+    """``--neighbors`` / ``--obstacle-agents`` shape only IPG agents' games: set for a run
+    without one, they get a one-line note on stderr (the run goes on)."""
+    from ipgsim.planners import PlannerConfig
+
+    cli._note_ipg_only(PlannerConfig(max_neighbors=2), ["vanilla", "vanilla"])
+    err = capsys.readouterr().err
+    assert err == (
+        "note: --neighbors only shapes the games of ipg agents, and this run has none "
+        "(vanilla): no effect\n"
+    )
+    cli._note_ipg_only(PlannerConfig(max_neighbors=None, max_obstacle_agents=1), ["brake"])
+    assert capsys.readouterr().err.startswith("note: --neighbors and --obstacle-agents only shape")
+    for planner, methods in (
+        (PlannerConfig(max_neighbors=2), ["vanilla", "ipg"]),  # an IPG agent reads it
+        (PlannerConfig(), ["vanilla"]),  # the defaults: nothing was asked for
+        (PlannerConfig(row_solves="map"), ["brake"]),  # every planner reads --row-solves
+    ):
+        cli._note_ipg_only(planner, methods)
+        assert capsys.readouterr().err == ""

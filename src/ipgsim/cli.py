@@ -236,6 +236,29 @@ def _planner(row_solves: str, obstacle_agents: str = "0", neighbors: str = "4"):
     )
 
 
+def _note_ipg_only(planner, methods) -> None:
+    """A note on stderr when ``--neighbors`` / ``--obstacle-agents`` were set away from their
+    defaults but no agent of the run is an IPG agent, the only planner that reads them (the
+    run goes on: the settings are harmless, only without effect)."""
+    from ipgsim.planners import PlannerConfig
+
+    default = PlannerConfig()
+    given = [
+        option
+        for option, field in (
+            ("--neighbors", "max_neighbors"),
+            ("--obstacle-agents", "max_obstacle_agents"),
+        )
+        if getattr(planner, field) != getattr(default, field)
+    ]
+    methods = list(dict.fromkeys(methods))
+    if given and "ipg" not in methods:
+        _print_error(
+            f"note: {' and '.join(given)} only shape{'s' * (len(given) == 1)} the games of ipg "
+            f"agents, and this run has none ({', '.join(methods)}): no effect"
+        )
+
+
 def _planner_options(planner) -> dict[str, object]:
     """The planner options of a run as the CLI takes them (``None`` shown as 'all'), so the
     run can be repeated from its ``summary.json``."""
@@ -639,6 +662,7 @@ def generate(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
         )
         dataset.check_out(spec, out, resume, force)
+        _note_ipg_only(sim.planner, spec.methods)
         _ON_ABORT["hint"] = (
             f"finished shards are kept in {out}; the same command with --resume completes it"
         )
@@ -812,6 +836,7 @@ def run_cmd(
         _check_seed(seed)
     planner = _planner(row_solves, obstacle_agents, neighbors)
     sc = _load_for_cli(scenario, method, time_limit)
+    _note_ipg_only(planner, sc.planners)
     label = method or io.method_label(sc)
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
     _check_out(out, force)
