@@ -24,25 +24,54 @@ def run_meta(t0: float, **settings) -> dict:
     }
 
 
+def _typed(item: str, value: str, default):
+    """``value`` typed as ``default`` is (``None`` for ``None``)."""
+    if value == "None":
+        return None
+    if isinstance(default, bool):
+        if value not in ("True", "False"):
+            raise ValueError(f"{item!r}: expected True or False")
+        return value == "True"
+    if isinstance(default, float):
+        return float(value)
+    if isinstance(default, int) or default is None:  # int fields (some default to None)
+        return int(float(value))
+    return value  # str / Literal fields
+
+
 def solver_overrides(items: list[str]) -> dict:
     """``KEY=VALUE`` strings as :class:`ipgsim.ilqr.SolverConfig` field values, typed as the
     closed loop's defaults are (``None`` for ``None``). Raises ``ValueError`` naming the bad
     item."""
+    return setting_overrides(items, planner_fields=False)[0]
+
+
+def setting_overrides(items: list[str], planner_fields: bool = True) -> tuple[dict, dict]:
+    """``KEY=VALUE`` strings as ``(SolverConfig overrides, PlannerConfig overrides)``: a KEY
+    names a field of the closed loop's :class:`ipgsim.ilqr.SolverConfig` or (with
+    ``planner_fields``) of :class:`ipgsim.planners.PlannerConfig` (``rescue_iter``,
+    ``plan_tol``, ...), typed as its default is. Raises ``ValueError`` naming the bad item."""
     from dataclasses import fields
 
-    from ipgsim.planners import CLOSED_LOOP_SOLVER
+    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
 
-    known = {f.name for f in fields(CLOSED_LOOP_SOLVER)}
-    out: dict = {}
+    planner_default = PlannerConfig()
+    known_solver = {f.name for f in fields(CLOSED_LOOP_SOLVER)}
+    known_planner = {f.name for f in fields(PlannerConfig)} - {"solver"}
+    if not planner_fields:
+        known_planner = set()
+    what = "a SolverConfig or PlannerConfig field" if planner_fields else "a SolverConfig field"
+    solver: dict = {}
+    planner: dict = {}
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep or key not in known:
-            raise ValueError(f"{item!r}: expected KEY=VALUE with KEY a SolverConfig field")
-        default = getattr(CLOSED_LOOP_SOLVER, key)
-        if value == "None":
-            out[key] = None
-        elif isinstance(default, float):
-            out[key] = float(value)
-        else:  # int fields (max_outer_eq's default may be None)
-            out[key] = int(float(value))
-    return out
+        if not sep or key not in known_solver | known_planner:
+            raise ValueError(f"{item!r}: expected KEY=VALUE with KEY {what}")
+        try:
+            if key in known_solver:
+                solver[key] = _typed(item, value, getattr(CLOSED_LOOP_SOLVER, key))
+            else:
+                planner[key] = _typed(item, value, getattr(planner_default, key))
+        except ValueError as e:
+            raise ValueError(e if str(e).startswith(repr(item)) else f"{item!r}: {e}") from None
+    return solver, planner

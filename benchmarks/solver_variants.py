@@ -1,10 +1,13 @@
-"""Closed-loop A/B of closed-loop solver settings: outcomes, arrival times, iterations, speed.
+"""Closed-loop A/B of closed-loop solver and planner settings: outcomes, arrival times,
+iterations, speed.
 
 Every change to the solver's iterations moves knife-edge outcomes (README, "Benchmarks"), so
 a faster setting has to be judged on the published cases and on fresh random ones, not on
 replayed solves alone. This script runs the ``ipg`` planner with the default
 :data:`ipgsim.planners.CLOSED_LOOP_SOLVER` and with each variant you name, on the same
-cases, in two worker processes (each on a CPU of its own), and prints one JSON object as its
+cases, in two worker processes (each on a CPU of its own); a variant's KEY is a field of
+:class:`ipgsim.ilqr.SolverConfig` or of :class:`ipgsim.planners.PlannerConfig` (for example
+``rescue_iter``). It prints one JSON object as its
 last line: per variant the success / deadlock / collision counts, the mean completion time of
 its successes, iterations and wall milliseconds per step, and the cases that did not succeed.
 
@@ -33,15 +36,15 @@ def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def parse_variant(text: str) -> tuple[str, dict]:
-    """``NAME=KEY=VALUE[,KEY=VALUE...]`` -> (name, SolverConfig overrides)."""
-    from _meta import solver_overrides
+def parse_variant(text: str) -> tuple[str, tuple[dict, dict]]:
+    """``NAME=KEY=VALUE[,KEY=VALUE...]`` -> (name, (SolverConfig, PlannerConfig overrides))."""
+    from _meta import setting_overrides
 
     name, sep, rest = text.partition("=")
     if not sep or not name or not rest:
         raise ValueError(f"--variant {text!r}: expected NAME=KEY=VALUE[,KEY=VALUE...]")
     try:
-        return name, solver_overrides(rest.split(","))
+        return name, setting_overrides(rest.split(","))
     except ValueError as e:
         raise ValueError(f"--variant {text!r}: {e}") from None
 
@@ -55,16 +58,21 @@ def _cases(kind: str, count: int, seed: int):
     return scenarios.random_narrow_way(count, seed)
 
 
-_VARIANTS: dict[str, dict] = {}
+_VARIANTS: dict[str, tuple[dict, dict]] = {}
 _SPEC: tuple = ()
 
 
-def _episode(case: int, name: str, time_limit: float) -> dict:
+def _planner(over: tuple[dict, dict]):
     from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
+
+    solver, planner = over
+    return PlannerConfig(solver=replace(CLOSED_LOOP_SOLVER, **solver), **planner)
+
+
+def _episode(case: int, name: str, time_limit: float) -> dict:
     from ipgsim.sim import SimConfig, run
 
-    solver = replace(CLOSED_LOOP_SOLVER, **_VARIANTS[name])
-    cfg = SimConfig(max_time=time_limit, planner=PlannerConfig(solver=solver))
+    cfg = SimConfig(max_time=time_limit, planner=_planner(_VARIANTS[name]))
     sc = _cases(*_SPEC)[case]
     t = time.perf_counter()
     ep = run(sc.with_method("ipg"), cfg)
@@ -88,16 +96,11 @@ def _setup(variants, spec, time_limit, cores) -> None:
     executors.worker_setup("", core=None if cores is None else cores.get(timeout=5))
     _VARIANTS, _SPEC = dict(variants), spec
     from ipgsim import scenarios
-    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
     from ipgsim.sim import SimConfig, run
 
     for over in _VARIANTS.values():  # compile every shape, rescues too, untimed
-        solver = replace(CLOSED_LOOP_SOLVER, **over)
         for sc in scenarios.paper_cases()[:2]:
-            run(
-                sc.with_method("ipg"),
-                SimConfig(max_time=time_limit, planner=PlannerConfig(solver=solver)),
-            )
+            run(sc.with_method("ipg"), SimConfig(max_time=time_limit, planner=_planner(over)))
 
 
 def _task(item) -> dict:
@@ -114,7 +117,12 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     try:
-        variants = [("default", {})] + [parse_variant(v) for v in args.variant]
+        variants = [("default", ({}, {}))] + [parse_variant(v) for v in args.variant]
+        for name, over in variants:  # the settings' own checks, before any work
+            try:
+                _planner(over)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"--variant {name}: {e}") from None
     except ValueError as e:
         sys.exit(str(e))
     names = [n for n, _ in variants]
@@ -153,7 +161,8 @@ def main() -> None:
         done = [r["completion_s"] for r in rs if r["status"] == "success"]
         steps = sum(r["steps"] for r in rs)
         out["variants"][name] = {
-            "solver": over,
+            "solver": over[0],
+            "planner": over[1],
             "success": status.count("success"),
             "deadlock": status.count("deadlock"),
             "collision": status.count("collision"),
