@@ -157,6 +157,31 @@ def test_report_refuses_bad_input(tmp_path, monkeypatch, capsys, text, message):
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda p: p["runs"].__setitem__(1, {"case": 1}), "runs[1].case must be a name, not 1"),
+        (lambda p: p["runs"][0].pop("method"), "runs[0].method must be a name, not None"),
+        (lambda p: p["runs"][2].update(completion_time="x"), "runs[2].completion_time must be"),
+        (lambda p: p.update(time_limit="x"), "time_limit must be a number of seconds > 0"),
+        (lambda p: p.update(runs={}), "runs must be a list"),
+        (lambda p: p["methods"]["ipg"].update(success=-1), "methods.ipg.success must be a count"),
+    ],
+)
+def test_report_refuses_a_bench_result_with_wrong_fields(
+    payload, tmp_path, monkeypatch, capsys, change, message
+):
+    """Not only the keys: the fields the report reads, each named when it is wrong."""
+    bad = json.loads(json.dumps(payload))
+    change(bad)
+    src = tmp_path / "results.json"
+    src.write_text(json.dumps(bad))
+    out = tmp_path / "rep"
+    code, _, err = _main(monkeypatch, capsys, "report", str(src), "--out", str(out))
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
 def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """The Wilson score interval, written out here from its formula."""
     p = k / n

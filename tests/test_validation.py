@@ -218,6 +218,11 @@ RAW_CASES = [  # files that are not scenario data at all
         "not valid YAML: found duplicate key 'y' at line 2",
     ),
     ("python-tag", "name: !!python/object:os.system x\n", "not valid YAML"),
+    (
+        "nested-too-deeply",  # PyYAML parses recursively: Python's recursion limit
+        "agents: " + "[" * 5000 + "]" * 5000 + "\n",
+        "not a scenario: its lists or mappings are nested too deeply",
+    ),
 ]
 
 
@@ -274,7 +279,7 @@ def test_malformed_file(monkeypatch, capsys, tmp_path, name, text, message):
     code, out, err = _main(monkeypatch, capsys, "validate", str(p))
     assert code == 2 and out.startswith(f"{p}: {message}"), out
     assert err.startswith(f"error: {p}: not a valid scenario (1 problem)")
-    with pytest.raises(ScenarioError, match="not valid YAML|must be a mapping"):
+    with pytest.raises(ScenarioError, match="not valid YAML|must be a mapping|nested too deeply"):
         load_scenario(p)
 
 
@@ -556,6 +561,15 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         ),
         (["bench", "--jobs", "0", "--json", "b.json"], "error: --jobs must be at least 1"),
         (["generate", "narrow_way", "--jobs", "0", "--out", "g"], "error: --jobs must be"),
+        (
+            ["run", "narrow_way", "--out", "x" * 300],
+            "error: --out: the name xxxxxxxxxxxxxxxxxxxx... is too long (300 characters; at most",
+        ),
+        (["run", "narrow_way", "--out", f"a/{'x' * 300}/b"], "error: --out: the name xxx"),
+        (["bench", "--json", "x" * 300 + ".json"], "error: --json: the name xxx"),
+        (["generate", "narrow_way", "--out", "x" * 300], "error: --out: the name xxx"),
+        (["schema", "--out", "x" * 300], "error: --out: the name xxx"),
+        (["report", ".", "--out", "rep"], "error: .: is a folder, not a JSON file"),
         (
             ["generate", "narrow_way", "--engine", "fast", "--out", "g"],
             "error: --engine must be one of auto, loop, lockstep, not 'fast'",

@@ -84,10 +84,26 @@ REPORT_FILES = ("report.md", "outcomes.png", "extra_time.png")
 SWEEP_FILES = ("sweep.json", "sweep.png", "Q=*", "D=*", "s=*")  # a folder per SWEEP_PARAMS value
 
 
+def _check_names(path: Path, option: str) -> None:
+    """Refuse an output path with a name longer than the file system takes (the staged
+    copy's name is the last name plus 14 characters, see :func:`_staged`)."""
+    longest = 255
+    with contextlib.suppress(OSError, ValueError):
+        longest = os.pathconf(path.absolute().anchor, "PC_NAME_MAX")
+    for name, room in [(n, 0) for n in path.parent.parts] + [(path.name, 16)]:
+        if len(os.fsencode(name)) + room > longest:
+            raise UsageError(
+                f"{option}: the name {name[:20]}... is too long ({len(name)} characters; "
+                f"at most {longest - room} here)"
+            )
+
+
 def _check_writable(path: Path, option: str) -> None:
     """Refuse an output path that cannot be created: under a file, or in a folder where
-    nothing can be written (read-only, ``/proc``). Outputs are staged next to ``path``, so
-    its nearest existing parent is tried with an empty folder, removed at once."""
+    nothing can be written (read-only, ``/proc``), or with too long a name. Outputs are
+    staged next to ``path``, so its nearest existing parent is tried with an empty folder,
+    removed at once."""
+    _check_names(path, option)
     parent = path.absolute().parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -102,6 +118,7 @@ def _check_writable(path: Path, option: str) -> None:
 def _check_out(out: Path, force: bool, option: str = "--out") -> None:
     """Refuse an output folder that is a file, that cannot be written, or that exists and
     is not empty (unless ``force``): checked before any work, so a refusal costs nothing."""
+    _check_names(out, option)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{option} {out} exists and is not a folder")
     _check_writable(out, option)
@@ -354,6 +371,7 @@ def bench(
         if not (v > 0 and v < float("inf")):
             raise UsageError(f"{opt} must be a positive number of seconds, not {v}")
     if json_out is not None:
+        _check_names(json_out, "--json")
         if json_out.is_dir():
             raise UsageError(f"--json {json_out} is a folder")
         if json_out.exists() and not force:
@@ -456,6 +474,8 @@ def report(
     from ipgsim import report as rep
 
     _check_out(out, force)
+    if results.is_dir():
+        raise UsageError(f"{results}: is a folder, not a JSON file")
     try:
         payload = json.loads(results.read_text())
     except FileNotFoundError:
@@ -1027,6 +1047,7 @@ def schema(
         return
     from ipgsim import io
 
+    _check_names(out, "--out")
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder")
     _check_writable(out, "--out")

@@ -28,7 +28,8 @@ within ``arrive_tol`` (0.5 m) of its goal, not the published sum rule of Table I
 keep the per-agent rule, start from them, ``dataclasses.replace(ENV_CONFIG, max_time=30)``.
 ``info`` says ``collision`` (this agent is in one), ``arrived``,
 ``is_success`` (the same: the key Stable-Baselines3 logs), ``distance_to_goal_m``,
-``time_s`` and ``stop`` (why the run ended, else None). In :class:`ParallelNavEnv` an
+``time_s`` and ``stop`` (why the run ended, else None: also when only your agent's arrival
+ended your episode, since the others plan on). In :class:`ParallelNavEnv` an
 arrived agent leaves ``env.agents`` and brakes to a stop where it is (one that arrives fast
 stops past its goal: at 4 m/s, 4 m past, and then the recorded run's outcome, which needs
 every agent within 0.5 m at once, can read deadlock at the time limit, or ``unfinished``

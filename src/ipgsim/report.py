@@ -40,9 +40,44 @@ class ReportError(ValueError):
 
 
 def check_payload(payload: Mapping[str, Any]) -> None:
+    """Raise :class:`ReportError` naming the first field the report cannot use: the keys, the
+    time limit, each method's table row and each run's case, method and times."""
     missing = [k for k in ("methods", "runs", "time_limit") if k not in payload]
     if missing:
         raise ReportError(f"not an ipgsim bench result (missing {', '.join(missing)})")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    def bad(where: str, what: str) -> ReportError:
+        return ReportError(f"not an ipgsim bench result ({where} {what})")
+
+    t = payload["time_limit"]
+    if not (number(t) and t > 0):
+        raise bad("time_limit", f"must be a number of seconds > 0, not {t!r}")
+    methods = payload["methods"]
+    if not isinstance(methods, Mapping) or not methods:
+        raise bad("methods", "must map each method to its table row")
+    for m, row in methods.items():
+        if not isinstance(row, Mapping):
+            raise bad(f"methods.{m}", "must be a table row")
+        for key in ("success", "deadlock", "collision"):
+            v = row.get(key)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise bad(f"methods.{m}.{key}", f"must be a count, not {v!r}")
+    runs = payload["runs"]
+    if not isinstance(runs, list):
+        raise bad("runs", "must be a list")
+    for k, r in enumerate(runs):
+        if not isinstance(r, Mapping):
+            raise bad(f"runs[{k}]", "must be a run")
+        for key in ("case", "method"):
+            if not isinstance(r.get(key), str):
+                raise bad(f"runs[{k}].{key}", f"must be a name, not {r.get(key)!r}")
+        for key in ("completion_time", "collision_time"):
+            v = r.get(key)
+            if v is not None and not number(v):
+                raise bad(f"runs[{k}].{key}", f"must be seconds or null, not {v!r}")
 
 
 def _limit_key(t: float) -> str:

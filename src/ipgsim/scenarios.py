@@ -831,6 +831,11 @@ def read_scenario_data(path: str | Path) -> Any:
     except yaml.YAMLError as e:
         first = str(e).splitlines()[0] if str(e) else e.__class__.__name__
         raise ScenarioError(f"{path}: not valid YAML: {first}", source=str(path)) from None
+    except RecursionError:  # PyYAML parses nested collections recursively
+        raise ScenarioError(
+            f"{path}: not a scenario: its lists or mappings are nested too deeply",
+            source=str(path),
+        ) from None
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
