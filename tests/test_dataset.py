@@ -32,7 +32,7 @@ from ipgsim.dataset import (
     load_dataset,
     read_manifest,
 )
-from ipgsim.executors import DaskExecutor
+from ipgsim.executors import DaskExecutor, SerialExecutor
 from ipgsim.scenarios import random_narrow_way, scenario_from_dict
 
 SPEC = DatasetSpec("narrow_way", count=5, seed=3, methods=("ipg",), batch=1, time_limit=0.8)
@@ -235,6 +235,41 @@ def test_interrupted_generate_resumes_without_gaps_or_duplicates(
     eps, _ = load_dataset(out)
     assert eps.column("case_id").to_pylist() == list(range(5))
     assert "incomplete" not in caplog.text
+
+
+class _InterruptedAfter(SerialExecutor):
+    """Runs ``n`` tasks in this process, then stops as Ctrl-C would."""
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def map_unordered(self, fn, items):
+        for k, item in enumerate(items):
+            if k == self.n:
+                raise KeyboardInterrupt
+            yield k, fn(item)
+        raise KeyboardInterrupt
+
+
+def test_generate_interrupted_before_its_first_shard_leaves_nothing(reference, tmp_path):
+    """No partial output: a dataset folder this call made goes again when no shard was
+    finished; after one, the folder stays with it (and --resume completes it); a folder that
+    was there before stays."""
+    out = tmp_path / "new" / "ds"
+    with pytest.raises(KeyboardInterrupt):
+        generate(SPEC, out, _InterruptedAfter(0))
+    assert not (tmp_path / "new").exists()  # with the parent folder it made
+    with pytest.raises(KeyboardInterrupt):
+        generate(SPEC, out, _InterruptedAfter(1))
+    assert len(read_manifest(out)["shards"]) == 1
+    assert len(list(out.glob("episodes-*.parquet"))) == 1
+    generate(SPEC, out, resume=True)
+    assert _shas(out) == _shas(reference)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        generate(SPEC, mine, _InterruptedAfter(0))
+    assert mine.is_dir()
 
 
 def test_corrupt_shard_is_recomputed_on_resume(reference, tmp_path):

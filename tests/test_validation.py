@@ -929,20 +929,30 @@ def test_demo_twice_and_a_one_shard_dataset_end_to_end(monkeypatch, capsys, tmp_
 
 def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tmp_path):
     """Ctrl-C (or a kill) during ``generate`` ends with where the finished shards are and
-    that --resume completes them, as bench says of its runs."""
+    that --resume completes them, as bench says of its runs; before the first shard, that
+    none was finished (and none is kept)."""
     from ipgsim import dataset
 
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
+    def interrupted_after(shards: int):
+        def generate(*args, on_start, on_shard, **kwargs):
+            on_start(4, 0)
+            for k in range(shards):
+                on_shard({}, k + 1, 4)
+            raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "_ON_ABORT", {"hint": None})
-    monkeypatch.setattr(dataset, "generate", interrupted)
+        return generate
+
     out = tmp_path / "ds"
-    code, _, err = _main(monkeypatch, capsys, "generate", "narrow_way", "--out", str(out))
-    assert code == 130
-    assert err.splitlines()[-1] == (
-        f"aborted; finished shards are kept in {out}; the same command with --resume completes it"
-    )
+    for shards, hint in (
+        (0, "aborted; no shard was finished yet"),
+        (1, f"aborted; finished shards are kept in {out}; the same command with --resume "
+         "completes it"),
+    ):  # fmt: skip
+        monkeypatch.setattr(cli, "_ON_ABORT", {"hint": None})
+        monkeypatch.setattr(dataset, "generate", interrupted_after(shards))
+        code, _, err = _main(monkeypatch, capsys, "generate", "narrow_way", "--out", str(out))
+        assert code == 130
+        assert err.splitlines()[-1] == hint
 
 
 def test_planner_options_that_no_agent_of_the_run_reads_get_a_note(capsys):

@@ -683,9 +683,18 @@ def generate(
         )
         dataset.check_out(spec, out, resume, force)
         _note_ipg_only(sim.planner, spec.methods)
-        _ON_ABORT["hint"] = (
-            f"finished shards are kept in {out}; the same command with --resume completes it"
-        )
+        kept = f"finished shards are kept in {out}; the same command with --resume completes it"
+        _ON_ABORT["hint"] = "no shard was finished yet"
+
+        def started(total: int, done: int) -> None:
+            prog.update(task, total=total, completed=done)
+            if done:
+                _ON_ABORT["hint"] = kept
+
+        def finished(entry: dict, done: int, total: int) -> None:
+            prog.update(task, completed=done)
+            _ON_ABORT["hint"] = kept
+
         where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
         # a scheduler nobody answers at is refused only after --dask-timeout
         with err.status(f"{where}...") if dask else contextlib.nullcontext():
@@ -698,8 +707,8 @@ def generate(
                 ex,
                 resume=resume,
                 force=force,
-                on_start=lambda total, done: prog.update(task, total=total, completed=done),
-                on_shard=lambda entry, done, total: prog.update(task, completed=done),
+                on_start=started,
+                on_shard=finished,
             )
     except dataset.DatasetError as e:
         raise UsageError(str(e)) from None

@@ -581,8 +581,39 @@ def generate(
     """
     out = Path(out)
     old = check_out(spec, out, resume, force)
+    created = [p for p in (out, *out.parents) if not p.exists()]  # deepest first
     out.mkdir(parents=True, exist_ok=True)
-    executor = executor or SerialExecutor()
+    try:
+        return _generate(spec, out, old, executor or SerialExecutor(), force, on_shard, on_start)
+    except BaseException:
+        # interrupted or failed before any shard was finished: no partial output is left
+        # (the folders this call made go again; a folder that was there stays)
+        if created and not _finished_shards(out):
+            _remove_dataset(out, {})
+            _remove_stale_tmp(out)
+            with contextlib.suppress(OSError):
+                for p in created:
+                    p.rmdir()
+        raise
+
+
+def _finished_shards(out: Path) -> list:
+    """The shards the manifest in ``out`` lists (none where it is missing or unreadable)."""
+    try:
+        return list((read_manifest(out) or {}).get("shards") or [])
+    except (OSError, ValueError):
+        return []
+
+
+def _generate(
+    spec: DatasetSpec,
+    out: Path,
+    old: dict[str, Any] | None,
+    executor: Executor,
+    force: bool,
+    on_shard: Callable[[dict[str, Any], int, int], None] | None,
+    on_start: Callable[[int, int], None] | None,
+) -> dict[str, Any]:
     if old is not None and force:
         _remove_dataset(out, old)
         old = None
