@@ -11,7 +11,7 @@ import pytest
 
 from ipgsim import experiments, metrics, viz
 from ipgsim.dataset import DatasetError, DatasetSpec
-from ipgsim.families import circle_swap
+from ipgsim.families import circle_swap, corridor
 from ipgsim.metrics import OutcomeRules, steps_in, wilson_interval
 from ipgsim.planners import PlannerConfig
 from ipgsim.scenarios import (
@@ -158,9 +158,16 @@ def test_samplers_and_helpers_refuse_bad_arguments():
             NarrowWaySampler(**kw)
     with pytest.raises(ValueError, match="count and seed must be whole numbers >= 0"):
         random_narrow_way(-1, 0)
-    for n in (0, -2, 2.5):
-        with pytest.raises(ScenarioError, match="circle_swap needs a whole number of agents"):
+    for n in (0, -2, 2.5, 257, 100_000):  # a crowd beyond 256 is refused at once, not drawn
+        with pytest.raises(
+            ScenarioError, match=r"circle_swap needs a whole number of agents in 2\.\.256"
+        ):
             circle_swap(n)
+    for n in (3, 0, 258):
+        with pytest.raises(
+            ScenarioError, match=r"corridor needs an even number of agents in 2\.\.256"
+        ):
+            corridor(n)
     for k, n in ((5, 3), (-1, 3)):
         with pytest.raises(ValueError, match="need 0 <= k <= n"):
             wilson_interval(k, n)

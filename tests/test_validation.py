@@ -560,6 +560,18 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: --dask needs 'local' or a scheduler address tcp://host:port",
         ),
         (["bench", "--jobs", "0", "--json", "b.json"], "error: --jobs must be at least 1"),
+        (
+            ["bench", "--cases", "random", "--trials", "1000000000", "--json", "b.json"],
+            "error: --trials must be at most 10000, not 1000000000",
+        ),
+        (
+            ["generate", "narrow_way", "--count", "1000000000", "--out", "g"],
+            "error: --count must be at most 10000000, not 1000000000",
+        ),
+        (
+            ["generate", "circle_swap", "--agents", "100000", "--out", "g"],
+            "error: circle_swap needs a whole number of agents in 2..256, not 100000",
+        ),
         (["generate", "narrow_way", "--jobs", "0", "--out", "g"], "error: --jobs must be"),
         (
             ["run", "narrow_way", "--out", "x" * 300],

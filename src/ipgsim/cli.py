@@ -33,6 +33,7 @@ app = typer.Typer(
 )
 console = Console()
 err = Console(stderr=True)
+MAX_TRIALS = 10_000  # bench --cases random: 40 000 runs, about a day on two cores
 
 
 def _show_version(value: bool) -> None:
@@ -359,6 +360,8 @@ def bench(
     elif cases == "random":
         if trials < 1:
             raise UsageError("--trials must be at least 1")
+        if trials > MAX_TRIALS:  # the cases are drawn before the first run (~30 ms each)
+            raise UsageError(f"--trials must be at most {MAX_TRIALS}, not {trials}")
         _check_seed(seed)
         case_list = scenarios.random_narrow_way(trials, seed)
     else:
@@ -656,7 +659,9 @@ def generate(
     ] = 10.0,
     resume: Annotated[bool, typer.Option(help="Complete an interrupted dataset in --out.")] = False,
     force: Annotated[bool, typer.Option(help="Replace a dataset already in --out.")] = False,
-    agents: Annotated[int | None, typer.Option(help="Agents (circle_swap, corridor).")] = None,
+    agents: Annotated[
+        int | None, typer.Option(help="Agents (circle_swap, corridor; 2..256).")
+    ] = None,
     jitter: Annotated[
         float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
     ] = None,

@@ -82,6 +82,7 @@ log = logging.getLogger(__name__)
 FORMAT = "ipgsim-dataset"
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
+MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets (seeds)
 ENGINES = ("loop", "lockstep")
 STUCK_SPEED = 0.2  # m/s
 
@@ -165,6 +166,8 @@ class DatasetSpec:
                 raise DatasetError(f"--{name} must be a whole number, not {v!r}")
         if self.count < 1:
             raise DatasetError("--count must be at least 1")
+        if self.count > MAX_COUNT:  # the plan lists every shard up front
+            raise DatasetError(f"--count must be at most {MAX_COUNT}, not {self.count}")
         if not 0 <= self.seed <= MAX_SEED:  # SeedSequence: >= 0; the seed column: int64
             raise DatasetError(f"--seed must be a whole number in 0..{MAX_SEED}, not {self.seed}")
         if self.batch < 1:

@@ -76,6 +76,17 @@ def circle_radius(n: int) -> float:
     return 3.0 + n / 8.0
 
 
+MAX_AGENTS = 256  # a family's largest crowd (its placement checks grow with N^2)
+
+
+def _check_agents(family: str, n: object, even: bool = False) -> None:
+    """Refuse an agent count ``n`` that is not a whole number in 2..MAX_AGENTS (even)."""
+    whole = not isinstance(n, bool) and isinstance(n, int | np.integer)
+    if not whole or not 2 <= n <= MAX_AGENTS or (even and n % 2):
+        kind = "an even number" if even else "a whole number"
+        raise ScenarioError(f"{family} needs {kind} of agents in 2..{MAX_AGENTS}, not {n!r}")
+
+
 def circle_swap(
     n: int,
     rng: np.random.Generator | None = None,
@@ -86,8 +97,7 @@ def circle_swap(
     """``n`` agents on a circle swapping to their antipodes (un-jittered when ``rng`` is
     None, with ``safety`` for everyone; jittered and with drawn safety parameters otherwise).
     """
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
-        raise ScenarioError(f"circle_swap needs a whole number of agents >= 2, not {n!r}")
+    _check_agents("circle_swap", n)
     R = circle_radius(n)
     half = R + 2.5
     world = World((-half, -half, half, half))
@@ -128,8 +138,7 @@ def corridor(
 ) -> Scenario:
     """Two groups of ``n/2`` agents pass each other through a corridor with two pillars
     (un-jittered when ``rng`` is None)."""
-    if n < 2 or n % 2:
-        raise ScenarioError(f"corridor needs an even number of agents >= 2, not {n}")
+    _check_agents("corridor", n, even=True)
     g = n // 2
     cols = math.ceil(g / len(CORRIDOR_LANES))
     L = 6.0 + 1.1 * (cols - 1)  # half length
@@ -196,8 +205,6 @@ def _narrow_way(rng, name, **_):
 
 def _circle(rng, name, agents: int | None = None, **_):
     n = 8 if agents is None else int(agents)
-    if n < 2:
-        raise ScenarioError(f"circle_swap needs at least 2 agents, not {n}")
     return _redraw(lambda: circle_swap(n, rng, name), name)
 
 
