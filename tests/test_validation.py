@@ -561,6 +561,15 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         ),
         (["bench", "--jobs", "0", "--json", "b.json"], "error: --jobs must be at least 1"),
         (
+            ["bench", "--methods", "ipg,,vanilla", "--json", "b.json"],
+            "error: --methods has an empty item: 'ipg,,vanilla'",
+        ),
+        (["bench", "--methods", " , ", "--json", "b.json"], "error: --methods names no method"),
+        (
+            ["generate", "narrow_way", "--methods", "ipg,", "--out", "g"],
+            "error: --methods has an empty item: 'ipg,'",
+        ),
+        (
             ["bench", "--cases", "random", "--trials", "1000000000", "--json", "b.json"],
             "error: --trials must be at most 10000, not 1000000000",
         ),

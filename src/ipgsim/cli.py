@@ -349,7 +349,10 @@ def bench(
 
     if scenario != "narrow_way":
         raise UsageError(f"bench supports the narrow_way family, not {scenario!r}")
-    ms = [m.strip() for m in methods.split(",") if m.strip()]
+    try:
+        ms = scenarios.split_methods(methods)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     bad = [m for m in ms if m not in scenarios.PLANNER_NAMES]
     if bad:
         raise UsageError(f"unknown method {bad[0]!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
@@ -366,8 +369,6 @@ def bench(
         case_list = scenarios.random_narrow_way(trials, seed)
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
-    if not ms:
-        raise UsageError("--methods names no method")
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
     for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):

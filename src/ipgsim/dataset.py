@@ -74,7 +74,7 @@ from ipgsim.executors import Executor, SerialExecutor, default_cache
 from ipgsim.families import case_seed, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
-from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError
+from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError, split_methods
 from ipgsim.sim import Episode, SimConfig
 
 log = logging.getLogger(__name__)
@@ -746,8 +746,13 @@ def spec_from_options(
 ) -> DatasetSpec:
     """A validated :class:`DatasetSpec` from command-line values (``methods`` comma
     separated; ``engine = "auto"`` resolved by :func:`ipgsim.batched.choose_engine`)."""
-    ms = [m.strip() for m in methods.split(",")] if isinstance(methods, str) else list(methods)
-    ms = [m for m in ms if m]
+    if isinstance(methods, str):
+        try:
+            ms = split_methods(methods)
+        except ValueError as e:
+            raise DatasetError(str(e)) from None
+    else:
+        ms = list(methods)
     if engine == "auto":
         from ipgsim.batched import choose_engine
 

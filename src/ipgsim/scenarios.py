@@ -59,6 +59,19 @@ from ipgsim.perception import PerceptionConfig
 from ipgsim.world import Circle, Polygon, World, is_convex_simple
 
 PLANNER_NAMES = ("ipg", "centralized", "vanilla", "brake", "ignore")
+
+
+def split_methods(text: str) -> list[str]:
+    """``--methods`` as given on the command line (``"ipg, vanilla"``): the names, stripped;
+    a ``ValueError`` for an empty list or an empty item (``"ipg,,vanilla"``, ``"ipg,"``),
+    which is a typo rather than a wish."""
+    parts = [m.strip() for m in text.split(",")]
+    if not any(parts):
+        raise ValueError("--methods names no method")
+    if not all(parts):
+        raise ValueError(f"--methods has an empty item: {text!r}")
+    return parts
+
 DATA = resources.files("ipgsim") / "data"
 
 # Numbers are strict: a number or an integer, never a string or a boolean; NaN and infinities
