@@ -565,6 +565,7 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: --methods has an empty item: 'ipg,,vanilla'",
         ),
         (["bench", "--methods", " , ", "--json", "b.json"], "error: --methods names no method"),
+        (["bench", "--resume"], "error: --resume needs --json"),
         (
             ["generate", "narrow_way", "--methods", "ipg,", "--out", "g"],
             "error: --methods has an empty item: 'ipg,'",
@@ -996,3 +997,13 @@ def test_planner_options_that_no_agent_of_the_run_reads_get_a_note(capsys):
     ):
         cli._note_ipg_only(planner, methods)
         assert capsys.readouterr().err == ""
+
+
+def test_bench_notes_random_case_options_given_for_the_published_cases(monkeypatch, capsys):
+    argv = ["bench", "--seed", "3", "--methods", "ignore", "--time-limit", "0.1"]
+    code, out, err = _main(monkeypatch, capsys, *argv, "--max-time", "0.1")
+    assert code == 0, err
+    assert err.splitlines()[0] == (
+        "note: --seed only shapes --cases random; the 20 published cases run"
+    )
+    assert "│ ignore │    0/20 │    20/20 │" in out  # the 20 published cases ran

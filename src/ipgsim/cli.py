@@ -308,8 +308,12 @@ def bench(
     cases: Annotated[
         str, typer.Option(help="'paper' (the 20 published cases) or 'random'.")
     ] = "paper",
-    trials: Annotated[int, typer.Option(help="Random cases to draw (--cases random).")] = 200,
-    seed: Annotated[int, typer.Option(help="Seed of the random cases.")] = 0,
+    trials: Annotated[
+        int | None, typer.Option(help="Random cases to draw (--cases random; default 200).")
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed of the random cases (--cases random; default 0).")
+    ] = None,
     methods: Annotated[
         str, typer.Option(help="Comma-separated methods.")
     ] = "centralized,ipg,vanilla,brake",
@@ -358,7 +362,17 @@ def bench(
         raise UsageError(f"unknown method {bad[0]!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
     if len(set(ms)) != len(ms):
         raise UsageError("--methods lists a method twice")
+    if resume and json_out is None:
+        raise UsageError("--resume needs --json (the runs log next to it is what it continues)")
+    given = [opt for opt, v in (("--trials", trials), ("--seed", seed)) if v is not None]
+    trials = 200 if trials is None else trials
+    seed = 0 if seed is None else seed
     if cases == "paper":
+        if given:
+            _print_error(
+                f"note: {' and '.join(given)} only shape{'s' * (len(given) == 1)} --cases "
+                "random; the 20 published cases run"
+            )
         case_list = scenarios.paper_cases()
     elif cases == "random":
         if trials < 1:
