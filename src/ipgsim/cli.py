@@ -14,6 +14,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import Annotated
 
@@ -183,6 +184,9 @@ def _setup() -> None:
 
     worker_setup()
     _logging()
+    # a name in a script the figure's font lacks (CJK) draws as boxes; matplotlib says so in
+    # four lines per character on stderr, which buries the command's one-line outcome
+    warnings.filterwarnings("ignore", r"Glyph \d+ .*missing from font", UserWarning)
 
 
 def _logging() -> None:
