@@ -143,7 +143,15 @@ def test_resume_refuses_foreign_or_damaged_logs(monkeypatch, capsys, tmp_path):
         "or delete it\n",
     )
     code, err = bench("--resume")
-    assert code == 2 and "has no settings line" in err
+    assert code == 2 and "is not a bench runs log (its first line is not the settings" in err
+    log.write_bytes(b"")  # empty too
+    code, err = bench("--resume")
+    assert code == 2 and "is not a bench runs log" in err
+    log.unlink()
+    log.mkdir()
+    code, err = bench("--resume")
+    assert (code, err) == (2, "error: r.json.runs.jsonl (the runs log of --json) is a folder\n")
+    log.rmdir()
     log.write_text('{"bench_settings": {}}\nnot json\n{"case": "x"}\n')
     code, err = bench("--resume")
     assert code == 2 and err == (

@@ -589,6 +589,8 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
 
     settings = {**settings, "ipgsim": __version__}
     header = json.dumps({"bench_settings": settings})
+    if runs_path.is_dir():
+        raise UsageError(f"{runs_path} (the runs log of --json) is a folder")
     if not runs_path.exists():
         io.write_text(runs_path, header + "\n")
         return {}
@@ -617,7 +619,8 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     old = records[0].get("bench_settings") if records and isinstance(records[0], dict) else None
     if old is None:
         raise UsageError(
-            f"{runs_path} has no settings line (an older ipgsim wrote it); delete it to start over"
+            f"{runs_path} is not a bench runs log (its first line is not the settings line); "
+            "delete it to start over"
         )
     old = {"row_solves": "vmap", **old}  # logs from before the option were vmapped
     diff = [
