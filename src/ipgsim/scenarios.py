@@ -72,6 +72,7 @@ def split_methods(text: str) -> list[str]:
         raise ValueError(f"--methods has an empty item: {text!r}")
     return parts
 
+
 DATA = resources.files("ipgsim") / "data"
 
 # Numbers are strict: a number or an integer, never a string or a boolean; NaN and infinities
