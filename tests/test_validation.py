@@ -566,6 +566,13 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
         ),
         (["bench", "--methods", " , ", "--json", "b.json"], "error: --methods names no method"),
         (["bench", "--resume"], "error: --resume needs --json"),
+        (["run", "narrow_way", "--out", ""], "error: --out needs a path, not an empty value"),
+        (["bench", "--json="], "error: --json needs a path, not an empty value"),
+        (
+            ["bench", "--json", "newdir/"],
+            "error: --json newdir/: names a file, but ends with '/' as a folder does",
+        ),
+        (["schema", "--out=newdir/"], "error: --out newdir/: names a file, but ends with '/'"),
         (
             ["generate", "narrow_way", "--methods", "ipg,", "--out", "g"],
             "error: --methods has an empty item: 'ipg,'",

@@ -1197,12 +1197,36 @@ def _install_signal_handlers() -> None:
         signal.signal(signal.SIGTERM, _on_signal)
 
 
+PATH_OPTIONS = ("--out", "--json", "--report")
+FILE_OPTIONS = {"bench": ("--json",), "schema": ("--out",)}  # the others name folders
+
+
+def _check_raw_paths(argv: list[str]) -> None:
+    """What a path option's parsed ``Path`` no longer shows: an empty value (``Path("")`` is
+    the current folder) and, for an option that names a file, a trailing ``/`` (a folder was
+    meant, and a file of that name would be written)."""
+    command = next((a for a in argv if not a.startswith("-")), "")
+    for k, arg in enumerate(argv):
+        name, eq, value = arg.partition("=")
+        if name not in PATH_OPTIONS:
+            continue
+        if not eq:
+            if k + 1 >= len(argv):
+                continue  # click says the value is missing
+            value = argv[k + 1]
+        if not value.strip():
+            raise UsageError(f"{name} needs a path, not an empty value")
+        if name in FILE_OPTIONS.get(command, ()) and value.endswith(("/", os.sep)):
+            raise UsageError(f"{name} {value}: names a file, but ends with '/' as a folder does")
+
+
 def main() -> None:
     debug = "--debug" in sys.argv
     if debug:
         sys.argv.remove("--debug")
     _install_signal_handlers()
     try:
+        _check_raw_paths(sys.argv[1:])
         # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
         code = app(standalone_mode=False)
         if code == 130:
