@@ -45,6 +45,13 @@ def _set(*path_value):
 CASES = [
     ("unknown-key", _set("bogus", 1), "bogus: unknown key; valid keys: name,"),
     (
+        "key-that-is-not-text",  # YAML reads `true:` as a boolean, `~:` as null
+        lambda d: d.update({True: 1}),
+        "true: a key must be text, got boolean true (quote it to mean the text)",
+    ),
+    ("null-key", lambda d: d.update({None: 1}), "null: a key must be text, got null"),
+    ("name-too-long", _set("name", "x" * 300), "name: must be at most 200 characters, got 300"),
+    (
         "misspelt-agent-key",
         _set("agents.0.radious", 0.4),
         "agents.0.radious: unknown key (did you mean 'radius'?)",

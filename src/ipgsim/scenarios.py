@@ -728,16 +728,28 @@ def _message(err: dict[str, Any]) -> str:
         return f"must be <= {_fmt(ctx['le'])}, got {_fmt(x)}"
     if kind == "string_too_short":
         return "must not be empty"
+    if kind == "string_too_long":
+        return f"must be at most {ctx['max_length']} characters, got {len(x)}"
+    if kind == "invalid_key":
+        return f"a key must be text, got {_got(x)} (quote it to mean the text)"
     if kind == "string_pattern_mismatch" and name == "name":
         return f"{x!r} cannot be used in file names (no '/', '\\' or control characters)"
     return str(err["msg"]).removeprefix("Value error, ")
 
 
+def _yaml_text(x: Any) -> str:
+    """``x`` as YAML writes it (``true``, ``null``, ``3``)."""
+    return yaml.safe_dump(x).removesuffix("\n").removesuffix("\n...").strip()
+
+
 def _problems_of(e: ValidationError) -> list[Problem]:
-    return [
-        Problem(".".join(str(p) for p in err["loc"]), _message(err))
-        for err in e.errors(include_url=False)
-    ]
+    out = []
+    for err in e.errors(include_url=False):
+        loc = [str(p) for p in err["loc"]]
+        if err["type"] == "invalid_key" and loc:  # the key as written, not as pydantic shows it
+            loc[-1] = _yaml_text(err.get("input"))
+        out.append(Problem(".".join(loc), _message(err)))
+    return out
 
 
 def _validate(data: Any) -> tuple[ScenarioModel | None, list[Problem]]:
