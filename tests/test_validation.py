@@ -290,6 +290,20 @@ def test_malformed_file(monkeypatch, capsys, tmp_path, name, text, message):
         load_scenario(p)
 
 
+def test_an_empty_scenario_argument_is_not_the_current_folder(monkeypatch, capsys, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _main(monkeypatch, capsys, "validate", "")
+    assert code == 2 and out == (
+        "a built-in scenario name or a scenario file is needed, not an empty value\n"
+    )
+    assert err == "error: '': not a valid scenario (1 problem)\n"
+    code, out, err = _main(monkeypatch, capsys, "run", "")
+    assert code == 2 and err == (
+        "error: a built-in scenario name or a scenario file is needed, not an empty value\n"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_missing_file_and_folder(monkeypatch, capsys, tmp_path):
     code, out, _ = _main(monkeypatch, capsys, "validate", str(tmp_path / "nope.yaml"))
     assert code == 2 and "nope.yaml: no such file or built-in scenario (built-ins:" in out

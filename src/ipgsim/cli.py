@@ -1121,7 +1121,7 @@ def validate(
         total += len(problems)
     if bad:
         if len(files) == 1:
-            what = f"{bad[0]}: not a valid scenario"
+            what = f"{bad[0] if bad[0].strip() else repr(bad[0])}: not a valid scenario"
         else:
             what = f"{len(bad)} of {len(files)} scenarios not valid"
         raise UsageError(f"{what} ({total} problem{'s' if total != 1 else ''})")

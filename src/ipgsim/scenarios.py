@@ -867,6 +867,11 @@ def read_scenario_data(path: str | Path) -> Any:
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
     """The file of a built-in scenario name, or the path itself; a :class:`ScenarioError`
     when it is neither."""
+    if not str(name_or_path).strip():  # Path("") would be the current folder
+        raise ScenarioError(
+            "a built-in scenario name or a scenario file is needed, not an empty value",
+            source=repr(str(name_or_path)),
+        )
     path = Path(name_or_path)
     if not path.exists() and str(name_or_path) in builtin_names():
         return builtin_path(str(name_or_path))
