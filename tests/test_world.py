@@ -231,6 +231,23 @@ def test_world_sdf_is_nearest_obstacle():
     assert num_obstacles(w.arrays()) == 3
 
 
+def test_host_distances_are_the_planners_to_the_bit():
+    """``World.sdf`` and ``boundary_clearance`` run in NumPy (for the samplers' rejection
+    tests) and give exactly what the planners' JAX functions give, so that a sampled case is
+    the same whichever computes it."""
+    w = World(
+        (-2.0, -3.0, 10.0, 3.0),
+        circles=(Circle((4.0, 2.5), 2.0), Circle((4.0, -2.5), 2.0)),
+        polygons=(Polygon.rectangle(6.0, -0.25, 7.0, 0.25), Polygon(((0, 0), (1, 0), (0, 1)))),
+    )
+    rng = np.random.default_rng(5)
+    for p in np.round(rng.uniform([-3, -4], [11, 4], size=(300, 2)), 2):
+        want = float(obstacle_sdf(w.arrays(), jnp.asarray(p)).min())
+        assert w.sdf(p) == want
+        bound = float(boundary_margin(jnp.asarray(w.boundary), jnp.asarray(p)).min())
+        assert w.boundary_clearance(p) == bound
+
+
 def test_world_without_obstacles():
     w = World((-1.0, -1.0, 1.0, 1.0))
     assert obstacle_sdf(w.arrays(), jnp.zeros(2)).shape == (0,)

@@ -7,9 +7,10 @@ obstacle and negative inside it.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -85,12 +86,20 @@ class World:
         return world_arrays(self)
 
     def sdf(self, p: Sequence[float] | np.ndarray) -> float:
-        """Distance from point ``p`` (metres) to the nearest obstacle (not the boundary)."""
-        return float(obstacle_sdf(self.arrays(), jnp.asarray(p, dtype=float)).min(initial=np.inf))
+        """Distance from point ``p`` (metres) to the nearest obstacle (not the boundary): the
+        planners' signed distance, evaluated in NumPy (the same operations, the same bits;
+        on the host, JAX's op-by-op dispatch made a sampled case cost 50 ms)."""
+        w = self._host_arrays
+        return float(obstacle_sdf(w, np.asarray(p, dtype=float), xp=np).min(initial=np.inf))
 
     def boundary_clearance(self, p: Sequence[float] | np.ndarray) -> float:
         """Distance from point ``p`` to the boundary, negative when outside it."""
-        return float(boundary_margin(jnp.asarray(self.boundary), jnp.asarray(p, float)).min())
+        b = np.asarray(self.boundary, dtype=float)
+        return float(boundary_margin(b, np.asarray(p, dtype=float), xp=np).min())
+
+    @functools.cached_property
+    def _host_arrays(self) -> WorldArrays:
+        return world_arrays(self, xp=np)
 
 
 class WorldArrays(NamedTuple):
@@ -105,7 +114,8 @@ class WorldArrays(NamedTuple):
     edge_on: jax.Array
 
 
-def world_arrays(world: World) -> WorldArrays:
+def world_arrays(world: World, xp: Any = jnp) -> WorldArrays:
+    """The arrays of ``world``: JAX arrays, or NumPy ones with ``xp = numpy``."""
     circles = np.array([[c.center[0], c.center[1], c.radius] for c in world.circles], float)
     circles = circles.reshape(-1, 3)
     k = max([len(p.vertices) for p in world.polygons], default=0)
@@ -122,25 +132,27 @@ def world_arrays(world: World) -> WorldArrays:
         eb[i, m:] = v[0]
         on[i, :m] = 1.0
     return WorldArrays(
-        boundary=jnp.asarray(world.boundary, dtype=float),
-        circles=jnp.asarray(circles),
-        edges_a=jnp.asarray(ea),
-        edges_b=jnp.asarray(eb),
-        edge_on=jnp.asarray(on),
+        boundary=xp.asarray(world.boundary, dtype=float),
+        circles=xp.asarray(circles),
+        edges_a=xp.asarray(ea),
+        edges_b=xp.asarray(eb),
+        edge_on=xp.asarray(on),
     )
 
 
-def safe_norm(d: jax.Array, axis: int = -1) -> jax.Array:
+def safe_norm(d: jax.Array, axis: int = -1, xp: Any = jnp) -> jax.Array:
     """Euclidean norm with a finite gradient at zero."""
-    return jnp.sqrt(jnp.sum(d * d, axis=axis) + _EPS)
+    return xp.sqrt(xp.sum(d * d, axis=axis) + _EPS)
 
 
-def circle_sdf(p: jax.Array, circles: jax.Array) -> jax.Array:
+def circle_sdf(p: jax.Array, circles: jax.Array, xp: Any = jnp) -> jax.Array:
     """Signed distance from ``p (2,)`` to each circle ``(M, 3)``; returns ``(M,)``."""
-    return safe_norm(p[None, :] - circles[:, :2]) - circles[:, 2]
+    return safe_norm(p[None, :] - circles[:, :2], xp=xp) - circles[:, 2]
 
 
-def polygon_sdf(p: jax.Array, ea: jax.Array, eb: jax.Array, on: jax.Array) -> jax.Array:
+def polygon_sdf(
+    p: jax.Array, ea: jax.Array, eb: jax.Array, on: jax.Array, xp: Any = jnp
+) -> jax.Array:
     """Signed distance from ``p (2,)`` to each convex CCW polygon; returns ``(P,)``.
 
     Outside: distance to the nearest edge segment. Inside: the largest (least negative) signed
@@ -148,17 +160,17 @@ def polygon_sdf(p: jax.Array, ea: jax.Array, eb: jax.Array, on: jax.Array) -> ja
     the boundary.
     """
     d = eb - ea  # (P, K, 2)
-    len2 = jnp.sum(d * d, axis=-1) + _EPS
-    t = jnp.clip(jnp.sum((p - ea) * d, axis=-1) / len2, 0.0, 1.0)
+    len2 = xp.sum(d * d, axis=-1) + _EPS
+    t = xp.clip(xp.sum((p - ea) * d, axis=-1) / len2, 0.0, 1.0)
     closest = ea + t[..., None] * d
-    seg = safe_norm(p - closest)
-    seg = jnp.where(on > 0, seg, jnp.inf)
-    normal = jnp.stack([d[..., 1], -d[..., 0]], axis=-1) / jnp.sqrt(len2)[..., None]
-    plane = jnp.sum((p - ea) * normal, axis=-1)
-    plane = jnp.where(on > 0, plane, -jnp.inf)
-    outside_dist = jnp.min(seg, axis=-1)
-    inside_val = jnp.max(plane, axis=-1)
-    return jnp.where(inside_val > 0, outside_dist, inside_val)
+    seg = safe_norm(p - closest, xp=xp)
+    seg = xp.where(on > 0, seg, xp.inf)
+    normal = xp.stack([d[..., 1], -d[..., 0]], axis=-1) / xp.sqrt(len2)[..., None]
+    plane = xp.sum((p - ea) * normal, axis=-1)
+    plane = xp.where(on > 0, plane, -xp.inf)
+    outside_dist = xp.min(seg, axis=-1)
+    inside_val = xp.max(plane, axis=-1)
+    return xp.where(inside_val > 0, outside_dist, inside_val)
 
 
 def _tie_split(vals: jax.Array, best: jax.Array, grads: jax.Array) -> jax.Array:
@@ -203,24 +215,25 @@ def obstacle_sdf_grad(w: WorldArrays, p: jax.Array) -> jax.Array:
     return jnp.concatenate(parts)
 
 
-def obstacle_sdf(w: WorldArrays, p: jax.Array) -> jax.Array:
-    """Signed distances from ``p (2,)`` to every obstacle: circles first, then polygons."""
+def obstacle_sdf(w: WorldArrays, p: jax.Array, xp: Any = jnp) -> jax.Array:
+    """Signed distances from ``p (2,)`` to every obstacle: circles first, then polygons
+    (``xp``: the array module, ``jax.numpy`` or ``numpy`` for host arrays)."""
     parts = []
     if w.circles.shape[0]:
-        parts.append(circle_sdf(p, w.circles))
+        parts.append(circle_sdf(p, w.circles, xp=xp))
     if w.edges_a.shape[0]:
-        parts.append(polygon_sdf(p, w.edges_a, w.edges_b, w.edge_on))
+        parts.append(polygon_sdf(p, w.edges_a, w.edges_b, w.edge_on, xp=xp))
     if not parts:
-        return jnp.zeros((0,), dtype=p.dtype)
-    return jnp.concatenate(parts)
+        return xp.zeros((0,), dtype=p.dtype)
+    return xp.concatenate(parts)
 
 
 def num_obstacles(w: WorldArrays) -> int:
     return int(w.circles.shape[0] + w.edges_a.shape[0])
 
 
-def boundary_margin(boundary: jax.Array, p: jax.Array) -> jax.Array:
+def boundary_margin(boundary: jax.Array, p: jax.Array, xp: Any = jnp) -> jax.Array:
     """Distances ``(4,)`` from ``p (2,)`` to the four sides, positive inside the boundary."""
-    return jnp.stack(
+    return xp.stack(
         [p[0] - boundary[0], p[1] - boundary[1], boundary[2] - p[0], boundary[3] - p[1]]
     )
