@@ -381,7 +381,7 @@ def bench(
     elif cases == "random":
         if trials < 1:
             raise UsageError("--trials must be at least 1")
-        if trials > MAX_TRIALS:  # the cases are drawn before the first run (~30 ms each)
+        if trials > MAX_TRIALS:  # the cases are drawn before the first run (~1 ms each)
             raise UsageError(f"--trials must be at most {MAX_TRIALS}, not {trials}")
         _check_seed(seed)
         case_list = scenarios.random_narrow_way(trials, seed)
