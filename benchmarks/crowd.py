@@ -16,7 +16,7 @@ to stderr; the last line of stdout is one JSON object:
 Each (setting, case) runs whole (up to the scenario's 25 s limit, ``--time`` to change it) in a
 pool of ``--jobs`` single-threaded worker processes. Measured on 2 cores (2026-12-16): the nine
 full runs take 3-6 minutes each; ``--quick`` (1 s runs, 0.3 s of step cost) checks the script
-in about 5 minutes. The README's "Crowds" table is this benchmark's ``outcomes``.
+in about 5 minutes. The "Crowds" table of docs/performance.md is this benchmark's ``outcomes``.
 """
 
 from __future__ import annotations

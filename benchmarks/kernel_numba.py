@@ -1,6 +1,6 @@
 """Experiment: the closed-loop game solve as one numba kernel, against the JAX solver.
 
-The README's Benchmarks name a hand-written kernel as what issue #3's real-time factor (>= 50
+docs/performance.md names a hand-written kernel as what issue #3's real-time factor (>= 50
 for two agents) would need. This script measures what such a kernel buys before anyone builds
 it into the package: it is the same algorithm as :func:`ipgsim.ilqr.make_solver` applied to
 :data:`ipgsim.game.GAME` (augmented Lagrangian iLQR, Gauss-Newton constraint terms, clamped

@@ -17,8 +17,8 @@ Run: ``python benchmarks/neighbors.py [--neighbors 1,2,3,4] [--row-solves vmap,m
 
 Every worker runs single-threaded (``executors.worker_setup``); on 2 cores the whole run
 takes about 8 minutes, and ``--quick`` (1 s runs, K 1 and 4, map only) checks the script in
-under one. The README's table under
-"Crowds" ("The neighbour limit") is this benchmark's ``runs``.
+under one. The table under "The neighbour limit" in docs/performance.md is this
+benchmark's ``runs``.
 """
 
 from __future__ import annotations

@@ -1,13 +1,14 @@
 """Closed-loop A/B of closed-loop solver and planner settings: outcomes, arrival times,
 iterations, speed.
 
-Every change to the solver's iterations moves knife-edge outcomes (README, "Benchmarks"), so
+Every change to the solver's iterations moves knife-edge outcomes (docs/performance.md), so
 a faster setting has to be judged on the published cases and on fresh random ones, not on
 replayed solves alone. This script runs the ``ipg`` planner with the default
 :data:`ipgsim.planners.CLOSED_LOOP_SOLVER` and with each variant you name, on the same
 cases, in two worker processes (each on a CPU of its own); a variant's KEY is a field of
 :class:`ipgsim.ilqr.SolverConfig` or of :class:`ipgsim.planners.PlannerConfig` (for example
-``rescue_iter``). It prints one JSON object as its
+``rescue_iter``), or ``horizon`` (the scenario's planning horizon, steps; the published cases
+plan over 40). It prints one JSON object as its
 last line: per variant the success / deadlock / collision counts, the mean completion time of
 its successes, iterations and wall milliseconds per step, and the cases that did not succeed.
 
@@ -36,15 +37,32 @@ def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def parse_variant(text: str) -> tuple[str, tuple[dict, dict]]:
-    """``NAME=KEY=VALUE[,KEY=VALUE...]`` -> (name, (SolverConfig, PlannerConfig overrides))."""
+# Scenario settings a variant may change (the rest of a scenario is the case itself).
+SCENARIO_KEYS = ("horizon",)
+
+
+def parse_variant(text: str) -> tuple[str, tuple[dict, dict, dict]]:
+    """``NAME=KEY=VALUE[,KEY=VALUE...]`` -> (name, (SolverConfig, PlannerConfig, Scenario
+    overrides))."""
     from _meta import setting_overrides
 
     name, sep, rest = text.partition("=")
     if not sep or not name or not rest:
         raise ValueError(f"--variant {text!r}: expected NAME=KEY=VALUE[,KEY=VALUE...]")
+    items = rest.split(",")
+    scenario: dict = {}
     try:
-        return name, setting_overrides(rest.split(","))
+        for item in [i for i in items if i.partition("=")[0] in SCENARIO_KEYS]:
+            key, _, value = item.partition("=")
+            try:
+                scenario[key] = int(value)
+            except ValueError:
+                raise ValueError(f"{item!r}: {key} takes a whole number of steps") from None
+            if not 1 <= scenario[key] <= 1000:
+                raise ValueError(f"{item!r}: {key} must be 1..1000")
+        rest_items = [i for i in items if i.partition("=")[0] not in SCENARIO_KEYS]
+        solver, planner = setting_overrides(rest_items) if rest_items else ({}, {})
+        return name, (solver, planner, scenario)
     except ValueError as e:
         raise ValueError(f"--variant {text!r}: {e}") from None
 
@@ -58,24 +76,28 @@ def _cases(kind: str, count: int, seed: int):
     return scenarios.random_narrow_way(count, seed)
 
 
-_VARIANTS: dict[str, tuple[dict, dict]] = {}
+_VARIANTS: dict[str, tuple[dict, dict, dict]] = {}
 _SPEC: tuple = ()
 
 
-def _planner(over: tuple[dict, dict]):
+def _planner(over: tuple[dict, dict, dict]):
     from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
 
-    solver, planner = over
+    solver, planner, _ = over
     return PlannerConfig(solver=replace(CLOSED_LOOP_SOLVER, **solver), **planner)
+
+
+def _scenario(sc, over: tuple[dict, dict, dict]):
+    return replace(sc, **over[2]).with_method("ipg")
 
 
 def _episode(case: int, name: str, time_limit: float) -> dict:
     from ipgsim.sim import SimConfig, run
 
     cfg = SimConfig(max_time=time_limit, planner=_planner(_VARIANTS[name]))
-    sc = _cases(*_SPEC)[case]
+    sc = _scenario(_cases(*_SPEC)[case], _VARIANTS[name])
     t = time.perf_counter()
-    ep = run(sc.with_method("ipg"), cfg)
+    ep = run(sc, cfg)
     wall = time.perf_counter() - t
     o = ep.outcome()
     return {
@@ -100,7 +122,7 @@ def _setup(variants, spec, time_limit, cores) -> None:
 
     for over in _VARIANTS.values():  # compile every shape, rescues too, untimed
         for sc in scenarios.paper_cases()[:2]:
-            run(sc.with_method("ipg"), SimConfig(max_time=time_limit, planner=_planner(over)))
+            run(_scenario(sc, over), SimConfig(max_time=time_limit, planner=_planner(over)))
 
 
 def _task(item) -> dict:
@@ -117,7 +139,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     try:
-        variants = [("default", ({}, {}))] + [parse_variant(v) for v in args.variant]
+        variants = [("default", ({}, {}, {}))] + [parse_variant(v) for v in args.variant]
         for name, over in variants:  # the settings' own checks, before any work
             try:
                 _planner(over)
@@ -163,6 +185,7 @@ def main() -> None:
         out["variants"][name] = {
             "solver": over[0],
             "planner": over[1],
+            "scenario": over[2],
             "success": status.count("success"),
             "deadlock": status.count("deadlock"),
             "collision": status.count("collision"),

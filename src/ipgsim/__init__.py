@@ -1,7 +1,7 @@
 """ipgsim: multi-agent navigation interactions generated with Imagined Potential Games.
 
 Importing the package switches JAX to float64: the iLQR games converge to far worse optima in
-float32 (see the solver notes in the README), so double precision is part of the method.
+float32 (README, "The model, and the choices we made"), so double precision is part of the method.
 """
 
 import jax

@@ -88,7 +88,7 @@ class PlannerConfig:
             each adds one constraint per stage. Dense crowds are where it matters: in
             16-agent circle swaps (agents rushing to the centre at up to 3.6 m/s) with ``0``
             two agents first enter each other's game 2 m apart, 0.3 s before they collide;
-            see the README ("Crowds") for what ``None`` and ``4`` gave, and at what cost.
+            see docs/performance.md ("Crowds") for what ``None`` and ``4`` gave, and at what cost.
         row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
             (vectorised: every row runs until the slowest is done; the default, with which
             every published figure of this project was measured), ``"map"`` (one row after
@@ -98,7 +98,7 @@ class PlannerConfig:
             16 against 0.12 ms alone, so ``"map"`` made narrow-way IPG steps ~1.4x and
             16-agent circle-swap steps ~1.9x faster. Each step's solutions agree to rounding
             (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge: see
-            the README ("Benchmarks") for the tables it gives.
+            docs/performance.md ("Row after row instead of vectorised") for the tables it gives.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
