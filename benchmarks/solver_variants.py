@@ -61,7 +61,12 @@ def parse_variant(text: str) -> tuple[str, tuple[dict, dict, dict]]:
             if not 1 <= scenario[key] <= 1000:
                 raise ValueError(f"{item!r}: {key} must be 1..1000")
         rest_items = [i for i in items if i.partition("=")[0] not in SCENARIO_KEYS]
-        solver, planner = setting_overrides(rest_items) if rest_items else ({}, {})
+        try:
+            solver, planner = setting_overrides(rest_items) if rest_items else ({}, {})
+        except ValueError as e:
+            if "expected KEY=VALUE" in str(e):
+                raise ValueError(f"{e}, or {' or '.join(SCENARIO_KEYS)}") from None
+            raise
         return name, (solver, planner, scenario)
     except ValueError as e:
         raise ValueError(f"--variant {text!r}: {e}") from None
