@@ -32,10 +32,17 @@ def _typed(item: str, value: str, default):
         if value not in ("True", "False"):
             raise ValueError(f"{item!r}: expected True or False")
         return value == "True"
-    if isinstance(default, float):
-        return float(value)
-    if isinstance(default, int) or default is None:  # int fields (some default to None)
-        return int(float(value))
+    if isinstance(default, (int, float)) or default is None:
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"{item!r}: expected a number") from None
+        if isinstance(default, float):
+            return number
+        # int fields (some default to None): 1e3 is fine, 3.5 is not
+        if not number.is_integer():
+            raise ValueError(f"{item!r}: expected a whole number")
+        return int(number)
     return value  # str / Literal fields
 
 
