@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from ipgsim import executors
 from ipgsim.executors import (
     PoolExecutor,
     SerialExecutor,
@@ -32,6 +33,9 @@ def test_pool_runs_every_task_once_with_one_thread(tmp_path):
     assert got == {i: -i for i in range(7)}
     assert env[0] == "1" and "xla_cpu_multi_thread_eigen=false" in env[1]
     assert "xla_cpu_small_while_loop_byte_threshold" in env[1]
+    assert ("xla_cpu_use_fusion_emitters=false" in env[1]) == (
+        executors._jaxlib_release() in executors._ELEMENTAL_FUSIONS_JAXLIB
+    )
     assert env[2] == str(tmp_path)
     # the workers' environment was set only while they started
     assert {k: os.environ.get(k) for k in before} == before
@@ -40,6 +44,30 @@ def test_pool_runs_every_task_once_with_one_thread(tmp_path):
 def test_make_executor_kinds():
     assert isinstance(make_executor(1), SerialExecutor)
     assert worker_env("x")["IPGSIM_CACHE"] == "x"
+
+
+def test_elemental_fusions_only_on_the_measured_jaxlib_and_never_over_the_users_choice(
+    monkeypatch,
+):
+    """The flag goes to XLA only on a jaxlib release it was measured on (XLA aborts on a flag
+    it does not know), and an ``XLA_FLAGS`` that already sets it is kept as it is."""
+    flag = "--xla_cpu_use_fusion_emitters=false"
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr(executors, "_jaxlib_release", lambda: (0, 10))
+    assert flag in worker_env("x")["XLA_FLAGS"].split()
+    for other in [(0, 9), (0, 11), (1, 0), None]:
+        monkeypatch.setattr(executors, "_jaxlib_release", lambda other=other: other)
+        assert "fusion_emitters" not in worker_env("x")["XLA_FLAGS"]
+    monkeypatch.setattr(executors, "_jaxlib_release", lambda: (0, 10))
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
+    assert worker_env("x")["XLA_FLAGS"].split().count("--xla_cpu_use_fusion_emitters=true") == 1
+    assert flag not in worker_env("x")["XLA_FLAGS"]
+    # the release as installed, read without importing jaxlib
+    from importlib import metadata
+
+    monkeypatch.undo()
+    major, minor = (int(v) for v in metadata.version("jaxlib").split(".")[:2])
+    assert executors._jaxlib_release() == (major, minor)
 
 
 def _realloc_faults(n: int = 200) -> int:

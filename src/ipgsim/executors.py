@@ -49,6 +49,14 @@ XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 # The solver's loops are small but touch more; measured on 2 cores, 5 narrow-way IPG
 # episodes ran ~20 % faster with the loops compiled whole (same outcomes).
 XLA_SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=100000000"
+# XLA:CPU's older (elemental) fusion emitters instead of its MLIR fusion emitters. A solver
+# compiles into hundreds of tiny fusions, each its own kernel; the older emitters compile
+# them ~40 % faster (a 2-agent solver 4.2 s instead of 7.5 s) and ran the 8-agent circle
+# swap's steps 15-20 % faster, the 2-agent steps as fast (docs/performance.md, "Compiling").
+XLA_ELEMENTAL_FUSIONS = "--xla_cpu_use_fusion_emitters=false"
+# jaxlib releases on which that flag was measured. XLA aborts a process whose XLA_FLAGS name
+# a flag it does not know, so on any other release XLA's default stays.
+_ELEMENTAL_FUSIONS_JAXLIB = ((0, 10),)
 
 _SETUP_DONE: str | None = None
 
@@ -67,9 +75,25 @@ def worker_env(cache: str | None = None) -> dict[str, str]:
         flags = f"{flags} {XLA_SINGLE_THREAD}".strip()
     if "xla_backend_extra_options" not in flags:
         flags = f"{flags} {XLA_SMALL_LOOPS}".strip()
+    if (
+        "xla_cpu_use_fusion_emitters" not in flags
+        and _jaxlib_release() in _ELEMENTAL_FUSIONS_JAXLIB
+    ):
+        flags = f"{flags} {XLA_ELEMENTAL_FUSIONS}".strip()
     env["XLA_FLAGS"] = flags
     env["IPGSIM_CACHE"] = default_cache() if cache is None else cache
     return env
+
+
+def _jaxlib_release() -> tuple[int, int] | None:
+    """``(major, minor)`` of the installed jaxlib, read without importing it; None if unknown."""
+    from importlib import metadata
+
+    try:
+        major, minor = metadata.version("jaxlib").split(".")[:2]
+        return int(major), int(minor)
+    except (metadata.PackageNotFoundError, ValueError):
+        return None
 
 
 def _affinity() -> set[int] | None:
