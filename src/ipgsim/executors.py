@@ -51,8 +51,8 @@ XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 XLA_SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=100000000"
 # XLA:CPU's older (elemental) fusion emitters instead of its MLIR fusion emitters. A solver
 # compiles into hundreds of tiny fusions, each its own kernel; the older emitters compile
-# them ~40 % faster (a 2-agent solver 4.2 s instead of 7.5 s) and ran the 8-agent circle
-# swap's steps 15-20 % faster, the 2-agent steps as fast (docs/performance.md, "Compiling").
+# them ~40 % faster (a 2-agent solver 4.2 s instead of 7.5 s) and ran the circle swap's
+# 4- to 16-agent steps 10-25 % faster, 2-agent steps as fast (docs/performance.md, "Compiling").
 XLA_ELEMENTAL_FUSIONS = "--xla_cpu_use_fusion_emitters=false"
 # jaxlib releases on which that flag was measured. XLA aborts a process whose XLA_FLAGS name
 # a flag it does not know, so on any other release XLA's default stays.
