@@ -30,6 +30,7 @@ import time
 
 EMITTERS = {"mlir": "true", "elemental": "false"}
 CASES = {"narrow_way": 10.0, "circle_swap_8": 0.5}  # simulated seconds per run
+TIMES = ("first_s", "xla_compile_s", "ms_per_step")
 
 
 def _child(case: str, max_time: float) -> dict:
@@ -123,18 +124,14 @@ def main() -> None:
     result: dict = {}
     for case in cases:
         med = {
-            e: {
-                k: round(statistics.median(m[k] for m in runs), 2)
-                for k in ("first_s", "xla_compile_s", "ms_per_step")
-            }
+            e: {k: round(statistics.median(m[k] for m in runs), 2) for k in TIMES}
             for e, runs in raw[case].items()
         }
         for e, runs in raw[case].items():
             med[e]["status"] = sorted({m["status"] for m in runs})
             med[e]["state_digest"] = sorted({m["state_digest"] for m in runs})
         med["mlir_over_elemental"] = {
-            k: round(med["mlir"][k] / med["elemental"][k], 2)
-            for k in ("first_s", "xla_compile_s", "ms_per_step")
+            k: round(med["mlir"][k] / med["elemental"][k], 2) for k in TIMES
         }
         med["same_states"] = med["mlir"]["state_digest"] == med["elemental"]["state_digest"]
         result[case] = med
