@@ -724,8 +724,8 @@ def main() -> None:
     config = captured[0][3]
     rec = config.solver  # the warm starts are the recorded ones
     cfg = replace(rec, **options)
-    prepare = planners._batched(rec, config.warm_duals, planners.row_mode(config))[0]
-    vsolve = planners._batched(cfg, config.warm_duals, planners.row_mode(config))[1]
+    prepare = planners._batched(rec, config.warm_duals, planners.row_mode(config, 2))[0]
+    vsolve = planners._batched(cfg, config.warm_duals, planners.row_mode(config, 2))[1]
     jsolve = ilqr.make_solver(GAME, cfg)
     ncfg = cfg_tuple(cfg)
     rows = []  # (jax inputs, numba inputs)

@@ -156,7 +156,9 @@ class _GameGroup:
         params = _gather_slots(full, pair_d, pair_w, slots, *ext)
         params = params._replace(active=jnp.asarray(active, float))
         t0 = time.perf_counter()
-        sol, viol, _ = solve_rows(params, jnp.asarray(x0), memory, self.config, stalled, ego_slot)
+        sol, viol, _ = solve_rows(
+            params, jnp.asarray(x0), memory, self.config, stalled, ego_slot, episode_rows=r
+        )
         X = np.asarray(sol.X).reshape(B * r, T + 1, S, 4)
         U = np.asarray(sol.U).reshape(B * r, T, S, 2)
         ms = (time.perf_counter() - t0) * 1e3

@@ -209,8 +209,9 @@ def _quiet_dask(record: logging.LogRecord) -> bool:
 RowSolvesOption = Annotated[
     str,
     typer.Option(
-        help="How a step's games are solved: 'vmap' (vectorised; the default, that of the "
-        "documented tables), 'map' (row after row: faster on CPU) or 'auto'."
+        help="How a step's games are solved: 'vmap' (vectorised), 'map' (row after row) or "
+        "'auto' (the default: 'map' on CPU from 3 games per step, as in crowds, where it is "
+        "faster; else 'vmap', which the published Table I was measured with)."
     ),
 ]
 
@@ -344,7 +345,7 @@ def bench(
         Path | None,
         typer.Option(help="Also write a Markdown report with figures into this folder."),
     ] = None,
-    row_solves: RowSolvesOption = "vmap",
+    row_solves: RowSolvesOption = "auto",
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
@@ -410,6 +411,9 @@ def bench(
 
     planner = dataclasses.replace(_planner(row_solves), terminal=terminal)
     config = SimConfig(max_time=max_time, planner=planner)
+    from ipgsim.planners import row_mode
+
+    rows = row_mode(planner, 2)  # how the narrow way's two games are solved ('auto' resolved)
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
     if runs_path:
@@ -422,7 +426,7 @@ def bench(
             "time_limit": time_limit,
             "max_time": max_time,
             "terminal": terminal,
-            "row_solves": row_solves,
+            "row_solves": rows,
             "case_digest": _case_digest(case_list),
         }
         done = _bench_log(runs_path, settings, resume)
@@ -459,7 +463,7 @@ def bench(
             "time_limit": time_limit,
             "max_time": max_time,
             "terminal": terminal,
-            "row_solves": row_solves,
+            "row_solves": rows,
             "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in limits},
             "runs": [r.to_dict() for r in results],
@@ -693,7 +697,7 @@ def generate(
     engine: Annotated[
         str, typer.Option(help="loop, lockstep (batched episodes) or auto (lockstep on GPU).")
     ] = "auto",
-    row_solves: RowSolvesOption = "vmap",
+    row_solves: RowSolvesOption = "auto",
     obstacle_agents: ObstacleAgentsOption = "0",
     neighbors: NeighborsOption = "4",
 ) -> None:
@@ -881,7 +885,7 @@ def run_cmd(
     ] = False,
     obstacle_agents: ObstacleAgentsOption = "0",
     neighbors: NeighborsOption = "4",
-    row_solves: RowSolvesOption = "vmap",
+    row_solves: RowSolvesOption = "auto",
 ) -> None:
     """Simulate one scenario: figure, animation, summary.json and data into a folder."""
     _setup()

@@ -90,14 +90,17 @@ class PlannerConfig:
             two agents first enter each other's game 2 m apart, 0.3 s before they collide;
             see docs/performance.md ("Crowds") for what ``None`` and ``4`` gave, and at what cost.
         row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
-            (vectorised: every row runs until the slowest is done; the default, with which
-            every published figure of this project was measured), ``"map"`` (one row after
-            another inside the same compiled call, each to its own stop) or ``"auto"``
-            (``"map"`` on CPU, ``"vmap"`` on an accelerator). Measured on 2 CPU cores: per
-            row, a vmapped iteration of a 2-agent game cost 0.13 ms at 2 rows and 0.30 ms at
-            16 against 0.12 ms alone, so ``"map"`` made narrow-way IPG steps ~1.4x and
-            16-agent circle-swap steps ~1.9x faster. Each step's solutions agree to rounding
-            (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge: see
+            (vectorised: every row runs until the slowest is done), ``"map"`` (one row after
+            another inside the same compiled call, each to its own stop) or ``"auto"`` (the
+            default: ``"map"`` on CPU when an episode's step stacks at least
+            :data:`AUTO_MAP_MIN_ROWS` (3) games, else ``"vmap"``, and ``"vmap"`` on an
+            accelerator). Measured on 2 CPU cores (2026-12-17, interleaved in one process):
+            ``"map"`` made steps of 3 to 4 rows 1.3-3.2x faster (``open_area``: 33-38 ms
+            against 105-109 ms) and ``counterflow_16``'s 1.8x faster, and cost the same in
+            the 8- and 16-agent circle swaps; with 2 rows (the narrow way) the published-case
+            bench took about as long either way (61 s against 66 s), and ``"vmap"`` is the
+            mode that reproduces Table I. Each step's solutions agree to rounding (~1e-14 m),
+            but long runs amplify rounding where the outcome is a knife edge: see
             docs/performance.md ("Row after row instead of vectorised") for the tables it gives.
     """
 
@@ -113,7 +116,7 @@ class PlannerConfig:
     stall_distance: float = 1.0
     max_neighbors: int | None = 4
     max_obstacle_agents: int | None = 0
-    row_solves: Literal["auto", "vmap", "map"] = "vmap"
+    row_solves: Literal["auto", "vmap", "map"] = "auto"
 
     def __post_init__(self) -> None:
         def whole(name: str, low: int, none_ok: bool = False) -> None:
@@ -148,15 +151,19 @@ class PlannerConfig:
 
 
 ROW_SOLVES = ("auto", "vmap", "map")
+#: ``row_solves="auto"`` solves row after row on CPU from this many games per episode step on
+AUTO_MAP_MIN_ROWS = 3
 
 
-def row_mode(config: PlannerConfig) -> str:
+def row_mode(config: PlannerConfig, rows: int) -> str:
     """``"vmap"`` or ``"map"``: ``config.row_solves`` with ``"auto"`` resolved for the default
-    JAX backend."""
+    JAX backend and ``rows``, the number of games one episode's step stacks (see
+    :attr:`PlannerConfig.row_solves`)."""
     if config.row_solves not in ROW_SOLVES:
         raise ValueError(f"row_solves must be one of {ROW_SOLVES}, not {config.row_solves!r}")
     if config.row_solves == "auto":
-        return "map" if jax.default_backend() == "cpu" else "vmap"
+        cpu = jax.default_backend() == "cpu"
+        return "map" if cpu and rows >= AUTO_MAP_MIN_ROWS else "vmap"
     return config.row_solves
 
 
@@ -325,6 +332,7 @@ def solve_rows(
     config: PlannerConfig,
     stalled: np.ndarray | None = None,
     ego_slot: np.ndarray | None = None,
+    episode_rows: int | None = None,
 ):
     """Solve a batch of games warm-started from ``memory``.
 
@@ -336,9 +344,12 @@ def solve_rows(
     detours that start it creeping forward while turning left or right. Each rescued row
     keeps, of its candidates, the collision-free one with the lowest merit under the warm
     multipliers, or else the least violating. Returns ``(solution, violation (E,),
-    rescued (E,))``.
+    rescued (E,))``. ``episode_rows``: how many of the rows are one episode's (``"auto"``
+    decides by it; default all E); the rescues of a step use the step's mode.
     """
-    prepare, solve, fresh = _batched(config.solver, config.warm_duals, row_mode(config))
+    E = int(np.shape(x0)[0])
+    mode = row_mode(config, E if episode_rows is None else episode_rows)
+    prepare, solve, fresh = _batched(config.solver, config.warm_duals, mode)
     U0, duals0, reg0 = prepare(params, x0, memory)
     sol, viol = solve(params, x0, U0, duals0, reg0, config.solver.max_iter)
     viol = np.asarray(viol)
@@ -356,7 +367,6 @@ def solve_rows(
     # so rescuing every row because one needs it cost a crowd (16 rows) 16x. The subset is
     # padded to a power of two so that few batch shapes are ever compiled.
     idx = np.flatnonzero(need)
-    E = need.shape[0]
     size = min(E, 1 << int(len(idx) - 1).bit_length())
     sel = np.concatenate([idx, np.full(size - len(idx), idx[0])])
     rows = sel
@@ -927,7 +937,7 @@ class SinglePlanner(Planner):
         cold = None
         if self.config.fallback == "resolve" and self.name == "vanilla" and collides.any():
             _, solve, fresh = _batched(
-                self.config.solver, self.config.warm_duals, row_mode(self.config)
+                self.config.solver, self.config.warm_duals, row_mode(self.config, E)
             )
             Uc, dc = fresh(params, x0, memory.U)
             cold = solve(
