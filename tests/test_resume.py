@@ -85,7 +85,11 @@ def test_interrupted_bench_resumes_to_identical_numbers(monkeypatch, capsys, tmp
     assert f"aborted; finished runs are kept in {log}; the same command with --resume" in err
     assert "Traceback" not in err
     lines = _lines(log)
-    assert json.loads(lines[0])["bench_settings"]["methods"] == ["ipg", "vanilla"]
+    settings = json.loads(lines[0])["bench_settings"]
+    assert settings["methods"] == ["ipg", "vanilla"]
+    # --row-solves is recorded as the mode the narrow way's two games are solved by, so a
+    # log of the default (vmap) and of auto (vmap for two games) resume each other
+    assert settings["row_solves"] == "vmap"
     assert 2 <= len(lines) - 1 < 6 and not part.exists()
     # a kill in the middle of a write leaves half a line: it is dropped, not fatal
     with open(log, "a") as f:
@@ -118,7 +122,7 @@ def test_interrupted_bench_resumes_to_identical_numbers(monkeypatch, capsys, tmp
     assert a["methods"] == b["methods"]
     assert a["by_time_limit"] == b["by_time_limit"]
     assert a["runs"] == b["runs"]
-    assert a == b
+    assert a == b and a["row_solves"] == "vmap"
     assert [(r["case"], r["method"]) for r in a["runs"]] == [
         (f"narrow_way_s5_{k:04d}", m) for k in range(3) for m in ("ipg", "vanilla")
     ]

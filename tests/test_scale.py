@@ -45,7 +45,7 @@ def test_lockstep_equals_sim_run_case_by_case():
 
 def test_row_solves_map_equals_vmap():
     """A step's stacked games solved one row after another (``row_solves="map"``) or
-    vectorised (``"vmap"``) give the same closed loop up to rounding: 2 s of a
+    vectorised (``"vmap"``, the default) give the same closed loop up to rounding: 2 s of a
     narrow-way IPG case, and the first 0.3 s of the 8-agent circle swap (8 rows of 5-agent
     games, one step with a rescue), with equal step counts and iterations and states within
     1e-6 m. (Measured: 1.8e-14 m, then 2.6e-9 m after the rescue step. Later the swap's
@@ -64,19 +64,21 @@ def test_row_solves_map_equals_vmap():
         np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-6)
 
 
-def test_row_solves_default_auto_maps_three_or_more_rows_on_cpu_and_is_checked():
-    """The default ``"auto"`` solves row after row on CPU from 3 games per episode step (the
-    crowds) and vectorised below that (the narrow way's two games, as Table I was measured),
-    and always vectorised on an accelerator; the explicit modes are taken as given."""
+def test_row_solves_default_vmap_auto_maps_three_or_more_rows_on_cpu_and_is_checked():
+    """The default is ``"vmap"``; ``"auto"`` solves row after row on CPU from 3 games per
+    episode step (the crowds) and vectorised below that (the narrow way's two games, as
+    Table I was measured), and always vectorised on an accelerator; the explicit modes are
+    taken as given."""
     import jax
 
     from ipgsim.planners import AUTO_MAP_MIN_ROWS, row_mode
 
-    assert PlannerConfig().row_solves == "auto"
+    assert PlannerConfig().row_solves == "vmap"
     assert AUTO_MAP_MIN_ROWS == 3
     cpu = jax.default_backend() == "cpu"
+    auto = PlannerConfig(row_solves="auto")
     for rows, expect in ((1, "vmap"), (2, "vmap"), (3, "map"), (16, "map")):
-        assert row_mode(PlannerConfig(), rows) == (expect if cpu else "vmap")
+        assert row_mode(auto, rows) == (expect if cpu else "vmap")
     for mode in ("map", "vmap"):
         assert row_mode(PlannerConfig(row_solves=mode), 2) == mode
         assert row_mode(PlannerConfig(row_solves=mode), 16) == mode
@@ -87,7 +89,7 @@ def test_row_solves_default_auto_maps_three_or_more_rows_on_cpu_and_is_checked()
 def test_auto_solves_a_crowd_row_after_row_and_the_narrow_way_vectorised(monkeypatch):
     """What ``"auto"`` resolves to is what the planners compile: an open-area step (3 IPG
     games) asks for the row-after-row solver and a narrow-way step (2) for the vectorised
-    one, rescues included, on CPU."""
+    one, on CPU (a step's rescues reuse the step's solver)."""
     import jax
 
     from ipgsim import planners
@@ -102,9 +104,10 @@ def test_auto_solves_a_crowd_row_after_row_and_the_narrow_way_vectorised(monkeyp
         return real(cfg, warm_duals, rows)
 
     monkeypatch.setattr(planners, "_batched", spy)
+    config = SimConfig(max_time=0.2, record_plans=False, planner=PlannerConfig(row_solves="auto"))
     for name, expect in (("open_area", "map"), ("narrow_way", "vmap")):
         asked.clear()
-        run(load_scenario(name), SimConfig(max_time=0.2, record_plans=False))
+        run(load_scenario(name), config)
         assert asked and set(asked) == {expect}, (name, asked)
 
 
