@@ -154,7 +154,8 @@ class PlannerConfig:
 
 
 ROW_SOLVES = ("auto", "vmap", "map")
-#: ``row_solves="auto"`` solves row after row on CPU from this many games per episode step on
+#: from this many games in one episode's step on, ``row_solves="auto"`` solves them row after
+#: row on CPU (below it, vectorised: the narrow way's two games, as Table I was measured)
 AUTO_MAP_MIN_ROWS = 3
 
 
