@@ -128,6 +128,31 @@ def test_report_files(payload, tmp_path):
         assert f"]({files[k].name})" in md
 
 
+def test_per_case_table_shows_a_solver_failure_as_its_run_counted_it(payload, tmp_path):
+    """A run that ended in a solver failure at 4.2 s reads as one at 10 s and 15 s, as
+    ``CaseResult.status`` counts it, and as a deadlock under a limit before it ended."""
+    failed = dict(
+        _run("d", "vanilla"),
+        status={"10": "solver_failure", "15": "solver_failure"},
+        recorded_s=4.2,
+    )
+    runs = [*payload["runs"], _run("d", "centralized", 6.0), _run("d", "ipg", 6.4), failed]
+    res = experiments.CaseResult.from_dict(failed)
+    for t in (3.0, 10.0, 15.0):
+        assert report._status(failed, t) == res.status(t)
+    assert report._status(failed, 3.0) == "deadlock"
+    results = [experiments.CaseResult.from_dict(r) for r in runs]
+    ms = ["centralized", "ipg", "vanilla"]
+    data = dict(
+        payload,
+        runs=runs,
+        methods=experiments.table(results, 10.0, ms),
+        by_time_limit={f"{t:g}": experiments.table(results, t, ms) for t in (10.0, 15.0)},
+    )
+    md = report.write_report(data, tmp_path / "rep")["report"].read_text()
+    assert "| d | success 6.0 s | success 6.4 s | **solver failure** 4.2 s |" in md
+
+
 def test_report_command(payload, tmp_path, monkeypatch, capsys):
     src = tmp_path / "results.json"
     src.write_text(json.dumps(payload))

@@ -92,6 +92,17 @@ def _status(run: Mapping[str, Any], time_limit: float) -> str:
         return "collision"
     if ct is not None and ct <= time_limit + 1e-9:
         return "success"
+    # a solver failure ends the run, so it happened at recorded_s (results from before the
+    # per-limit statuses were recorded have neither field: their failures read as deadlocks)
+    statuses = run.get("status")
+    recorded = run.get("recorded_s")
+    if (
+        isinstance(statuses, Mapping)
+        and "solver_failure" in statuses.values()
+        and isinstance(recorded, int | float)
+        and recorded <= time_limit + 1e-9
+    ):
+        return "solver_failure"
     return "deadlock"
 
 
@@ -274,6 +285,8 @@ def _cases_md(payload: Mapping[str, Any], time_limit: float) -> list[str]:
                 cells.append(f"success {r['completion_time']:.1f} s")
             elif s == "collision":
                 cells.append(f"**collision** {r['collision_time']:.1f} s")
+            elif s == "solver_failure":
+                cells.append(f"**solver failure** {r['recorded_s']:.1f} s")
             else:
                 cells.append("deadlock")
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
