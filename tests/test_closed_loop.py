@@ -294,3 +294,52 @@ def test_a_rescue_solves_only_the_row_whose_plan_collides():
         np.testing.assert_allclose(X[k + 1], x, atol=1e-9)
     gap = np.linalg.norm(X[:, 0, :2] - X[:, 1, :2], axis=1).min() - 0.8
     assert gap >= -cfg.plan_tol  # bodies (0.4 m each) apart up to the plan tolerance
+
+
+@pytest.mark.parametrize(
+    ("method", "speeds", "want_stalled", "want_nudged"),
+    [
+        # centralized: one joint row, stalled when any agent is; the detours move the agent
+        # that stands still, not always agent 0
+        ("centralized", (1.0, 0.0), [True], [1]),
+        ("centralized", (0.0, 0.0), [True], [0]),
+        ("centralized", (1.0, 1.0), [False], [0]),
+        # ipg: a row per ego (agent r's imagined game), each nudging its own ego
+        ("ipg", (1.0, 0.0), [False, True], [0, 1]),
+    ],
+)
+def test_a_stall_rescue_starts_the_agent_that_stands_still(
+    monkeypatch, method, speeds, want_stalled, want_nudged
+):
+    """Published case 0 at step 5, both agents far from their goals: an agent slower than
+    ``stall_speed`` is stalled. The solve gets which rows are stalled and, per row, the slot
+    whose agent the detours start creeping forward (checked by hand: the slot's agent, in
+    that row's slot order, is the stalled one)."""
+    from ipgsim import planners
+    from ipgsim.planners import PLANNERS, PlannerConfig, StepContext
+
+    sc = paper_cases()[0].with_method(method)
+    pl = PLANNERS[method](sc, [0, 1], PlannerConfig())
+    states = sc.starts.copy()
+    states[:, 3] = speeds
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def spy(params, x0, memory, config, stalled=None, ego_slot=None, episode_rows=None):
+        seen.update(stalled=np.asarray(stalled).tolist(), slot=np.asarray(ego_slot).tolist())
+        raise Stop
+
+    monkeypatch.setattr(planners, "solve_rows", spy)
+    with pytest.raises(Stop):
+        pl.plan(StepContext(5, states, np.ones((2, 2), bool)), pl.init_memory())
+    assert seen["stalled"] == want_stalled
+    slots = pl._slots(StepContext(5, states, np.ones((2, 2), bool)))
+    nudged = [int(slots[r][s]) for r, s in enumerate(seen["slot"])]
+    assert nudged == want_nudged
+    # and the detour guess moves that slot only: 0.5 m/s^2 and 0.6 rad/s for 1 s
+    U = planners._detour(np.zeros((len(seen["slot"]), 40, 4)), np.array(seen["slot"]), 1.0, 0.1)
+    for r, s in enumerate(seen["slot"]):
+        np.testing.assert_array_equal(U[r, :10, 2 * s : 2 * s + 2], [[0.5, 0.6]] * 10)
+        assert not U[r, :, 2 * (1 - s) : 2 * (1 - s) + 2].any() and not U[r, 10:].any()

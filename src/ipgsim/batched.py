@@ -140,10 +140,9 @@ class _GameGroup:
             for part, val in zip(ext, p.externals(ctx, sl), strict=True):
                 part[rows] = val
             x0[rows] = ctx.states[sl].reshape(r, 4 * S)
-            stalled[rows] = p._stalled(ctx)
-            ego_slot[rows] = np.array(
-                [int(np.flatnonzero(sl[p._row_of(i)] == ego)[0]) for i, ego in enumerate(p.egos)]
-            )[:r]
+            slow = p._slow(ctx)
+            stalled[rows] = p._rows_stalled(slow)
+            ego_slot[rows] = p._detour_slots(sl, slow)
         full, pair_d, pair_w, memory = self.full, self.pair_d, self.pair_w, self.memory
         if len(live) < B:  # ended episodes: copies of a running one's rows
             slots, active, x0, stalled, ego_slot = (

@@ -503,17 +503,20 @@ class Planner:
     def init_memory(self) -> Memory:
         raise NotImplementedError
 
-    def _stalled(self, ctx: StepContext) -> np.ndarray:
-        """Per solve row: its ego(s) stand still (below ``stall_speed``) farther than
-        ``stall_distance`` from the goal, after the first step."""
+    def _slow(self, ctx: StepContext) -> np.ndarray:
+        """Per agent ``(N,)``: it stands still (below ``stall_speed``) farther than
+        ``stall_distance`` from its goal, after the first step."""
         if ctx.step == 0:
-            return np.zeros(self._n_rows(), bool)
+            return np.zeros(self.scenario.n_agents, bool)
         goals = self.scenario.goals
         st = ctx.states
-        slow = (np.abs(st[:, 3]) < self.config.stall_speed) & (
+        return (np.abs(st[:, 3]) < self.config.stall_speed) & (
             np.linalg.norm(st[:, :2] - goals[:, :2], axis=1) > self.config.stall_distance
         )
-        return self._rows_stalled(slow)
+
+    def _stalled(self, ctx: StepContext) -> np.ndarray:
+        """Per solve row: its ego(s) are stalled (see :meth:`_slow`)."""
+        return self._rows_stalled(self._slow(ctx))
 
     def _n_rows(self) -> int:
         return len(self.egos)
@@ -624,13 +627,15 @@ class GamePlanner(Planner):
         params = params._replace(active=np.asarray(active, float))
         x0 = ctx.states[slots].reshape(self.n_solves, 4 * S)
         t0 = time.perf_counter()
-        ego_slot = np.array(
-            [
-                int(np.flatnonzero(slots[self._row_of(e)] == ego)[0])
-                for e, ego in enumerate(self.egos)
-            ]
-        )[: self.n_solves]
-        sol, viol, _ = solve_rows(params, x0, memory, self.config, self._stalled(ctx), ego_slot)
+        slow = self._slow(ctx)
+        sol, viol, _ = solve_rows(
+            params,
+            x0,
+            memory,
+            self.config,
+            self._rows_stalled(slow),
+            self._detour_slots(slots, slow),
+        )
         X = np.asarray(sol.X).reshape(self.n_solves, T + 1, S, 4)
         U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
         ms = (time.perf_counter() - t0) * 1e3
@@ -647,6 +652,13 @@ class GamePlanner(Planner):
 
     def _row_of(self, e: int) -> int:
         return e
+
+    def _detour_slots(self, slots: np.ndarray, slow: np.ndarray) -> np.ndarray:
+        """Per solve row ``(rows,)``: the slot of the agent that a stall rescue's detours
+        start moving (:func:`solve_rows`): the row's ego. ``slow``: :meth:`_slow`."""
+        return np.array(
+            [int(np.flatnonzero(slots[e] == ego)[0]) for e, ego in enumerate(self.egos)]
+        )
 
     def outputs(
         self,
@@ -874,6 +886,13 @@ class CentralizedPlanner(GamePlanner):
 
     def _rows_stalled(self, slow: np.ndarray) -> np.ndarray:
         return np.array([slow[list(self.egos)].any()])
+
+    def _detour_slots(self, slots: np.ndarray, slow: np.ndarray) -> np.ndarray:
+        # the one joint row is stalled when any agent is: nudge the first stalled agent, not
+        # always the first agent (who may be on its way while another stands in a standoff)
+        stuck = [ego for ego in self.egos if slow[ego]]
+        who = stuck[0] if stuck else self.egos[0]
+        return np.array([int(np.flatnonzero(slots[0] == who)[0])])
 
 
 class SinglePlanner(Planner):
