@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+import jax
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -128,6 +130,17 @@ def test_report_files(payload, tmp_path):
         assert f"]({files[k].name})" in md
 
 
+def test_report_names_the_machine_a_bench_ran_on(payload, tmp_path):
+    """A payload with an ``environment`` gets a line naming the CPU, its SIMD features and the
+    versions; one from before environments were recorded gets none."""
+    env = {"cpu": "Test CPU 9000", "cpu_features": "avx2 fma", "jax": "1.2.3", "numpy": "4.5"}
+    md = report.write_report({**payload, "environment": env}, tmp_path / "a")["report"]
+    line = next(ln for ln in md.read_text().splitlines() if ln.startswith("Run on "))
+    assert line.startswith("Run on Test CPU 9000 (avx2 fma); jax 1.2.3, numpy 4.5.")
+    plain = report.write_report(payload, tmp_path / "b")["report"].read_text()
+    assert "Run on " not in plain
+
+
 def test_per_case_table_shows_a_solver_failure_as_its_run_counted_it(payload, tmp_path):
     """A run that ended in a solver failure at 4.2 s reads as one at 10 s and 15 s, as
     ``CaseResult.status`` counts it, and as a deadlock under a limit before it ended."""
@@ -239,5 +252,8 @@ def test_bench_on_the_published_cases_end_to_end(monkeypatch, capsys, tmp_path):
         lo, hi = _wilson(row[k], 20)
         assert row[f"{k}_ci95"] == pytest.approx([lo, hi], abs=1e-12)
     assert row["trials"] == 20 and row["aet_s"] is None  # no centralized runs to compare with
+    env = d["environment"]  # what the outcomes depend on, to the bit
+    assert env["jax"] == jax.__version__ and env["numpy"] == np.__version__
+    assert env["cpu"] and "xla_cpu_multi_thread_eigen" in env["xla_flags"]
     line = next(ln for ln in stdout.splitlines() if "ignore" in ln)
     assert f"{row['success']}/20" in line and f"{row['collision']}/20" in line

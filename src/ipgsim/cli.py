@@ -354,6 +354,7 @@ def bench(
     gives the same final numbers."""
     _setup()
     from ipgsim import experiments, scenarios
+    from ipgsim.dataset import versions
     from ipgsim.sim import SimConfig
 
     if scenario != "narrow_way":
@@ -468,6 +469,7 @@ def bench(
             "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in limits},
             "runs": [r.to_dict() for r in results],
             "wall_s": wall,
+            "environment": versions(),  # outcomes agree to the bit only on a like machine
         }
     if report:
         _write_report(payload, report, cases == "paper")

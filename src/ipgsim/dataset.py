@@ -37,7 +37,8 @@ the ``case_seed``, so ``(scenario, method)`` joins with ``(case_name, method)``.
 ``sim``: the full simulation settings), ``shards`` (per shard: ``method``, ``first``,
 ``last``, ``episodes`` and ``trajectories`` each with ``file``, ``rows``, ``bytes`` and
 ``sha256``, and ``wall_s``), ``complete``, ``versions`` (python, ipgsim, jax, jaxlib, numpy,
-pyarrow, dask/distributed when installed), the executor and timestamps. It is rewritten
+pyarrow, dask/distributed when installed, the CPU and its SIMD features, the workers'
+``XLA_FLAGS``: :func:`versions`), the executor and timestamps. It is rewritten
 atomically after every finished shard.
 
 Shards are written atomically (temporary file + ``os.replace``) by the worker that computed
@@ -70,7 +71,7 @@ import pyarrow.parquet as pq
 import yaml
 
 from ipgsim import io
-from ipgsim.executors import Executor, SerialExecutor, default_cache
+from ipgsim.executors import Executor, SerialExecutor, default_cache, worker_env
 from ipgsim.families import case_seed, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
@@ -442,8 +443,32 @@ def sha256_file(path: Path) -> str:
 # The whole dataset (runs in the client)
 
 
+# CPU features that change how XLA:CPU vectorises, and so the rounding of every solve
+_SIMD_FEATURES = ("avx512f", "avx2", "avx", "fma", "sse4_2", "asimd", "sve")
+
+
+def cpu_info() -> dict[str, str]:
+    """``cpu`` (model name) and ``cpu_features`` (the SIMD features of
+    :data:`_SIMD_FEATURES` it has, space-separated), from ``/proc/cpuinfo`` where it exists."""
+    model, feats = platform.processor(), set()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, val = line.partition(":")
+            key = key.strip().lower()
+            if key == "model name":
+                model = val.strip()
+            elif key in ("flags", "features"):
+                feats |= set(val.split())
+    return {
+        "cpu": model or platform.machine(),
+        "cpu_features": " ".join(f for f in _SIMD_FEATURES if f in feats),
+    }
+
+
 def versions() -> dict[str, str]:
-    """Software versions recorded in the manifest."""
+    """Software versions and the machine, recorded with results (a dataset's manifest, a
+    bench's JSON): results agree to the bit only where these do. Knife-edge cases can
+    change outcome between CPUs (README, "Reproducibility across machines")."""
     import jax
     import jaxlib
 
@@ -457,6 +482,8 @@ def versions() -> dict[str, str]:
         "numpy": np.__version__,
         "pyarrow": pa.__version__,
         "platform": platform.platform(),
+        **cpu_info(),
+        "xla_flags": worker_env(cache="")["XLA_FLAGS"],  # those the worker processes run with
     }
     for mod in ("dask", "distributed"):
         with contextlib.suppress(ImportError):

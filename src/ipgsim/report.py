@@ -293,6 +293,17 @@ def _cases_md(payload: Mapping[str, Any], time_limit: float) -> list[str]:
     return lines
 
 
+def _machine_md(env: Any) -> list[str]:
+    """The line naming the machine and software a bench ran on (none for older results)."""
+    if not isinstance(env, Mapping) or not env:
+        return []
+    cpu = str(env.get("cpu") or "unknown CPU")
+    if env.get("cpu_features"):
+        cpu += f" ({env['cpu_features']})"
+    soft = ", ".join(f"{k} {env[k]}" for k in ("ipgsim", "jax", "jaxlib", "numpy") if k in env)
+    return ["", f"Run on {cpu}; {soft}. Knife-edge cases can change outcome on another CPU."]
+
+
 def write_report(
     payload: Mapping[str, Any],
     out: str | Path,
@@ -326,6 +337,7 @@ def write_report(
         f"(runs recorded for {payload.get('max_time', t):g} s); bench wall time "
         f"{payload.get('wall_s', math.nan):.0f} s; terminal condition "
         f"{payload.get('terminal', 'constraint')}.",
+        *_machine_md(payload.get("environment")),
         "",
         "Success: the sum of the agents' distances to their goals drops below 1.0 m. "
         "Collision: two bodies, or a body and an obstacle or the boundary, overlap by more than "
