@@ -409,7 +409,7 @@ def test_several_files(monkeypatch, capsys, tmp_path):
 
 def test_published_schema_is_current():
     """docs/scenario.schema.json is what `ipgsim schema` prints (regenerate it with
-    `ipgsim schema --out docs/scenario.schema.json`)."""
+    `ipgsim schema --out docs/scenario.schema.json --force`)."""
     committed = (ROOT / "docs" / "scenario.schema.json").read_text()
     assert committed == cli.schema_text()
     s = json.loads(committed)
@@ -426,6 +426,22 @@ def test_schema_command(monkeypatch, capsys, tmp_path):
     assert code == 0 and out == cli.schema_text() and err == ""
     code, _, _ = _main(monkeypatch, capsys, "schema", "--out", str(tmp_path / "s.json"))
     assert code == 0 and (tmp_path / "s.json").read_text() == cli.schema_text()
+    # the same schema again: nothing to lose, so no --force needed
+    code, _, _ = _main(monkeypatch, capsys, "schema", "--out", str(tmp_path / "s.json"))
+    assert code == 0
+
+
+def test_schema_out_keeps_a_file_that_holds_something_else(monkeypatch, capsys, tmp_path):
+    """A mistyped --out (a scenario file) is refused in one line and left as it was; --force
+    replaces it."""
+    f = tmp_path / "mine.yaml"
+    f.write_text("world: {}\n")
+    code, out, err = _main(monkeypatch, capsys, "schema", "--out", str(f))
+    assert code == 2 and out == ""
+    assert err == f"error: --out {f} exists; pass --force to overwrite it\n"
+    assert f.read_text() == "world: {}\n"
+    code, _, _ = _main(monkeypatch, capsys, "schema", "--out", str(f), "--force")
+    assert code == 0 and f.read_text() == cli.schema_text()
 
 
 def test_internal_errors_have_a_traceback_only_with_debug(monkeypatch, capsys, tmp_path):

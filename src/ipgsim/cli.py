@@ -1065,6 +1065,14 @@ def list_scenarios() -> None:
 # schema / validate: the scenario file format
 
 
+def _holds(path: Path, text: str) -> bool:
+    """``path`` is a readable file that holds exactly ``text`` (rewriting it changes nothing)."""
+    try:
+        return path.is_file() and path.read_bytes() == text.encode("utf-8")
+    except OSError:
+        return False
+
+
 def schema_text() -> str:
     """The JSON Schema of the scenario file format, as ``ipgsim schema`` prints it (and as
     docs/scenario.schema.json holds it)."""
@@ -1078,6 +1086,9 @@ def schema(
     out: Annotated[
         Path | None, typer.Option(help="Write the schema to this file instead of stdout.")
     ] = None,
+    force: Annotated[
+        bool, typer.Option(help="Overwrite an existing --out file that holds something else.")
+    ] = False,
 ) -> None:
     """Print the JSON Schema of the scenario file format.
 
@@ -1092,6 +1103,9 @@ def schema(
     _check_names(out, "--out")
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder")
+    if out.exists() and not force and not _holds(out, text):
+        # like every other output: a mistyped --out must not replace a scenario file
+        raise UsageError(f"--out {out} exists; pass --force to overwrite it")
     _check_writable(out, "--out")
     io.write_text(out, text)
     err.print(f"schema written to {out}", highlight=False, soft_wrap=True)
