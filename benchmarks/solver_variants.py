@@ -104,7 +104,7 @@ def _episode(case: int, name: str, time_limit: float) -> dict:
     t = time.perf_counter()
     ep = run(sc, cfg)
     wall = time.perf_counter() - t
-    o = ep.outcome()
+    o = ep.outcome(time_limit)  # the limit asked for, not the scenario's own (10 s)
     return {
         "case": sc.name,
         "variant": name,

@@ -134,21 +134,37 @@ def test_lq_with_input_box_matches_bounded_qp(lq):
     prob = _lq_problem(control_bounds=lambda p: (p["lo"], p["hi"]))
     sol = make_solver(prob)(_params(dict(lq, lo=lo, hi=hi)), jnp.asarray(x0), jnp.zeros((T, N_U)))
     _, _, H, f, c0 = condensed(lq, x0)
-    ref = minimize(
-        lambda z: (z @ H @ z + 2 * f @ z + c0, 2 * H @ z + 2 * f),
-        np.zeros(T * N_U),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(lo[i % 2], hi[i % 2]) for i in range(T * N_U)],
-        options=dict(ftol=1e-16, gtol=1e-12, maxiter=5000),
-    )
+    ref_x, ref_fun = _box_qp(H, f, c0, np.tile(lo, T), np.tile(hi, T))
     U = np.asarray(sol.U)
-    assert np.sum(np.isclose(ref.x, np.tile(lo, T)) | np.isclose(ref.x, np.tile(hi, T))) > 5
+    assert np.sum(np.isclose(ref_x, np.tile(lo, T)) | np.isclose(ref_x, np.tile(hi, T))) > 5
     assert np.all(lo - 1e-12 <= U) and np.all(hi + 1e-12 >= U)  # the box is kept exactly
-    np.testing.assert_allclose(U.reshape(-1), ref.x, atol=1e-6)
-    assert float(sol.cost) == pytest.approx(ref.fun, rel=1e-8)
+    np.testing.assert_allclose(U.reshape(-1), ref_x, atol=1e-6)
+    assert float(sol.cost) == pytest.approx(ref_fun, rel=1e-8)
     assert bool(sol.converged)
     assert int(sol.iterations) <= 10
+
+
+def _box_qp(H, f, c0, lo, hi):
+    """The exact minimiser of ``z H z + 2 f z + c0`` over ``lo <= z <= hi`` (H positive
+    definite) and its value: L-BFGS-B finds the active set, a linear solve on the free
+    variables makes it exact (L-BFGS-B alone stops ~1e-6 short on some CPUs), and the KKT
+    conditions, checked here, prove it the optimum of this convex problem."""
+    ref = minimize(
+        lambda z: (z @ H @ z + 2 * f @ z + c0, 2 * H @ z + 2 * f),
+        np.zeros(len(f)),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=list(zip(lo, hi, strict=True)),
+        options=dict(ftol=1e-16, gtol=1e-12, maxiter=5000),
+    )
+    at_lo, at_hi = np.isclose(ref.x, lo, atol=1e-5), np.isclose(ref.x, hi, atol=1e-5)
+    z = np.where(at_lo, lo, np.where(at_hi, hi, ref.x))
+    free = ~(at_lo | at_hi)
+    z[free] = np.linalg.solve(H[np.ix_(free, free)], -(f[free] + H[np.ix_(free, ~free)] @ z[~free]))
+    g = 2 * H @ z + 2 * f  # the gradient: zero on free variables, pushing outward at bounds
+    assert np.all(lo - 1e-12 <= z) and np.all(z <= hi + 1e-12)
+    assert np.abs(g[free]).max() < 1e-9 and np.all(g[at_lo] >= -1e-9) and np.all(g[at_hi] <= 1e-9)
+    return z, float(z @ H @ z + 2 * f @ z + c0)
 
 
 def test_lq_with_state_constraint_matches_slsqp(lq):
