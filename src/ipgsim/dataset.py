@@ -468,7 +468,7 @@ def cpu_info() -> dict[str, str]:
 def versions() -> dict[str, str]:
     """Software versions and the machine, recorded with results (a dataset's manifest, a
     bench's JSON): results agree to the bit only where these do. Knife-edge cases can
-    change outcome between CPUs (README, "Reproducibility across machines")."""
+    change outcome between CPUs (README, "Same seed, same result", Determinism)."""
     import jax
     import jaxlib
 
