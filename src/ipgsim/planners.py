@@ -72,7 +72,9 @@ class PlannerConfig:
         estimator: how an IPG ego estimates others' parameters (``copy_own``: the paper;
             ``copy_safety``: only ``s`` and ``D`` copied, the published records).
         fallback: vanilla's rule when its plan collides: ``"previous"`` or ``"resolve"``.
-        plan_tol: metres of overlap above which a plan counts as colliding.
+        plan_tol: metres of overlap above which a plan counts as colliding (default 0.05:
+            a third of the outcomes' 0.15 m collision tolerance, which leaves the executed
+            motion a margin; docs/performance.md, "Closed loop").
         warm_duals: carry the augmented-Lagrangian multipliers over between steps.
         rescue_iter: iteration budget of the rescue solves (0: no rescue).
         stall_speed, stall_distance: an ego slower than ``stall_speed`` (m/s) and farther
@@ -112,7 +114,7 @@ class PlannerConfig:
     terminal_weight: float = 1.0
     estimator: str = "copy_own"
     fallback: Literal["previous", "resolve"] = "previous"
-    plan_tol: float = 0.15
+    plan_tol: float = 0.05
     warm_duals: bool = True
     rescue_iter: int = 100
     stall_speed: float = 0.05
