@@ -164,4 +164,15 @@ def test_resume_refuses_foreign_or_damaged_logs(monkeypatch, capsys, tmp_path):
     log.write_text('{"bench_settings": {"methods": ["ipg"], "trials": 3}}\n')
     code, err = bench("--resume")
     assert code == 2 and "methods ipg, not ipg,vanilla" in err
+    assert "; no planner settings (an earlier ipgsim, whose defaults have changed" in err
+    assert len(err.splitlines()) == 1
+    # a log of this ipgsim, but under another planner default (plan_tol 0.15 m, before
+    # 2026-12-18): refused naming the field, although every CLI option is the same
+    from ipgsim.planners import PlannerConfig
+
+    header = {**cli._planner_settings(PlannerConfig()), "planner.plan_tol": 0.15}
+    log.write_text(json.dumps({"bench_settings": header}) + "\n")
+    code, err = bench("--resume")
+    assert code == 2 and "planner.plan_tol 0.15, not 0.05" in err
+    assert "planner.solver" not in err  # the fields that agree are not listed
     assert not (tmp_path / "r.json").exists()

@@ -429,6 +429,7 @@ def bench(
             "terminal": terminal,
             "row_solves": rows,
             "case_digest": _case_digest(case_list),
+            **_planner_settings(planner),
         }
         done = _bench_log(runs_path, settings, resume)
         _ON_ABORT["hint"] = (
@@ -581,6 +582,27 @@ def _atomic_write(path: Path, text: str) -> None:
 # finishes. A kill can cut the last line short; that line is dropped on --resume.
 
 
+def _planner_settings(planner) -> dict[str, object]:
+    """Every planner and solver setting of a bench, flat (``planner.solver.max_iter``) and as
+    it reads back from JSON, so that a resume under other settings, an option or a changed
+    default alike, is refused naming each field. ``row_solves`` is left to the resolved mode
+    recorded beside it (``auto`` and ``vmap`` logs of the narrow way resume each other)."""
+    import dataclasses
+
+    flat: dict[str, object] = {}
+
+    def walk(prefix: str, obj) -> None:
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                walk(f"{prefix}{f.name}.", v)
+            elif f.name != "row_solves":
+                flat[prefix + f.name] = v
+
+    walk("planner.", planner)
+    return json.loads(json.dumps(flat, default=str))
+
+
 def _case_digest(case_list) -> str:
     import hashlib
 
@@ -629,9 +651,14 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
             "delete it to start over"
         )
     old = {"row_solves": "vmap", **old}  # logs from before the option were vmapped
+    logged = any(k.startswith("planner.") for k in old)  # earlier logs lack the planner's
     diff = [
-        f"{k} {_show(old.get(k))}, not {_show(v)}" for k, v in settings.items() if old.get(k) != v
+        f"{k} {_show(old.get(k))}, not {_show(v)}"
+        for k, v in settings.items()
+        if old.get(k) != v and (logged or not k.startswith("planner."))
     ]
+    if not logged and any(k.startswith("planner.") for k in settings):
+        diff.append("no planner settings (an earlier ipgsim, whose defaults have changed since)")
     if diff:
         raise UsageError(
             f"--resume: {runs_path} was recorded with other settings ({'; '.join(diff)}); "
