@@ -311,6 +311,19 @@ def test_missing_file_and_folder(monkeypatch, capsys, tmp_path):
     assert code == 2 and f"{tmp_path}: is a folder, not a scenario file" in out
 
 
+def test_a_fifo_is_refused_without_blocking(monkeypatch, capsys, tmp_path):
+    """Reading a named pipe would wait for a writer forever; it is refused up front."""
+    fifo = tmp_path / "pipe.yaml"
+    os.mkfifo(fifo)
+    code, out, _ = _main(monkeypatch, capsys, "validate", str(fifo))
+    assert code == 2 and f"{fifo}: not a regular file" in out
+    code, _, err = _main(monkeypatch, capsys, "run", str(fifo), "--out", str(tmp_path / "o"))
+    assert code == 2 and err == f"error: {fifo}: not a regular file\n"
+    code, _, err = _main(monkeypatch, capsys, "report", str(fifo), "--out", str(tmp_path / "r"))
+    assert code == 2 and err == f"error: {fifo}: not a regular file\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe.yaml"]
+
+
 def test_every_problem_is_reported_at_once(monkeypatch, capsys, tmp_path):
     """Field problems and placement problems of the valid parts come together."""
     p = _write(

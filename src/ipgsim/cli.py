@@ -505,6 +505,8 @@ def report(
     _check_out(out, force)
     if results.is_dir():
         raise UsageError(f"{results}: is a folder, not a JSON file")
+    if results.exists() and not results.is_file():  # a FIFO would block the read
+        raise UsageError(f"{results}: not a regular file")
     try:
         payload = json.loads(results.read_text())
     except FileNotFoundError:

@@ -839,6 +839,8 @@ def read_scenario_data(path: str | Path) -> Any:
     path = Path(path)
     if path.is_dir():
         raise ScenarioError(f"{path}: is a folder, not a scenario file", source=str(path))
+    if path.exists() and not path.is_file():  # a FIFO or a device would block or never end
+        raise ScenarioError(f"{path}: not a regular file", source=str(path))
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
