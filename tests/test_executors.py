@@ -163,3 +163,68 @@ def test_a_cache_path_that_is_a_file_is_not_used(tmp_path):
     assert not _usable_cache(str(tmp_path / "f"))
     assert not _usable_cache(str(tmp_path / "f" / "sub"))
     assert _usable_cache(str(tmp_path / "new" / "jax")) and (tmp_path / "new" / "jax").is_dir()
+
+
+_COMPILE_INTO_CACHE = """
+import sys
+import jax.numpy as jnp, numpy as np
+from ipgsim.executors import worker_setup
+from ipgsim.tracecache import DiskJit
+worker_setup(sys.argv[1])
+print(float(DiskJit(lambda x: jnp.sum(jnp.sin(x)), "probe")(np.arange(3.0))))
+"""
+
+
+def test_cache_command_counts_and_clears_only_the_caches_files(tmp_path):
+    """A real process compiles into a cache folder of its own; ``ipgsim cache`` counts its
+    compiled functions and stored trace, ``--clear`` removes them and leaves a file of the
+    user's that shares the folder."""
+    cache = tmp_path / "cache"
+    env = {**os.environ, "IPGSIM_CACHE": str(cache)}
+    r = subprocess.run(
+        [sys.executable, "-c", _COMPILE_INTO_CACHE, str(cache)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert r.returncode == 0, r.stderr
+    (cache / "notes.txt").write_text("mine")
+    use = executors.cache_usage(cache)
+    assert use.compiled_entries >= 1 and use.traced_entries == 1
+    assert use.compiled_bytes > 0 and use.traced_bytes > 0
+    assert use.compiled_entries == len(list(cache.glob("*-cache")))
+
+    def ipgsim(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "ipgsim", "cache", *args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=env,
+        )
+
+    shown = ipgsim()
+    assert shown.returncode == 0, shown.stderr
+    assert f"compilation cache: {cache} (IPGSIM_CACHE)" in shown.stdout
+    assert f"compiled functions: {use.compiled_entries} (" in shown.stdout
+    assert "stored traces:      1 (" in shown.stdout
+    cleared = ipgsim("--clear")
+    assert cleared.returncode == 0, cleared.stderr
+    assert f"removed {use.compiled_entries} compiled functions and 1 stored traces" in (
+        cleared.stdout
+    )
+    assert sorted(p.name for p in cache.iterdir()) == ["notes.txt"]
+    assert executors.cache_usage(cache) == (cache, 0, 0, 0, 0)
+    env["IPGSIM_CACHE"] = ""
+    off = ipgsim()
+    assert (off.returncode, off.stdout) == (
+        0,
+        "the compilation cache is switched off (IPGSIM_CACHE is empty)\n",
+    )
+    env["IPGSIM_CACHE"] = str(cache / "notes.txt")
+    bad = ipgsim("--clear")
+    assert (bad.returncode, bad.stderr) == (
+        2,
+        f"error: the compilation cache {cache / 'notes.txt'} is not a folder\n",
+    )

@@ -1090,6 +1090,55 @@ def list_scenarios() -> None:
         )
 
 
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.1f} MB"
+
+
+@app.command()
+def cache(
+    clear: Annotated[
+        bool, typer.Option(help="Remove every compiled function and stored trace from it.")
+    ] = False,
+) -> None:
+    """Show (or clear) the compilation cache: where it is and how much it holds.
+
+    The cache (IPGSIM_CACHE, default ~/.cache/ipgsim/jax) never removes old entries by
+    itself; a new ipgsim or JAX version writes new ones. Clearing is safe at any time: the
+    next run compiles again (tens of seconds per solver shape)."""
+    from ipgsim import executors
+
+    folder = executors.default_cache()
+    if not folder:
+        console.print("the compilation cache is switched off (IPGSIM_CACHE is empty)")
+        return
+    path = Path(folder).expanduser()
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"the compilation cache {path} is not a folder")
+    if clear:
+        try:
+            gone = executors.clear_cache(path)
+        except OSError as e:
+            raise UsageError(f"cannot clear the compilation cache {path}: {e.strerror}") from None
+        console.print(
+            f"removed {gone.compiled_entries} compiled functions and {gone.traced_entries} "
+            f"stored traces ({_mb(gone.compiled_bytes + gone.traced_bytes)}) from {path}",
+            soft_wrap=True,
+            highlight=False,
+        )
+        return
+    use = executors.cache_usage(path)
+    where = "IPGSIM_CACHE" if "IPGSIM_CACHE" in os.environ else "the default; IPGSIM_CACHE moves it"
+    console.print(f"compilation cache: {path} ({where})", soft_wrap=True, highlight=False)
+    console.print(
+        f"  compiled functions: {use.compiled_entries} ({_mb(use.compiled_bytes)})\n"
+        f"  stored traces:      {use.traced_entries} ({_mb(use.traced_bytes)})\n"
+        f"  total:              {_mb(use.compiled_bytes + use.traced_bytes)}"
+        + ("" if path.exists() else " (not created yet)"),
+        soft_wrap=True,
+        highlight=False,
+    )
+
+
 # ---------------------------------------------------------------------------------------------
 # schema / validate: the scenario file format
 

@@ -32,7 +32,7 @@ import os
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +65,75 @@ def default_cache() -> str:
     """The compilation cache directory: ``IPGSIM_CACHE`` if set (empty: none), else
     ``~/.cache/ipgsim/jax`` (the CLI's convention)."""
     return os.environ.get("IPGSIM_CACHE", str(Path.home() / ".cache" / "ipgsim" / "jax"))
+
+
+# What the caches write into the folder, and nothing else (``clear_cache`` removes only
+# these, so a cache pointed at a folder that holds other files leaves them be): JAX's
+# compiled executables and their access times, and ipgsim's stored traces (with the
+# temporary files of a store that was cut off).
+_COMPILED_PATTERNS = ("*-cache", "*-atime")
+TRACED_SUBDIR = "ipgsim-traced"  # ipgsim.tracecache stores its traces here
+_TRACED_PATTERNS = ("*.jaxexport", ".*.tmp")
+
+
+class CacheUsage(NamedTuple):
+    """What a compilation cache folder holds: compiled executables (JAX's persistent cache)
+    and stored traces (:mod:`ipgsim.tracecache`), as entry counts and bytes."""
+
+    folder: Path
+    compiled_entries: int
+    compiled_bytes: int
+    traced_entries: int
+    traced_bytes: int
+
+
+def _cache_files(folder: Path) -> tuple[list[Path], list[Path]]:
+    """The cache's own files in ``folder``: (compiled, traced)."""
+
+    def files(where: Path, patterns: tuple[str, ...]) -> list[Path]:
+        if not where.is_dir():
+            return []
+        return sorted({p for pat in patterns for p in where.glob(pat) if p.is_file()})
+
+    return files(folder, _COMPILED_PATTERNS), files(folder / TRACED_SUBDIR, _TRACED_PATTERNS)
+
+
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except OSError:  # removed meanwhile by another process's cache
+        return 0
+
+
+def cache_usage(folder: str | Path) -> CacheUsage:
+    """Entry counts and sizes (bytes) of the compilation cache in ``folder`` (zero where it
+    does not exist yet). A compiled entry is one executable (its access-time file, written
+    only when JAX evicts, is counted in its bytes)."""
+    folder = Path(folder)
+    compiled, traced = _cache_files(folder)
+    return CacheUsage(
+        folder,
+        sum(1 for p in compiled if p.name.endswith("-cache")),
+        sum(_size(p) for p in compiled),
+        sum(1 for p in traced if p.suffix == ".jaxexport"),
+        sum(_size(p) for p in traced),
+    )
+
+
+def clear_cache(folder: str | Path) -> CacheUsage:
+    """Remove every compiled executable and stored trace from the cache in ``folder`` (and
+    the traces' folder once empty); other files are left. Returns what was removed. Safe
+    while other processes use the cache: a removed entry is compiled or traced again."""
+    folder = Path(folder)
+    before = cache_usage(folder)
+    compiled, traced = _cache_files(folder)
+    for p in compiled + traced:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+    with contextlib.suppress(OSError):  # not empty (another process stored meanwhile)
+        (folder / TRACED_SUBDIR).rmdir()
+    log.info("compilation cache %s cleared", folder)
+    return before
 
 
 def worker_env(cache: str | None = None) -> dict[str, str]:

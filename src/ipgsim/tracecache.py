@@ -34,9 +34,11 @@ from typing import Any
 
 import jax
 
+from ipgsim.executors import TRACED_SUBDIR
+
 log = logging.getLogger(__name__)
 
-SUBDIR = "ipgsim-traced"
+SUBDIR = TRACED_SUBDIR
 MAGIC = b"ipgsim-trace-2"  # first line: this, the payload's sha256, the classes to register
 
 
