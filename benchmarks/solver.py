@@ -56,7 +56,6 @@ import statistics
 import sys
 import time
 from dataclasses import asdict
-from pathlib import Path
 
 from ipgsim.executors import worker_setup
 
@@ -69,6 +68,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ipgsim  # noqa: E402,F401  (switches JAX to float64)
+from ipgsim import scenarios  # noqa: E402
 from ipgsim.agents import AgentParams, centralized_pairs  # noqa: E402
 from ipgsim.dynamics import unicycle_step  # noqa: E402
 from ipgsim.game import GAME, GameOptions, GameParams, centralized_game, solve_game  # noqa: E402
@@ -83,9 +83,6 @@ from ipgsim.ilqr import (  # noqa: E402
 from ipgsim.planners import CLOSED_LOOP_SOLVER  # noqa: E402
 from ipgsim.world import Circle, World  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-CASES_NAME = "shared/reference/narrow_way_paper_cases.json"
-CASES = Path(os.environ.get("IPGSIM_CASES", ROOT.parent / CASES_NAME))
 N2_CASE = "2_agent_0903131308"
 HORIZON = 40
 TS = 0.1
@@ -112,38 +109,11 @@ def log(*a) -> None:
 # ----------------------------------------------------------------------------- scenarios
 
 
-def _find_cases() -> Path:
-    for p in (CASES, ROOT / CASES_NAME, Path("/work") / CASES_NAME):
-        if p.exists():
-            return p
-    raise FileNotFoundError("narrow_way_paper_cases.json (set IPGSIM_CASES)")
-
-
 def narrow_way(name: str = N2_CASE):
     """Agents, world and initial joint state ``(N, 4)`` of a published narrow-way case."""
-    cases = json.loads(_find_cases().read_text())
-    c = next(c for c in cases if c["name"] == name)
-    agents = [
-        AgentParams(
-            goal=a["target_state"],
-            radius=a["radius"],
-            safety=a["safety_distance"],
-            Q=a["Q"],
-            R=a["R"],
-            D=a["D"],
-            B=a["B"],
-            v_bounds=a["v_bounds"],
-            u_min=a["u_min"],
-            u_max=a["u_max"],
-        )
-        for a in c["agents"]
-    ]
-    world = World(
-        tuple(c["boundary"]),
-        tuple(Circle(tuple(o["center"]), o["radius"]) for o in c["circle_obstacles"]),
-    )
-    x0 = np.array([a["initial_state"] for a in c["agents"]], float)
-    return agents, world, x0, f"narrow-way case {name} (published), centralized"
+    sc = next(c for c in scenarios.paper_cases() if c.name == name)
+    x0 = np.array([a.start for a in sc.agents], float)
+    return list(sc.params), sc.world, x0, f"narrow-way case {name} (published), centralized"
 
 
 def circle_swap(n: int, radius: float = 4.0):
@@ -572,8 +542,8 @@ def main() -> None:
         log("casadi not installed (pip install -e '.[bench]'): skipping IPOPT comparison")
 
     out: dict = {}
-    scenarios = {2: narrow_way(), 4: circle_swap(4), 8: circle_swap(8)}
-    for n, (agents, world, x0, desc) in scenarios.items():
+    problems = {2: narrow_way(), 4: circle_swap(4), 8: circle_swap(8)}
+    for n, (agents, world, x0, desc) in problems.items():
         params = centralized_game(agents, world, OPTIONS)
         res, sol, states = bench_ipgsim(n, params, x0)
         res["scenario"] = desc

@@ -305,17 +305,7 @@ def init_duals(
 ) -> Duals:
     """Zero multipliers; initial penalties ``config.penalty_init`` (inequalities) and
     ``config.penalty_init_eq`` (terminal equalities), shaped for this problem."""
-    config = config or SolverConfig()
-    c, ct, h = constraint_values(problem, params, X, U)
-    z = jnp.zeros_like
-    return Duals(
-        z(c),
-        jnp.full_like(c, config.penalty_init),
-        z(ct),
-        jnp.full_like(ct, config.penalty_init),
-        z(h),
-        jnp.full_like(h, config.penalty_init_eq),
-    )
+    return _duals_like(constraint_values(problem, params, X, U), config or SolverConfig())
 
 
 def shift_warm_start(sol: Solution) -> tuple[jax.Array, Duals]:
