@@ -113,8 +113,8 @@ def test_existing_dataset_needs_resume_or_force(reference, tmp_path):
 def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
     """Manifests written before ``PlannerConfig.row_solves`` and ``max_obstacle_agents``
     existed lack them in their definition; they were computed vmapped and without obstacle
-    agents, so they resume under the defaults and not under ``"map"`` or 2 obstacle
-    agents."""
+    agents, so they resume with ``row_solves="vmap"`` (the default then) and not under
+    today's default ``"auto"``, ``"map"`` or 2 obstacle agents."""
     import shutil
 
     from ipgsim.dataset import MANIFEST
@@ -127,8 +127,12 @@ def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
     del m["definition"]["sim"]["planner"]["row_solves"]
     del m["definition"]["sim"]["planner"]["max_obstacle_agents"]
     (out / MANIFEST).write_text(json.dumps(m))
-    assert generate(SPEC, out, resume=True)["complete"]
+    vmapped = dataclasses.replace(
+        SPEC, sim=dataclasses.replace(SPEC.sim, planner=PlannerConfig(row_solves="vmap"))
+    )
+    assert generate(vmapped, out, resume=True)["complete"]
     for other, says in (
+        (PlannerConfig(), 'sim.planner.row_solves: "vmap" in the dataset, "auto" now'),
         (
             PlannerConfig(row_solves="map"),
             'sim.planner.row_solves: "vmap" in the dataset, "map" now',

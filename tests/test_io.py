@@ -356,7 +356,7 @@ def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, ca
         assert params["neighbors"].default == str(PlannerConfig().max_neighbors)
         assert params["row_solves"].default == PlannerConfig().row_solves
     assert cli._planner("vmap", "2", "all") == PlannerConfig(
-        max_obstacle_agents=2, max_neighbors=None
+        row_solves="vmap", max_obstacle_agents=2, max_neighbors=None
     )
     out = tmp_path / "out"
     monkeypatch.setattr(cli, "_setup", lambda: None)
@@ -364,7 +364,7 @@ def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, ca
     monkeypatch.setattr(sys, "argv", [*argv, "--no-animation", "--out", str(out)])
     cli.main()
     ep = io.load_run(out)
-    assert ep.info["planner"] == {"neighbors": 1, "obstacle_agents": 0, "row_solves": "vmap"}
+    assert ep.info["planner"] == {"neighbors": 1, "obstacle_agents": 0, "row_solves": "auto"}
     predicted = np.isfinite(ep.predictions[..., 0]).all(axis=-1)  # (K, N, N)
     assert (ep.visible[0] | np.eye(3, dtype=bool)).all()  # the limit binds at the start
     assert (predicted.sum(-1) == 1).all()

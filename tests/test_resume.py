@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from ipgsim import cli
+from ipgsim.planners import PlannerConfig, row_mode
 
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 BENCH = [
@@ -88,8 +89,8 @@ def test_interrupted_bench_resumes_to_identical_numbers(monkeypatch, capsys, tmp
     settings = json.loads(lines[0])["bench_settings"]
     assert settings["methods"] == ["ipg", "vanilla"]
     # --row-solves is recorded as the mode the narrow way's two games are solved by, so a
-    # log of the default (vmap) and of auto (vmap for two games) resume each other
-    assert settings["row_solves"] == "vmap"
+    # log of the default (auto: map for two games on CPU) and of map resume each other
+    assert settings["row_solves"] == row_mode(PlannerConfig(), 2)
     assert 2 <= len(lines) - 1 < 6 and not part.exists()
     # a kill in the middle of a write leaves half a line: it is dropped, not fatal
     with open(log, "a") as f:
@@ -122,7 +123,7 @@ def test_interrupted_bench_resumes_to_identical_numbers(monkeypatch, capsys, tmp
     assert a["methods"] == b["methods"]
     assert a["by_time_limit"] == b["by_time_limit"]
     assert a["runs"] == b["runs"]
-    assert a == b and a["row_solves"] == "vmap"
+    assert a == b and a["row_solves"] == row_mode(PlannerConfig(), 2)
     assert [(r["case"], r["method"]) for r in a["runs"]] == [
         (f"narrow_way_s5_{k:04d}", m) for k in range(3) for m in ("ipg", "vanilla")
     ]

@@ -66,20 +66,19 @@ def test_row_solves_map_equals_vmap():
         np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-6)
 
 
-def test_row_solves_default_vmap_auto_maps_three_or_more_rows_on_cpu_and_is_checked():
-    """The default is ``"vmap"``; ``"auto"`` solves row after row on CPU from 3 games per
-    episode step (the crowds) and vectorised below that (the narrow way's two games, as
-    Table I was measured), and always vectorised on an accelerator; the explicit modes are
-    taken as given."""
+def test_row_solves_default_auto_maps_two_or_more_rows_on_cpu_and_is_checked():
+    """The default is ``"auto"``: row after row on CPU from 2 games per episode step (the
+    narrow way's two, the crowds), vectorised for a single game (the same work either way)
+    and always on an accelerator; the explicit modes are taken as given."""
     import jax
 
     from ipgsim.planners import AUTO_MAP_MIN_ROWS, row_mode
 
-    assert PlannerConfig().row_solves == "vmap"
-    assert AUTO_MAP_MIN_ROWS == 3
+    assert PlannerConfig().row_solves == "auto"
+    assert AUTO_MAP_MIN_ROWS == 2
     cpu = jax.default_backend() == "cpu"
-    auto = PlannerConfig(row_solves="auto")
-    for rows, expect in ((1, "vmap"), (2, "vmap"), (3, "map"), (16, "map")):
+    auto = PlannerConfig()
+    for rows, expect in ((1, "vmap"), (2, "map"), (3, "map"), (16, "map")):
         assert row_mode(auto, rows) == (expect if cpu else "vmap")
     for mode in ("map", "vmap"):
         assert row_mode(PlannerConfig(row_solves=mode), 2) == mode
@@ -88,10 +87,11 @@ def test_row_solves_default_vmap_auto_maps_three_or_more_rows_on_cpu_and_is_chec
         row_mode(PlannerConfig(row_solves="loop"), 2)  # type: ignore[arg-type]
 
 
-def test_auto_solves_a_crowd_row_after_row_and_the_narrow_way_vectorised(monkeypatch):
+def test_auto_solves_rows_one_after_another_and_a_single_game_vectorised(monkeypatch):
     """What ``"auto"`` resolves to is what the planners compile: an open-area step (3 IPG
-    games) asks for the row-after-row solver and a narrow-way step (2) for the vectorised
-    one, on CPU (a step's rescues reuse the step's solver)."""
+    games) and a narrow-way step (2) ask for the row-after-row solver, the centralized
+    planner's one joint game for the vectorised one, on CPU (a step's rescues reuse the
+    step's solver)."""
     import jax
 
     from ipgsim import planners
@@ -107,9 +107,14 @@ def test_auto_solves_a_crowd_row_after_row_and_the_narrow_way_vectorised(monkeyp
 
     monkeypatch.setattr(planners, "_batched", spy)
     config = SimConfig(max_time=0.2, record_plans=False, planner=PlannerConfig(row_solves="auto"))
-    for name, expect in (("open_area", "map"), ("narrow_way", "vmap")):
+    for name, method, expect in (
+        ("open_area", None, "map"),
+        ("narrow_way", None, "map"),
+        ("narrow_way", "centralized", "vmap"),
+    ):
         asked.clear()
-        run(load_scenario(name), config)
+        sc = load_scenario(name)
+        run(sc if method is None else sc.with_method(method), config)
         assert asked and set(asked) == {expect}, (name, asked)
 
 

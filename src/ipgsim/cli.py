@@ -209,9 +209,9 @@ def _quiet_dask(record: logging.LogRecord) -> bool:
 RowSolvesOption = Annotated[
     str,
     typer.Option(
-        help="How a step's games are solved: 'vmap' (vectorised; the default, that of the "
-        "documented tables), 'map' (row after row) or 'auto' ('map' on CPU from 3 games per "
-        "step, as in crowds, where it is faster; else 'vmap', as Table I was measured)."
+        help="How a step's games are solved: 'auto' (the default: 'map' on CPU from 2 games "
+        "per step, where it is 1.3-3x faster; 'vmap' for one game and on a GPU), 'vmap' "
+        "(vectorised: every game runs until the slowest is done) or 'map' (row after row)."
     ),
 ]
 
@@ -345,7 +345,7 @@ def bench(
         Path | None,
         typer.Option(help="Also write a Markdown report with figures into this folder."),
     ] = None,
-    row_solves: RowSolvesOption = "vmap",
+    row_solves: RowSolvesOption = "auto",
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
@@ -728,7 +728,7 @@ def generate(
     engine: Annotated[
         str, typer.Option(help="loop, lockstep (batched episodes) or auto (lockstep on GPU).")
     ] = "auto",
-    row_solves: RowSolvesOption = "vmap",
+    row_solves: RowSolvesOption = "auto",
     obstacle_agents: ObstacleAgentsOption = "0",
     neighbors: NeighborsOption = "4",
 ) -> None:
@@ -916,7 +916,7 @@ def run_cmd(
     ] = False,
     obstacle_agents: ObstacleAgentsOption = "0",
     neighbors: NeighborsOption = "4",
-    row_solves: RowSolvesOption = "vmap",
+    row_solves: RowSolvesOption = "auto",
 ) -> None:
     """Simulate one scenario: figure, animation, summary.json and data into a folder."""
     _setup()

@@ -92,21 +92,19 @@ class PlannerConfig:
             two agents first enter each other's game 2 m apart, 0.3 s before they collide;
             see docs/performance.md ("Crowds") for what ``None`` and ``4`` gave, and at what cost.
         row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
-            (vectorised: every row runs until the slowest is done; the default, with which
-            every documented figure of this project was measured), ``"map"`` (one row after
-            another inside the same compiled call, each to its own stop) or ``"auto"``
-            (``"map"`` on CPU when an episode's step stacks at least
-            :data:`AUTO_MAP_MIN_ROWS` (3) games, else ``"vmap"``, and ``"vmap"`` on an
-            accelerator: the fast choice for crowds that leaves the narrow way's two games as
-            Table I was measured). Measured on 2 CPU cores (2026-12-17, interleaved in one
-            process): ``"map"`` made steps of 3 to 4 rows 1.4-3.0x faster (``open_area``:
-            33-38 ms against 105-109 ms) and ``counterflow_16``'s 1.5-1.9x faster, and cost
-            the same in the 16-agent circle swap; with 2 rows (the narrow way) the
-            published-case bench took about as long either way (61 s against 66 s). Each
-            step's solutions agree to rounding (~1e-14 m), but long runs amplify rounding
-            where the outcome is a knife edge (Table I's case ``2_agent_0903131312``; which of
-            the dense 16-agent swaps get through with every seen agent an obstacle): see
-            docs/performance.md ("Row after row instead of vectorised").
+            (vectorised: every row runs until the slowest is done), ``"map"`` (one row after
+            another inside the same compiled call, each to its own stop) or ``"auto"`` (the
+            default: ``"map"`` on CPU when an episode's step stacks at least
+            :data:`AUTO_MAP_MIN_ROWS` (2) games, ``"vmap"`` for a single game and on an
+            accelerator, where vectorising is the usual choice; no GPU was measured). On 2 CPU cores ``"map"``
+            made the narrow way's IPG steps 1.3x faster (2026-12-18: 9.0 against 12.1 ms on
+            the published cases, 8.7 against 11.3 ms on 200 random ones, with the same
+            iterations), steps of 3 to 4 rows 1.4-3.0x faster (``open_area``: 33-38 ms
+            against 105-109 ms) and ``counterflow_16``'s 1.5-1.9x faster, and cost the same
+            in the 16-agent circle swap (2026-12-17). Each step's solutions agree to rounding
+            (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge:
+            see docs/performance.md ("Row after row instead of vectorised"), which also has
+            the figures measured with ``"vmap"``, the default until 2026-12-18.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -121,7 +119,7 @@ class PlannerConfig:
     stall_distance: float = 1.0
     max_neighbors: int | None = 4
     max_obstacle_agents: int | None = 0
-    row_solves: Literal["auto", "vmap", "map"] = "vmap"
+    row_solves: Literal["auto", "vmap", "map"] = "auto"
 
     def __post_init__(self) -> None:
         def whole(name: str, low: int, none_ok: bool = False) -> None:
@@ -157,8 +155,8 @@ class PlannerConfig:
 
 ROW_SOLVES = ("auto", "vmap", "map")
 #: from this many games in one episode's step on, ``row_solves="auto"`` solves them row after
-#: row on CPU (below it, vectorised: the narrow way's two games, as Table I was measured)
-AUTO_MAP_MIN_ROWS = 3
+#: row on CPU (a single game, the centralized planner's, is the same work either way)
+AUTO_MAP_MIN_ROWS = 2
 
 
 def row_mode(config: PlannerConfig, rows: int) -> str:
