@@ -588,7 +588,7 @@ def _planner_settings(planner) -> dict[str, object]:
     """Every planner and solver setting of a bench, flat (``planner.solver.max_iter``) and as
     it reads back from JSON, so that a resume under other settings, an option or a changed
     default alike, is refused naming each field. ``row_solves`` is left to the resolved mode
-    recorded beside it (``auto`` and ``vmap`` logs of the narrow way resume each other)."""
+    recorded beside it (on CPU, ``auto`` and ``map`` logs of the narrow way resume each other)."""
     import dataclasses
 
     flat: dict[str, object] = {}

@@ -11,7 +11,8 @@ Methods (Section V of the paper):
 * ``ipg``: each ego solves the potential game it *imagines* over itself and the agents it sees
   (others' parameters are its estimates, by default copies of its own), warm-started from its
   own previous solution, and applies only its own first control. All IPG egos of a step are
-  solved in one batched (``vmap``) call.
+  solved in one batched call (on CPU one after another inside it, on an accelerator
+  vectorised: :attr:`PlannerConfig.row_solves`).
 * ``centralized``: one joint game with every agent's true parameters; each ego applies its part.
 * ``vanilla``: a single-agent planner against constant-velocity predictions of the agents it
   sees. When its plan is not collision-free it follows its previous plan (``fallback =
@@ -96,15 +97,15 @@ class PlannerConfig:
             another inside the same compiled call, each to its own stop) or ``"auto"`` (the
             default: ``"map"`` on CPU when an episode's step stacks at least
             :data:`AUTO_MAP_MIN_ROWS` (2) games, ``"vmap"`` for a single game and on an
-            accelerator, where vectorising is the usual choice; no GPU was measured). On 2 CPU cores ``"map"``
-            made the narrow way's IPG steps 1.3x faster (2026-12-18: 9.0 against 12.1 ms on
-            the published cases, 8.7 against 11.3 ms on 200 random ones, with the same
-            iterations), steps of 3 to 4 rows 1.4-3.0x faster (``open_area``: 33-38 ms
-            against 105-109 ms) and ``counterflow_16``'s 1.5-1.9x faster, and cost the same
-            in the 16-agent circle swap (2026-12-17). Each step's solutions agree to rounding
-            (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge:
-            see docs/performance.md ("Row after row instead of vectorised"), which also has
-            the figures measured with ``"vmap"``, the default until 2026-12-18.
+            accelerator, where vectorising is the usual choice; no GPU was measured). On 2 CPU
+            cores ``"map"`` made the narrow way's IPG steps 1.3x faster (2026-12-18: 9.0 against
+            12.1 ms on the published cases, 8.7 against 11.3 ms on 200 random ones, with the
+            same iterations), steps of 3 to 4 rows 1.4-3.0x faster (``open_area``: 33-38 ms
+            against 105-109 ms) and ``counterflow_16``'s 1.5-1.9x faster, and cost the same in
+            the 16-agent circle swap (2026-12-17). Each step's solutions agree to rounding
+            (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge: see
+            docs/performance.md ("Row after row instead of vectorised"), which also has the
+            figures measured with ``"vmap"``, the default until 2026-12-18.
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
