@@ -199,8 +199,9 @@ def test_sixteen_agent_circle_swap_full_run():
     """The dense circle swap: 16 IPG agents rush (up to 3.6 m/s) to the antipodes through the
     centre. With every seen agent beyond an ego's 4 nearest as a moving obstacle
     (``max_obstacle_agents=None``) every agent arrives without a collision (measured
-    2026-12-18: success at 10.7 s, closest bodies 0.07 m into each other, under the 0.15 m
-    rule; ~5-6 minutes of wall time on 2 cores). With the default (``0``) it collides at
+    2026-12-18 with the games solved one after the other, the default: success at 10.1 s,
+    closest bodies 0.06 m into each other, under the 0.15 m rule; 2 min 18 s of wall time on
+    2 cores; vectorised, 10.7 s and ~5-6 minutes). With the default (``0``) it collides at
     2.6 s (with the 0.15 m plan tolerance used before, at 2.4 s: two agents first entered
     each other's game 2 m apart, 0.3 s before contact)."""
     sc = load_scenario("circle_swap_16")
