@@ -1111,7 +1111,7 @@ def cache(
     if not folder:
         console.print("the compilation cache is switched off (IPGSIM_CACHE is empty)")
         return
-    path = Path(folder).expanduser()
+    path = Path(folder)  # as the workers use it (JAX does not expand "~" either)
     if path.exists() and not path.is_dir():
         raise UsageError(f"the compilation cache {path} is not a folder")
     if clear:
@@ -1126,7 +1126,10 @@ def cache(
             highlight=False,
         )
         return
-    use = executors.cache_usage(path)
+    try:
+        use = executors.cache_usage(path)
+    except OSError as e:
+        raise UsageError(f"cannot read the compilation cache {path}: {e.strerror}") from None
     where = "IPGSIM_CACHE" if "IPGSIM_CACHE" in os.environ else "the default; IPGSIM_CACHE moves it"
     console.print(f"compilation cache: {path} ({where})", soft_wrap=True, highlight=False)
     console.print(
