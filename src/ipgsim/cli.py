@@ -1104,7 +1104,7 @@ def cache(
 
     The cache (IPGSIM_CACHE, default ~/.cache/ipgsim/jax) never removes old entries by
     itself; a new ipgsim or JAX version writes new ones. Clearing is safe at any time: the
-    next run compiles again (tens of seconds per solver shape)."""
+    next run compiles again (tens of seconds for a first narrow-way run on two cores)."""
     from ipgsim import executors
 
     folder = executors.default_cache()

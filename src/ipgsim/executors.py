@@ -107,8 +107,8 @@ def _size(p: Path) -> int:
 
 def cache_usage(folder: str | Path) -> CacheUsage:
     """Entry counts and sizes (bytes) of the compilation cache in ``folder`` (zero where it
-    does not exist yet). A compiled entry is one executable (its access-time file, written
-    only when JAX evicts, is counted in its bytes)."""
+    does not exist yet). A compiled entry is one executable (its access-time file, which JAX
+    writes only under a size limit, ``jax_compilation_cache_max_size``, counts in its bytes)."""
     folder = Path(folder)
     compiled, traced = _cache_files(folder)
     return CacheUsage(
