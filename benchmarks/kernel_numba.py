@@ -11,14 +11,14 @@ Run ``python benchmarks/kernel_numba.py [--cases K] [--repeats R]`` (needs ``num
 ``bench`` extra; numba caches its compiled kernel next to this file, in ``__pycache__``). It
 runs K published narrow-way cases with the ``ipg`` planner, records every batched solve the
 planner makes (parameters, warm start, budget; rescues are not recorded) and replays it three
-ways, interleaved, best of R: each row with the JAX solver, the batch vmapped as the planner
-calls it, and each row with the kernel. The last line of stdout is one JSON object: seconds of
-each over all replayed solves and their ratios, ms per closed-loop step, iterations of each,
-the share of solves whose iteration counts agree, the largest difference between the JAX and
-the kernel's plans (metres), trial rollouts per iteration, and us per iteration. The kernel
-differs from JAX by rounding only (its sums run in another order); a solve on a knife edge
-(a line search accepting or not by 1e-12) could take another path, which the agreement
-figures would show.
+ways, interleaved, best of R: each row with the JAX solver, the batch vmapped (as the planner
+called it until 2026-12-18), and each row with the kernel. The last line of stdout is one JSON
+object: seconds of each over all replayed solves and their ratios, ms per closed-loop step,
+iterations of each, the share of solves whose iteration counts agree, the largest difference
+between the JAX and the kernel's plans (metres), trial rollouts per iteration, and us per
+iteration. The kernel differs from JAX by rounding only (its sums run in another order); a
+solve on a knife edge (a line search accepting or not by 1e-12) could take another path, which
+the agreement figures would show.
 """
 
 from __future__ import annotations
@@ -724,8 +724,10 @@ def main() -> None:
     config = captured[0][3]
     rec = config.solver  # the warm starts are the recorded ones
     cfg = replace(rec, **options)
-    prepare = planners._batched(rec, config.warm_duals, planners.row_mode(config, 2))[0]
-    vsolve = planners._batched(cfg, config.warm_duals, planners.row_mode(config, 2))[1]
+    # the batch vectorised, as docs/performance.md measured it (the planner's default solves
+    # the rows one after another since 2026-12-18, which "jax_rows" approximates)
+    prepare = planners._batched(rec, config.warm_duals, "vmap")[0]
+    vsolve = planners._batched(cfg, config.warm_duals, "vmap")[1]
     jsolve = ilqr.make_solver(GAME, cfg)
     ncfg = cfg_tuple(cfg)
     rows = []  # (jax inputs, numba inputs)
