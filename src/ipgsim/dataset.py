@@ -548,7 +548,8 @@ def check_out(
     if diff:
         shown = "; ".join(diff[:3]) + (f"; {len(diff) - 3} more" if len(diff) > 3 else "")
         raise DatasetError(
-            f"{out} holds a different dataset ({shown}); use another --out or --force"
+            f"{out} holds a different dataset ({shown}); resume with its settings, or use "
+            "another --out or --force"
         )
     return old
 
