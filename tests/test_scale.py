@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -44,8 +45,8 @@ def test_lockstep_equals_sim_run_case_by_case():
 
 
 def test_row_solves_map_equals_vmap():
-    """A step's stacked games solved one row after another (``row_solves="map"``) or
-    vectorised (``"vmap"``, the default) give the same closed loop up to rounding: 2 s of a
+    """A step's stacked games solved one row after another (``row_solves="map"``, the default
+    on CPU) or vectorised (``"vmap"``) give the same closed loop up to rounding: 2 s of a
     narrow-way IPG case, and the first 0.2 s of the 8-agent circle swap (8 rows of 5-agent
     games, a step with rescues), with equal step counts and iterations and states within
     1e-6 m. (Measured: 2.2e-14 m on the narrow way; 6.5e-7 m on the swap after its step of
@@ -64,6 +65,27 @@ def test_row_solves_map_equals_vmap():
         assert a.n_steps == b.n_steps
         np.testing.assert_array_equal(a.iterations, b.iterations)
         np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-6)
+
+
+def test_row_after_row_solves_take_a_budget_per_row():
+    """Solved row after row, each row can have its own iteration budget (a rescue gives its
+    padding rows 0): a row with budget 0 takes only the one iteration the solver's loop
+    always takes, and the others come out bit for bit as under the shared scalar budget."""
+    from ipgsim import planners
+
+    sc = load_scenario("narrow_way").with_method("vanilla")  # two single-agent rows
+    cfg = PlannerConfig()
+    (planner,) = make_planners(sc, cfg)
+    params, x0 = planner.params, sc.starts[list(planner.egos)]
+    prepare, solve, _ = planners._batched(cfg.solver, cfg.warm_duals, "map")
+    U0, d0, r0 = prepare(params, x0, planner.init_memory())
+    shared, v_shared = solve(params, x0, U0, d0, r0, 30)
+    each, v_each = solve(params, x0, U0, d0, r0, np.array([30, 0], np.int32))
+    assert int(shared.iterations[0]) > 0
+    assert np.asarray(each.iterations).tolist() == [int(shared.iterations[0]), 1]
+    for a, b in zip(jax.tree.leaves(shared), jax.tree.leaves(each), strict=True):
+        np.testing.assert_array_equal(np.asarray(a)[0], np.asarray(b)[0])
+    assert float(v_each[0]) == float(v_shared[0])
 
 
 def test_row_solves_default_auto_maps_two_or_more_rows_on_cpu_and_is_checked():

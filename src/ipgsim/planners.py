@@ -264,8 +264,9 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool, rows: str = "vmap"):
 
     ``prepare``: the warm start of each row (its previous solution shifted by one step, with
     its multipliers if ``warm_duals``; zeros and fresh multipliers at the first step).
-    ``solve``: solve every row within ``max_iter`` iterations (a traced budget) and measure
-    each plan's constraint violation (metres of overlap, the terminal goal not counted).
+    ``solve``: solve every row within ``max_iter`` iterations (a traced budget; with
+    ``"map"`` also one per row, shape ``(rows,)``) and measure each plan's constraint
+    violation (metres of overlap, the terminal goal not counted).
     ``fresh``: zero controls and fresh multipliers, for a cold restart.
     """
     solver = ilqr.make_solver(GAME, cfg)
@@ -291,7 +292,11 @@ def _batched(cfg: ilqr.SolverConfig, warm_duals: bool, rows: str = "vmap"):
     if rows == "map":
 
         def solve_rows_(p, x0, U0, duals0, reg0, max_iter):
-            return jax.lax.map(lambda a: solve(*a, max_iter), (p, x0, U0, duals0, reg0))
+            # a budget per row (a scalar is every row's): the padding rows of a rescue get 0
+            # and cost one iteration (the solver's loop always takes its first) instead of a
+            # whole rescue, where a vectorised call runs them alongside anyway
+            budgets = jnp.broadcast_to(jnp.asarray(max_iter, jnp.int32), x0.shape[:1])
+            return jax.lax.map(lambda a: solve(*a), (p, x0, U0, duals0, reg0, budgets))
     else:
         solve_rows_ = jax.vmap(solve, (0, 0, 0, 0, 0, None))
     # traced once per machine, not once per process (the solve: 2-3 s per shape; tracecache)
@@ -378,10 +383,19 @@ def solve_rows(
     take = functools.partial(_take, rows=rows)
     slot = np.zeros(E, int) if ego_slot is None else np.asarray(ego_slot)
     st = None if stalled is None else stalled[sel]
+    # row after row, the padding rows (copies of the first) get a budget of 0 (one
+    # iteration): their candidates are dropped anyway, and the real rows' are the same bit
+    # for bit (measured on crowds: 16-agent circle-swap steps 7-9 % faster)
+    budget = (
+        config.rescue_iter
+        if mode == "vmap"
+        else np.where(np.arange(size) < len(idx), config.rescue_iter, 0).astype(np.int32)
+    )
     best, vbest = _rescue(
         solve,
         fresh,
         config,
+        budget,
         take(params),
         take(x0),
         take(sol),
@@ -399,18 +413,20 @@ def solve_rows(
     return sol, viol, need
 
 
-def _rescue(solve, fresh, config, params, x0, sol, viol, mem_U, duals0, reg0, stalled, slot):
-    """The rescue candidates of rows that need one, and each row's pick (see
-    :func:`solve_rows`)."""
-    more, v_more = solve(params, x0, sol.U, sol.duals, sol.reg, config.rescue_iter)
+def _rescue(
+    solve, fresh, config, budget, params, x0, sol, viol, mem_U, duals0, reg0, stalled, slot
+):
+    """The rescue candidates of rows that need one, each solved within ``budget`` iterations
+    (a scalar, or one per row), and each row's pick (see :func:`solve_rows`)."""
+    more, v_more = solve(params, x0, sol.U, sol.duals, sol.reg, budget)
     Uc, dc = fresh(params, x0, mem_U)
-    cold, v_cold = solve(params, x0, Uc, dc, reg0, config.rescue_iter)
+    cold, v_cold = solve(params, x0, Uc, dc, reg0, budget)
     cands = [(sol, viol), (more, np.asarray(v_more)), (cold, np.asarray(v_cold))]
     if stalled is not None and stalled.any():
         ts = float(np.asarray(params.ts).reshape(-1)[0])
         for turn in (1.0, -1.0):
             Ud = _detour(np.asarray(Uc), slot, turn, ts)
-            det, v_det = solve(params, x0, Ud, dc, reg0, config.rescue_iter)
+            det, v_det = solve(params, x0, Ud, dc, reg0, budget)
             v_det = np.where(stalled, np.asarray(v_det), np.inf)
             cands.append((det, v_det))
     merits = [np.asarray(_batched_merit(params, c.X, c.U, duals0)) for c, _ in cands]
