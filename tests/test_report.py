@@ -141,6 +141,17 @@ def test_report_names_the_machine_a_bench_ran_on(payload, tmp_path):
     assert "Run on " not in plain
 
 
+def test_report_says_how_the_games_were_solved(payload, tmp_path):
+    """The header names the bench's resolved row order; a payload from before it was
+    recorded was vectorised."""
+    for rows, says in (("map", "one after another (row_solves map)"), (None, "vectorised")):
+        p = {k: v for k, v in payload.items() if k != "row_solves"}
+        if rows:
+            p["row_solves"] = rows
+        md = report.write_report(p, tmp_path / str(rows))["report"].read_text()
+        assert f"a step's games solved {says}" in md
+
+
 def test_per_case_table_shows_a_solver_failure_as_its_run_counted_it(payload, tmp_path):
     """A run that ended in a solver failure at 4.2 s reads as one at 10 s and 15 s, as
     ``CaseResult.status`` counts it, and as a deadlock under a limit before it ended."""

@@ -39,6 +39,11 @@ class ReportError(ValueError):
     """The payload is not a bench result."""
 
 
+# how a bench's games were solved (its JSON's resolved ``row_solves``; vectorised before the
+# field was recorded)
+_ROWS_MD = {"map": "one after another (row_solves map)", "vmap": "vectorised (row_solves vmap)"}
+
+
 def check_payload(payload: Mapping[str, Any]) -> None:
     """Raise :class:`ReportError` naming the first field the report cannot use: the keys, the
     time limit, each method's table row and each run's case, method and times."""
@@ -336,7 +341,8 @@ def write_report(
         f"{n_cases} cases × {len(table)} methods; time limit {t:g} s "
         f"(runs recorded for {payload.get('max_time', t):g} s); bench wall time "
         f"{payload.get('wall_s', math.nan):.0f} s; terminal condition "
-        f"{payload.get('terminal', 'constraint')}.",
+        f"{payload.get('terminal', 'constraint')}; a step's games solved "
+        f"{_ROWS_MD.get(payload.get('row_solves', 'vmap'), payload.get('row_solves'))}.",
         *_machine_md(payload.get("environment")),
         "",
         "Success: the sum of the agents' distances to their goals drops below 1.0 m. "
