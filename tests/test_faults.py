@@ -67,3 +67,16 @@ def test_a_fault_before_any_plan_brakes_at_the_limit(monkeypatch, case):
         assert ep.controls[k, 0].tolist() == [a.u_min[0], 0.0]
         assert xn[3] == pytest.approx(v_next, abs=1e-12) and xn[2] == th
         np.testing.assert_allclose(xn[:2], x[:2] + 0.1 * x[3] * np.array([np.cos(th), np.sin(th)]))
+
+
+def test_a_clean_step_resets_the_fault_count(monkeypatch, case):
+    """``max_consecutive_faults`` counts faults in a row: runs of 3 broken by a clean step
+    never reach 4, while the same faults without the break end the run at the fourth."""
+    _inject(monkeypatch, bad_steps={2, 3, 4, 6, 7, 8, 10, 11, 12})
+    ep = run(case, SimConfig(max_consecutive_faults=4))
+    assert ep.failure is None and ep.outcome().status != "solver_failure"
+    assert ep.faults[:, 0].sum() == 9
+    monkeypatch.undo()  # else the second injection wraps the first
+    _inject(monkeypatch, bad_steps={2, 3, 4, 5, 6})
+    ep = run(case, SimConfig(max_consecutive_faults=4))
+    assert ep.outcome().status == "solver_failure" and ep.n_steps == 2 + 4
