@@ -427,3 +427,36 @@ def test_recordings_say_unfinished_only_while_the_run_goes_on(tmp_path):
     assert (o.status, o.end_time, o.time_limit) == ("deadlock", 0.5, sc.time_limit)
     with pytest.raises(ValueError, match=r"^max_time 0.05 s is shorter than one step \(0.1 s\)$"):
         NavEnv(sc, agent=1, config=SimConfig(max_time=0.05))
+
+
+def test_only_the_agents_in_a_collision_pay_its_penalty():
+    """Three agents of yours: 1 and 2 drive head-on into each other at 1 m/s each while 0
+    stands 5 m away. On the step their bodies overlap by more than 0.15 m (gap 1.2 m closing
+    at 2 m/s: the seventh step) both pay the penalty on top of their progress (0.1 m each),
+    and agent 0, which neither moved nor touched anyone, gets exactly 0."""
+    case = {
+        "name": "three",
+        "world": {"boundary": [-20, -20, 20, 20]},
+        "perception": {"enabled": False},
+        "agents": [
+            {"start": [0, 5, 0, 0], "goal": [10, 5, 0, 0], "planner": "ignore"},
+            {"start": [-1, 0, 0, 1], "goal": [10, 0, 0, 0], "planner": "ignore"},
+            {"start": [1, 0, 3.14159265, 1], "goal": [-10, 0, 3.14159265, 0], "planner": "ignore"},
+        ],
+    }
+    env = ParallelNavEnv(scenario_from_dict(case), collision_penalty=10.0)
+    env.reset(seed=0)
+    for k in range(1, 20):
+        _, rewards, terms, _, infos = env.step({a: [0.0, 0.0] for a in env.agents})
+        if any(i["collision"] for i in infos.values()):
+            break
+    assert k == 7
+    assert [infos[a]["collision"] for a in ("agent_0", "agent_1", "agent_2")] == [
+        False,
+        True,
+        True,
+    ]
+    assert rewards["agent_0"] == 0.0
+    for a in ("agent_1", "agent_2"):
+        assert rewards[a] == pytest.approx(0.1 - 10.0, abs=1e-6)
+    assert all(terms.values())
