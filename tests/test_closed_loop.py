@@ -343,3 +343,27 @@ def test_a_stall_rescue_starts_the_agent_that_stands_still(
     for r, s in enumerate(seen["slot"]):
         np.testing.assert_array_equal(U[r, :10, 2 * s : 2 * s + 2], [[0.5, 0.6]] * 10)
         assert not U[r, :, 2 * (1 - s) : 2 * (1 - s) + 2].any() and not U[r, 10:].any()
+
+
+@pytest.mark.parametrize("which", ["narrow_way", 0, 2, 3])
+def test_ipg_passes_the_narrow_way(which):
+    """The paper's headline on the built-in narrow way and three published cases: case 0
+    (where cheaper solver settings collided), case 2 (the "after you" case, a knife edge of
+    the solver's settings) and case 3 (where the authors' own code deadlocks today): every
+    IPG run ends in success, with the bodies never overlapping by more than the 0.15 m
+    collision tolerance, within the published 10 s."""
+    sc = load_scenario("narrow_way") if which == "narrow_way" else paper_cases()[which]
+    ep = run(replace(sc, time_limit=10.0).with_method("ipg"))
+    o = ep.outcome()
+    assert o.status == "success", (sc.name, o.status)
+    assert o.completion_time is not None and o.completion_time < 10.0
+    radii = np.array([a.radius for a in sc.params])
+    assert min_clearance(ep.states, radii).min() >= -0.15
+    # the posts and the walls, by hand: centre-to-centre distance minus both radii
+    p = ep.states[..., :2]
+    for c in sc.world.circles:
+        gap = np.linalg.norm(p - np.asarray(c.center), axis=-1) - c.radius - radii
+        assert gap.min() >= -0.15
+    x0, y0, x1, y1 = sc.world.boundary
+    margin = np.minimum.reduce([p[..., 0] - x0, x1 - p[..., 0], p[..., 1] - y0, y1 - p[..., 1]])
+    assert (margin - radii).min() >= -0.15
