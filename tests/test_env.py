@@ -446,11 +446,13 @@ def test_only_the_agents_in_a_collision_pay_its_penalty():
     }
     env = ParallelNavEnv(scenario_from_dict(case), collision_penalty=10.0)
     env.reset(seed=0)
-    for k in range(1, 20):
+    steps = 0
+    while steps < 20:
         _, rewards, terms, _, infos = env.step({a: [0.0, 0.0] for a in env.agents})
+        steps += 1
         if any(i["collision"] for i in infos.values()):
             break
-    assert k == 7
+    assert steps == 7
     assert [infos[a]["collision"] for a in ("agent_0", "agent_1", "agent_2")] == [
         False,
         True,

@@ -415,6 +415,63 @@ def test_each_egos_bounded_game_holds_what_it_imagines_by_hand():
         np.testing.assert_allclose(np.asarray(p.D[r]), [e.D] * len(a))
 
 
+def test_the_estimator_and_the_terminal_mode_reach_the_planners_games():
+    """Through the planner, not the game alone: with ``estimator="copy_safety"`` each ego's
+    game gives the others their own true Q, R, B and the ego's s and D only; with
+    ``terminal="cost"`` every slot gets ``terminal_weight * Q`` as terminal weight and no
+    goal equality, where the default (``"constraint"``) has the equality and no cost."""
+    from dataclasses import replace
+
+    from ipgsim.families import circle_swap
+    from ipgsim.planners import _gather_slots
+
+    base = circle_swap(4, np.random.default_rng(2))
+    agents = tuple(
+        replace(
+            a,
+            params=replace(
+                a.params, Q=(1.0 + i, 2.0, 0.1, 0.0), R=(3.0 + i, 1.0), B=5.0 + i, D=20.0 + 10 * i
+            ),
+        )
+        for i, a in enumerate(base.agents)
+    )
+    sc = replace(base, agents=agents)
+    params = sc.params
+    ctx = StepContext(0, sc.starts, np.ones((4, 4), bool))
+    a, b = np.triu_indices(4, 1)
+
+    def games(cfg):
+        (planner,) = make_planners(sc, cfg)
+        slots = planner._slots(ctx)
+        p = _gather_slots(
+            planner.full, planner.pair_d, planner.pair_w, slots, *planner.externals(ctx, slots)
+        )
+        return planner, slots, p
+
+    planner, slots, p = games(
+        PlannerConfig(estimator="copy_safety", terminal="cost", terminal_weight=3.0)
+    )
+    for r, ego in enumerate(planner.egos):
+        e, near = params[ego], slots[r].tolist()
+        np.testing.assert_allclose(np.asarray(p.Q[r]), [params[j].Q for j in near])
+        np.testing.assert_allclose(np.asarray(p.R[r]), [params[j].R for j in near])
+        np.testing.assert_allclose(np.asarray(p.B[r]), [params[j].B for j in near])
+        np.testing.assert_allclose(np.asarray(p.D[r]), [e.D] * len(a))
+        want = [
+            e.safety / 2 + max(params[near[i]].radius, params[near[k]].radius)
+            if i
+            else e.safety / 2 + params[near[k]].radius
+            for i, k in zip(a, b, strict=True)
+        ]
+        np.testing.assert_allclose(np.asarray(p.d_safe[r]), want, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(p.Qf[r]), 3.0 * np.asarray(p.Q[r]))
+        assert not np.asarray(p.eq_on[r]).any()
+    planner, slots, p = games(PlannerConfig())
+    for r, ego in enumerate(planner.egos):
+        np.testing.assert_allclose(np.asarray(p.Q[r]), [params[ego].Q] * 4)  # copy_own
+        assert np.asarray(p.eq_on[r]).all() and not np.asarray(p.Qf[r]).any()
+
+
 def test_warm_starts_follow_their_agents_to_new_slots():
     """Row 0's game drops agent 1 and takes agent 3: agent 2's controls move from slot 2 to
     slot 1, the newcomer starts from zeros, and the row's multipliers are dropped (they
