@@ -340,6 +340,40 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
     assert [r["value"] for r in runs["runs"]] == [0.8, 1.6, 2.4]
 
 
+@pytest.mark.parametrize(
+    ("param", "values", "want"),
+    [
+        # Q is a factor on the agent's own Q; D replaces the agent's D
+        ("Q", "0.5,2", lambda p, v: dataclasses.replace(p, Q=tuple(v * q for q in p.Q))),
+        ("D", "10,160", lambda p, v: dataclasses.replace(p, D=v)),
+    ],
+)
+def test_cli_sweep_of_q_and_d(tmp_path, monkeypatch, param, values, want):
+    """``--param Q`` scales agent 0's Q by each value, ``--param D`` sets its D to it: each
+    recorded scenario has exactly that change and nothing else."""
+    import json
+
+    from ipgsim import cli
+    from ipgsim.scenarios import load_scenario
+
+    base = load_scenario("narrow_way")
+    out = tmp_path / param
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    argv = ["ipgsim", "sweep", "narrow_way", "--param", param, "--values", values]
+    monkeypatch.setattr(sys, "argv", [*argv, "--time-limit", "0.3", "--out", str(out)])
+    cli.main()
+    runs = json.loads((out / "sweep.json").read_text())
+    vals = [float(v) for v in values.split(",")]
+    assert [r["value"] for r in runs["runs"]] == vals and runs["agent"] == 0
+    for v in vals:
+        ep = io.load_run(out / f"{param}={v:g}")
+        a0 = base.agents[0]
+        changed = dataclasses.replace(a0, params=want(a0.params, v))
+        assert ep.scenario == dataclasses.replace(
+            base, agents=(changed, *base.agents[1:]), time_limit=0.3
+        )
+
+
 def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, capsys) -> None:
     """``ipgsim run --neighbors 1`` on the 3-agent open area (every agent sees both others
     there at the start): each IPG ego predicts exactly one other agent, the nearest, and the
