@@ -345,6 +345,29 @@ def test_a_stall_rescue_starts_the_agent_that_stands_still(
         assert not U[r, :, 2 * (1 - s) : 2 * (1 - s) + 2].any() and not U[r, 10:].any()
 
 
+def test_the_stall_rule_spares_the_first_step_and_agents_near_their_goals():
+    """Both agents of published case 0 stand still (v = 0). At step 0 nobody is stalled (every
+    run starts at rest); later an agent is stalled only while farther than ``stall_distance``
+    (1 m) from its goal: agent 0 moved to 0.9 m from its goal is not, at 1.1 m it is."""
+    from ipgsim.planners import PLANNERS, PlannerConfig, StepContext
+
+    sc = paper_cases()[0].with_method("ipg")
+    pl = PLANNERS["ipg"](sc, [0, 1], PlannerConfig())
+    vis = np.ones((2, 2), bool)
+    states = sc.starts.copy()
+    states[:, 3] = 0.0
+    assert pl._slow(StepContext(0, states, vis)).tolist() == [False, False]
+    assert pl._slow(StepContext(1, states, vis)).tolist() == [True, True]
+    goal = np.asarray(sc.goals[0, :2])
+    for gap, want in ((0.9, False), (1.1, True)):
+        near = states.copy()
+        near[0, :2] = goal + [gap, 0.0]
+        assert pl._slow(StepContext(3, near, vis)).tolist() == [want, True]
+    slow = states.copy()
+    slow[1, 3] = 0.06  # above the 0.05 m/s stall speed
+    assert pl._slow(StepContext(3, slow, vis)).tolist() == [True, False]
+
+
 @pytest.mark.parametrize("which", ["narrow_way", 0, 2, 3])
 def test_ipg_passes_the_narrow_way(which):
     """The paper's headline on the built-in narrow way and three published cases: case 0
