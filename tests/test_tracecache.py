@@ -171,3 +171,40 @@ def test_a_closed_loop_with_stored_traces_is_bit_identical(monkeypatch, tmp_path
         assert ep.n_steps == plain.n_steps == 20
         for name in ("states", "controls", "plans", "predictions", "iterations"):
             np.testing.assert_array_equal(getattr(ep, name), getattr(plain, name), err_msg=name)
+
+
+def test_another_source_traces_again_under_a_new_file(tmp_path, monkeypatch):
+    """A stored trace belongs to the ipgsim source (and JAX) that made it: with the source
+    digest changed (an edited module), the same function, key and shapes are traced anew and
+    stored beside the old file instead of loading it."""
+    calls: list = []
+    DiskJit(_counted(calls), "f", ("cfg", 1), folder=tmp_path)(*_args())
+    DiskJit(_counted(calls), "f", ("cfg", 1), folder=tmp_path)(*_args())
+    assert len(calls) == 1 and len(list(tmp_path.glob("f-*.jaxexport"))) == 1  # then loaded
+    monkeypatch.setattr(tracecache, "_SOURCE", "0" * 64)
+    tracecache.source_key.cache_clear()
+    try:
+        DiskJit(_counted(calls), "f", ("cfg", 1), folder=tmp_path)(*_args())
+        assert len(calls) == 2 and len(list(tmp_path.glob("f-*.jaxexport"))) == 2
+    finally:
+        monkeypatch.undo()
+        tracecache.source_key.cache_clear()
+    assert tracecache.source_key() != "" and tracecache._SOURCE != "0" * 64
+
+
+def test_the_source_digest_covers_every_module(tmp_path, monkeypatch):
+    """The digest reads every ``*.py`` of the package: one changed byte in any module, or a
+    new module, changes it."""
+    import shutil
+    from pathlib import Path
+
+    pkg = tmp_path / "ipgsim"
+    shutil.copytree(Path(tracecache.__file__).parent, pkg, ignore=shutil.ignore_patterns("data"))
+    monkeypatch.setattr(tracecache, "__file__", str(pkg / "tracecache.py"))
+    before = tracecache._source_digest()
+    assert before == tracecache._SOURCE  # the copy is the source as imported
+    p = pkg / "costs.py"
+    p.write_text(p.read_text() + "\n# edited\n")
+    edited = tracecache._source_digest()
+    (pkg / "extra.py").write_text("x = 1\n")
+    assert len({before, edited, tracecache._source_digest()}) == 3
