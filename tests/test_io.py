@@ -428,3 +428,30 @@ def test_a_policys_agents_are_labelled_last_in_the_scenarios_order():
     assert label(three, {0}) == label(three, {2}) == "ignore+brake+external"
     assert label(three, {1}) == "ignore+external" and label(three, set()) == "ignore+brake"
     assert label(("ipg", "vanilla"), {0}) == "vanilla+external"
+
+
+def test_cli_scenarios_lists_every_shipped_file_with_its_agent_count(monkeypatch, capsys):
+    """``ipgsim scenarios``: one line per YAML file shipped in the package (counted from
+    the folder here, not from ``builtin_names``), each with its description and the number
+    of agents its file lists."""
+    from pathlib import Path
+
+    import yaml
+
+    import ipgsim
+    from ipgsim import cli
+
+    folder = Path(ipgsim.__file__).parent / "data" / "scenarios"
+    files = sorted(folder.glob("*.yaml"))
+    assert len(files) >= 9
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(sys, "argv", ["ipgsim", "scenarios"])
+    cli.main()
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
+    assert len(lines) == len(files)
+    for line, f in zip(lines, files, strict=True):
+        doc = yaml.safe_load(f.read_text())
+        assert line.startswith(f"{f.stem}: ")
+        assert line.endswith(f"({len(doc['agents'])} agents)")
+        if doc.get("description"):
+            assert " ".join(doc["description"].split())[:30] in line
