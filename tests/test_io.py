@@ -455,3 +455,28 @@ def test_cli_scenarios_lists_every_shipped_file_with_its_agent_count(monkeypatch
         assert line.endswith(f"({len(doc['agents'])} agents)")
         if doc.get("description"):
             assert " ".join(doc["description"].split())[:30] in line
+
+
+def test_summary_of_a_collision_with_a_post(tmp_path: Path) -> None:
+    """At step 4 agent 0's centre is put 0.5 m from the post at (2, 1.6) of radius 0.3: its
+    body (0.4 m) overlaps the post by 0.2 m, so the run is a collision with the obstacle at
+    0.4 s, 0.2 m deep, and agent 0's smallest clearance to obstacles is -0.2 m (agent 1's,
+    by hand from its straight path, stays positive). The solver figures are those of the
+    episode's arrays."""
+    ep = synthetic_episode()
+    states = ep.states.copy()
+    states[4, 0] = [2.0, 1.1, 0.0, 0.2]
+    ep = dataclasses.replace(ep, states=states)
+    s = json.loads(io.write_summary(ep, tmp_path / "summary.json").read_text())
+    o = s["outcome"]
+    assert o["status"] == "collision" and o["reason"] is None
+    assert o["collision"]["step"] == 4 and o["collision"]["time"] == pytest.approx(0.4)
+    assert o["collision"]["kind"] == "obstacle" and o["collision"]["agents"] == [0]
+    assert o["collision"]["depth"] == pytest.approx(0.2, abs=1e-12)
+    a0, a1 = s["agents"]
+    assert a0["min_clearance_obstacles"] == pytest.approx(-0.2, abs=1e-12)
+    assert 0.0 < a1["min_clearance_obstacles"] < 1.0
+    for i, a in enumerate(s["agents"]):
+        assert a["solver"]["converged_fraction"] == pytest.approx(ep.converged[:, i].mean())
+        assert a["solver"]["violation_max"] == pytest.approx(ep.violation[:, i].max())
+    assert s["solver"]["violation_max"] == pytest.approx(ep.violation.max())
