@@ -134,3 +134,34 @@ def test_a_tangent_line_that_only_grazes_the_obstacle_leaves_the_agent_seen():
         assert (3 * math.sin(a) > 1.0) == (not hidden)  # the hand geometry itself
         got = bool(occluded(jnp.array([-3.0, 0.0]), jnp.array([3.0, y]), jnp.array(0.4), w))
         assert got == hidden, y
+
+
+def test_a_body_half_past_a_polygons_corner_stays_seen():
+    """Ego at the origin, a square [1, 3] x [-1, 1]: a ray from the origin at slope m passes
+    through the square iff |m| < 1 (it enters the face x = 1 at y = m). Other (r = 0.4) at
+    (4, 3.5): its centre line (slope 0.875) is blocked, the lower tangent (angle
+    atan2(3.5, 4) - asin(0.4 / hypot(4, 3.5)), slope 0.75) is blocked, the upper (slope
+    1.018) clears the corner (1, 1): seen. At (4, 3.0) the upper tangent's slope is 0.883:
+    hidden."""
+    w = World((-10, -10, 10, 10), polygons=(Polygon.rectangle(1.0, -1.0, 3.0, 1.0),)).arrays()
+    o = jnp.array([0.0, 0.0])
+    for y, hidden in ((3.5, False), (3.0, True)):
+        c, beta = math.atan2(y, 4.0), math.asin(0.4 / math.hypot(4.0, y))
+        up, low = math.tan(c + beta), math.tan(c - beta)
+        assert low < 1.0 and (up > 1.0) == (not hidden)  # the hand geometry itself
+        assert bool(line_of_sight_blocked(o, jnp.array([4.0, y]), w))  # the centre line
+        assert bool(occluded(o, jnp.array([4.0, y]), jnp.array(0.4), w)) == hidden, y
+    s = jnp.stack([state(0, 0, 0.7), state(4.0, 3.5)])
+    assert np.asarray(visibility(s, jnp.array([0.4, 0.4]), w, PerceptionConfig()))[0, 1]
+
+
+def test_overlapping_bodies_see_each_other_unless_an_obstacle_lies_between_centres():
+    """Centres closer than the other's radius (bodies overlapping): there are no tangent
+    lines; both 'tangent points' are the other's centre, so the rule falls back to the
+    centre line: seen in the open, hidden when a thin wall runs between the two centres."""
+    t1, t2 = tangent_points(jnp.array([0.0, 0.0]), jnp.array([0.3, 0.0]), jnp.array(0.4))
+    np.testing.assert_allclose([np.asarray(t1), np.asarray(t2)], [[0.3, 0.0], [0.3, 0.0]])
+    open_ = World((-10, -10, 10, 10)).arrays()
+    assert not bool(occluded(jnp.array([0.0, 0.0]), jnp.array([0.3, 0.0]), jnp.array(0.4), open_))
+    thin = World((-10, -10, 10, 10), polygons=(Polygon.rectangle(0.1, -2.0, 0.2, 2.0),)).arrays()
+    assert bool(occluded(jnp.array([0.0, 0.0]), jnp.array([0.3, 0.0]), jnp.array(0.4), thin))
