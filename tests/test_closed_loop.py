@@ -177,6 +177,33 @@ def test_vanilla_keeps_its_previous_plan_and_brake_stops_when_the_plan_collides(
         assert ep.states[k + 1, i, 3] < v  # slowing down
 
 
+def test_brake_steers_as_its_plan_does_and_vanilla_has_no_fallback_at_its_first_step():
+    """What the two baselines do with a colliding plan, by hand. Brake: the yaw rates are the
+    plan's own, the accelerations brake at the limit (-2 m/s^2 from 0.5 m/s: -2, -2, then
+    -1 to reach 0 exactly, then 0). Vanilla: with no previous plan (the first step) it keeps
+    the fresh plan and does not count a fallback; with one it follows it."""
+    from ipgsim.planners import PLANNERS, PlannerConfig
+
+    sc = paper_cases()[0]
+    T = sc.horizon
+    U = np.column_stack([np.full(T, 0.7), np.linspace(-0.5, 0.5, T)])
+    x = np.array([0.0, 0.0, 0.0, 0.5])
+    brake = PLANNERS["brake"](sc, [0, 1], PlannerConfig())
+    got, fell = brake._choose(0, x, U, None, True, True, None)
+    assert fell and got.shape == U.shape
+    np.testing.assert_array_equal(got[:, 1], U[:, 1])
+    assert got[:4, 0].tolist() == pytest.approx([-2.0, -2.0, -1.0, 0.0])
+    assert not got[4:, 0].any()
+    same, fell = brake._choose(0, x, U, None, True, False, None)  # no collision: its plan
+    assert not fell and same is U
+    vanilla = PLANNERS["vanilla"](sc, [0, 1], PlannerConfig())
+    prev = np.zeros_like(U)
+    kept, fell = vanilla._choose(0, x, U, prev, False, True, None)
+    assert not fell and kept is U
+    kept, fell = vanilla._choose(0, x, U, prev, True, True, None)
+    assert fell and kept is prev
+
+
 def test_ipg_warm_starts_from_its_previous_solution(short_case, monkeypatch):
     """Each step's solve starts from the solution of the step before (the memory it is given
     holds it), shifted by one step: controls, and the multipliers of every stage."""
@@ -207,6 +234,48 @@ def test_ipg_warm_starts_from_its_previous_solution(short_case, monkeypatch):
         np.testing.assert_array_equal(np.asarray(U0)[:, -1], U[:, -1])
         np.testing.assert_array_equal(np.asarray(duals0.lam)[:, :-1], lam[:, 1:])
         np.testing.assert_array_equal(np.asarray(duals0.lam_eq), np.asarray(sol.duals.lam_eq))
+
+
+def test_without_warm_duals_each_step_starts_from_fresh_multipliers(short_case, monkeypatch):
+    """``warm_duals=False``: the controls are still warm-started (shifted), but every step's
+    multipliers and penalties are the fresh ones of the shifted plan, also where the previous
+    step's solve had updated its own (which a warm start would carry over); the closed loop
+    runs on, finite."""
+    import jax
+
+    from ipgsim import planners
+    from ipgsim.planners import PlannerConfig
+    from ipgsim.sim import ClosedLoop
+
+    calls = []
+    real = planners.solve_rows
+
+    def spy(params, x0, memory, config, *a, **k):
+        calls.append((params, x0, memory, config))
+        return real(params, x0, memory, config, *a, **k)
+
+    def same(a, b):
+        return all(
+            np.array_equal(np.asarray(x), np.asarray(y))
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+        )
+
+    monkeypatch.setattr(planners, "solve_rows", spy)
+    cfg = SimConfig(planner=PlannerConfig(warm_duals=False))
+    loop = ClosedLoop(short_case.with_method("ipg"), cfg)
+    for _ in range(6):
+        loop.step()
+    assert np.isfinite(loop.x).all() and len(calls) == 6
+    carried = 0
+    for params, x0, memory, config in calls[1:]:
+        assert not config.warm_duals and np.asarray(memory.started).all()
+        prepare = planners._batched(config.solver, False, "vmap")[0]
+        U0, duals0, _ = prepare(params, x0, memory)
+        np.testing.assert_array_equal(np.asarray(U0)[:, :-1], np.asarray(memory.U)[:, 1:])
+        warm = planners._batched(config.solver, True, "vmap")
+        assert same(duals0, warm[2](params, x0, U0)[1])  # fresh for the shifted plan
+        carried += not same(duals0, warm[0](params, x0, memory)[1])
+    assert carried >= 1  # a warm start would have carried updated multipliers somewhere
 
 
 def test_vanilla_resolve_executes_a_solve_from_zero():
