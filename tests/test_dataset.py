@@ -271,9 +271,17 @@ def test_generate_interrupted_before_its_first_shard_leaves_nothing(reference, t
     assert _shas(out) == _shas(reference)
     mine = tmp_path / "mine"
     mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
     with pytest.raises(KeyboardInterrupt):
         generate(SPEC, mine, _InterruptedAfter(0))
-    assert mine.is_dir()
+    # the folder stays with the user's file, and holds no dataset to be refused or resumed
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    generate(SPEC, mine)  # a plain generate is not refused: there is no dataset there
+    assert _shas(mine) == _shas(reference)
+    # --force replaces a dataset; interrupted before its first shard, none is left either
+    with pytest.raises(KeyboardInterrupt):
+        generate(SPEC, mine, _InterruptedAfter(0), force=True)
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
 
 
 def test_corrupt_shard_is_recomputed_on_resume(reference, tmp_path):

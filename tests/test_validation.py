@@ -555,6 +555,10 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: --methods lists a method twice",
         ),
         (["bench", "--time-limit", "-1", "--json", "b.json"], "error: --time-limit must be"),
+        (
+            ["bench", "--time-limit", "3", "--max-time", "1", "--json", "b.json"],
+            "error: --max-time 1 is shorter than --time-limit 3",
+        ),
         (["bench", "--cases", "some", "--json", "b.json"], "error: --cases must be 'paper'"),
         (["bench", "--row-solves", "loop", "--json", "b.json"], "error: --row-solves must be"),
         (["generate", "narrow_way", "--row-solves", "x", "--out", "g"], "error: --row-solves"),
@@ -783,6 +787,18 @@ def test_existing_outputs_are_not_overwritten_without_force(monkeypatch, capsys,
     assert code == 2 and err == "error: --json r.json exists; pass --force to overwrite it\n"
     assert (out / "old.txt").read_text() == "keep me" and (tmp_path / "r.json").read_text() == "{}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "out", "r.json"]
+    # without --out, the message names the default folder as the default, not as an --out
+    for cmd, default in (
+        (["run", "narrow_way", "--method", "ipg"], Path("ipgsim-run") / "narrow_way-ipg"),
+        (["sweep", "narrow_way"], Path("ipgsim-sweep") / "narrow_way-D"),
+    ):
+        (tmp_path / default).mkdir(parents=True)
+        (tmp_path / default / "old.txt").write_text("keep me")
+        code, _, err = _main(monkeypatch, capsys, *cmd)
+        assert code == 2 and err == (
+            f"error: the default output folder {default} exists and is not empty; pass --force "
+            "to overwrite its files, or --out to write elsewhere\n"
+        )
 
 
 def test_a_signal_that_python_would_discard_comes_again():
@@ -1064,3 +1080,42 @@ def test_bench_notes_random_case_options_given_for_the_published_cases(monkeypat
         "note: --seed only shapes --cases random; the 20 published cases run"
     )
     assert "│ ignore │    0/20 │    20/20 │" in out  # the 20 published cases ran
+
+
+def test_bench_records_15_s_or_the_longer_time_limit_when_max_time_is_not_given(
+    monkeypatch, capsys, tmp_path
+):
+    """Without --max-time runs are recorded for 15 s, or to --time-limit where that is longer;
+    a --max-time shorter than --time-limit is refused (the table above), never raised."""
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    base = ["bench", "--cases", "random", "--trials", "1", "--methods", "ignore"]
+    for limit, want in (("0.2", 15.0), ("16", 16.0)):
+        out = f"b{limit}.json"
+        code, _, err = _main(monkeypatch, capsys, *base, "--time-limit", limit, "--json", out)
+        assert code == 0, err
+        data = json.loads(Path(out).read_text())
+        assert data["max_time"] == want and data["time_limit"] == float(limit)
+        assert max(float(t) for t in data["by_time_limit"]) == want
+
+
+def test_resume_with_nothing_to_resume_says_so_and_starts(monkeypatch, capsys, tmp_path):
+    """``--resume`` where there is nothing to continue (a first run, or a mistyped path) runs
+    as a fresh start, with a note saying so."""
+    monkeypatch.chdir(tmp_path)
+    argv = ["bench", "--cases", "random", "--trials", "1", "--methods", "ignore"]
+    argv += ["--time-limit", "0.2", "--max-time", "0.2", "--json", "r.json", "--resume"]
+    code, _, err = _main(monkeypatch, capsys, *argv)
+    assert code == 0, err
+    assert err.splitlines()[0] == (
+        "note: --resume: there is no runs log r.json.runs.jsonl; starting afresh"
+    )
+    assert Path("r.json").is_file()
+    argv = ["generate", "narrow_way", "--count", "1", "--methods", "ignore", "--time-limit"]
+    code, _, err = _main(monkeypatch, capsys, *argv, "0.2", "--out", "ds", "--resume")
+    assert code == 0, err
+    assert err.splitlines()[0] == "note: --resume: ds holds no dataset yet; starting one there"
+    assert Path("ds/manifest.json").is_file()
+    code, _, err = _main(monkeypatch, capsys, *argv, "0.2", "--out", "ds", "--resume")
+    assert code == 0 and "note: --resume" not in err  # now there is one: no note

@@ -117,14 +117,21 @@ def _check_writable(path: Path, option: str) -> None:
         raise UsageError(f"{option} {path}: cannot write in {parent} ({e.strerror})") from None
 
 
-def _check_out(out: Path, force: bool, option: str = "--out") -> None:
+def _check_out(out: Path, force: bool, option: str = "--out", given: bool = True) -> None:
     """Refuse an output folder that is a file, that cannot be written, or that exists and
-    is not empty (unless ``force``): checked before any work, so a refusal costs nothing."""
+    is not empty (unless ``force``): checked before any work, so a refusal costs nothing.
+    ``given``: the user named the folder (else it is the command's default, and the message
+    says so)."""
     _check_names(out, option)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{option} {out} exists and is not a folder")
     _check_writable(out, option)
     if out.is_dir() and not force and any(out.iterdir()):
+        if not given:
+            raise UsageError(
+                f"the default output folder {out} exists and is not empty; pass --force to "
+                f"overwrite its files, or {option} to write elsewhere"
+            )
         raise UsageError(
             f"{option} {out} exists and is not empty; pass --force to overwrite its files"
         )
@@ -328,11 +335,12 @@ def bench(
         typer.Option(help="Planners' terminal condition: 'constraint' (x(T) = goal) or 'cost'."),
     ] = "constraint",
     max_time: Annotated[
-        float,
+        float | None,
         typer.Option(
-            help="Record runs this long (s; at least --time-limit), to report longer limits too."
+            help="Record runs this long (s; at least --time-limit), to report longer limits "
+            "too (default: 15 s, or --time-limit where that is longer)."
         ),
-    ] = 15.0,
+    ] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
     resume: Annotated[
         bool, typer.Option(help="Reuse finished runs of an interrupted bench.")
@@ -392,8 +400,13 @@ def bench(
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
     for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):
-        if not (v > 0 and v < float("inf")):
+        if v is not None and not (v > 0 and v < float("inf")):
             raise UsageError(f"{opt} must be a positive number of seconds, not {v}")
+    if max_time is not None and max_time < time_limit:
+        raise UsageError(
+            f"--max-time {max_time:g} is shorter than --time-limit {time_limit:g}: runs are "
+            "recorded at least to the time limit"
+        )
     if json_out is not None:
         _check_names(json_out, "--json")
         if json_out.is_dir():
@@ -403,8 +416,8 @@ def bench(
         _check_writable(json_out, "--json")
     if report is not None:
         _check_out(report, force, "--report")
-    if max_time < time_limit:
-        max_time = time_limit
+    if max_time is None:
+        max_time = max(15.0, time_limit)
     limits = sorted({time_limit, max_time, *[t for t in (10.0, 12.5, 15.0) if t <= max_time]})
     if terminal not in ("constraint", "cost"):
         raise UsageError(f"--terminal must be 'constraint' or 'cost', not {terminal!r}")
@@ -622,6 +635,8 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     if runs_path.is_dir():
         raise UsageError(f"{runs_path} (the runs log of --json) is a folder")
     if not runs_path.exists():
+        if resume:  # nothing to continue: a mistyped --json would otherwise pass unnoticed
+            _print_error(f"note: --resume: there is no runs log {runs_path}; starting afresh")
         io.write_text(runs_path, header + "\n")
         return {}
     if not resume:
@@ -743,7 +758,9 @@ def generate(
         spec = dataset.spec_from_options(
             scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
         )
-        dataset.check_out(spec, out, resume, force)
+        if dataset.check_out(spec, out, resume, force) is None and resume:
+            # a mistyped --out would otherwise start a new dataset without a word
+            _print_error(f"note: --resume: {out} holds no dataset yet; starting one there")
         _note_ipg_only(sim.planner, spec.methods)
         kept = f"finished shards are kept in {out}; the same command with --resume completes it"
         _ON_ABORT["hint"] = "no shard was finished yet"
@@ -929,8 +946,9 @@ def run_cmd(
     sc = _load_for_cli(scenario, method, time_limit)
     _note_ipg_only(planner, sc.planners)
     label = method or io.method_label(sc)
+    given = out is not None
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
-    _check_out(out, force)
+    _check_out(out, force, given=given)
     with console.status(f"simulating {sc.name} ({label}; the first run compiles)..."):
         ep = run(sc, SimConfig(planner=planner))
     ep.info.update(method=label, seed=seed, planner=_planner_options(planner))
@@ -1032,8 +1050,9 @@ def sweep(
     if not 0 <= agent < sc.n_agents:
         raise UsageError(f"--agent must be in 0..{sc.n_agents - 1}, not {agent}")
     label = method or io.method_label(sc)
+    given = out is not None
     out = out or Path("ipgsim-sweep") / f"{sc.name}-{param}"
-    _check_out(out, force)
+    _check_out(out, force, given=given)
 
     def with_value(v: float):
         p = sc.agents[agent].params

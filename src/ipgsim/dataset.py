@@ -617,9 +617,12 @@ def generate(
     try:
         return _generate(spec, out, old, executor or SerialExecutor(), force, on_shard, on_start)
     except BaseException:
-        # interrupted or failed before any shard was finished: no partial output is left
-        # (the folders this call made go again; a folder that was there stays)
-        if created and not _finished_shards(out):
+        # interrupted or failed before any shard was finished: no partial output is left. A
+        # dataset this call began (none was there, or --force replaced it) goes, manifest
+        # and all, or the folder would read as a dataset to resume; the folders this call
+        # made go with it, a folder that was there stays with its other files. A resumed
+        # dataset keeps the manifest it had.
+        if (old is None or force) and not _finished_shards(out):
             _remove_dataset(out, {})
             _remove_stale_tmp(out)
             with contextlib.suppress(OSError):
