@@ -50,6 +50,11 @@ CASES = [
         "true: a key must be text, got boolean true (quote it to mean the text)",
     ),
     ("null-key", lambda d: d.update({None: 1}), "null: a key must be text, got null"),
+    (
+        "exponent-read-as-text",  # PyYAML (YAML 1.1) reads 1e9 as text, 1.0e+9 as a number
+        _set("time_limit", "1e9"),
+        "time_limit: expected a number, got text '1e9' (YAML reads 1e9 as text; write 1.0e+9)",
+    ),
     ("name-too-long", _set("name", "x" * 300), "name: must be at most 200 characters, got 300"),
     (
         "misspelt-agent-key",

@@ -641,6 +641,23 @@ def _type_name(x: Any) -> str:
     return type(x).__name__
 
 
+def _exponent_hint(x: Any) -> str:
+    """Why a number written with an exponent came as text: YAML 1.1 (PyYAML) takes ``1e9``
+    for text and wants a dot and a sign, ``1.0e+9``."""
+    if not isinstance(x, str) or "e" not in x.lower():
+        return ""
+    try:
+        v = float(x)
+    except ValueError:
+        return ""
+    if not math.isfinite(v):
+        return ""
+    mant, _, exp = x.lower().partition("e")
+    sign = "" if exp[:1] in "+-" and exp else "+"
+    mant = mant if "." in mant else f"{mant}.0"
+    return f" (YAML reads {x} as text; write {mant}e{sign}{exp})"
+
+
 def _got(x: Any) -> str:
     if x is None or isinstance(x, dict | list | tuple):
         return f"a {_type_name(x)}" if x is not None else "null (nothing)"
@@ -711,7 +728,7 @@ def _message(err: dict[str, Any]) -> str:
     if isinstance(x, float) and math.isnan(x) and kind == "greater_than":
         return "must be a number or .inf, not .nan"
     if kind == "float_type":
-        return f"expected a number, got {_got(x)}"
+        return f"expected a number, got {_got(x)}{_exponent_hint(x)}"
     if kind in ("int_type", "int_from_float", "int_parsing"):
         return f"expected a whole number, got {_got(x)}"
     if kind == "bool_type":
