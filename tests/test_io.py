@@ -480,3 +480,31 @@ def test_summary_of_a_collision_with_a_post(tmp_path: Path) -> None:
         assert a["solver"]["converged_fraction"] == pytest.approx(ep.converged[:, i].mean())
         assert a["solver"]["violation_max"] == pytest.approx(ep.violation[:, i].max())
     assert s["solver"]["violation_max"] == pytest.approx(ep.violation.max())
+
+
+def test_cli_sweep_takes_runs_planner_options(tmp_path, monkeypatch, capsys):
+    """``sweep`` takes ``run``'s planner options for every run and records them in each run's
+    summary; a bad value is refused in one line before any run."""
+    import json
+
+    from ipgsim import cli
+
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    out = tmp_path / "sw"
+    argv = ["ipgsim", "sweep", "narrow_way", "--param", "s", "--values", "1.0,2.0"]
+    argv += ["--time-limit", "0.3", "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", [*argv, "--neighbors", "1", "--row-solves", "vmap"])
+    cli.main()
+    for v in ("1", "2"):
+        s = json.loads((out / f"s={v}" / "summary.json").read_text())
+        assert s["run"]["info"]["planner"] == {
+            "neighbors": 1,
+            "obstacle_agents": 0,
+            "row_solves": "vmap",
+        }
+    capsys.readouterr()
+    monkeypatch.setattr(sys, "argv", [*argv, "--force", "--row-solves", "loop"])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    assert e.value.code == 2
+    assert capsys.readouterr().err.startswith("error: --row-solves must be one of")

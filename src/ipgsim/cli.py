@@ -1031,6 +1031,9 @@ def sweep(
     force: Annotated[
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
+    obstacle_agents: ObstacleAgentsOption = "0",
+    neighbors: NeighborsOption = "4",
+    row_solves: RowSolvesOption = "auto",
 ) -> None:
     """Vary one parameter of one agent and overlay the resulting paths.
 
@@ -1044,9 +1047,11 @@ def sweep(
     vals = _parse_values(SWEEP_DEFAULTS[param] if values is None else values)
     _setup()
     from ipgsim import io, viz
-    from ipgsim.sim import run
+    from ipgsim.sim import SimConfig, run
 
+    planner = _planner(row_solves, obstacle_agents, neighbors)
     sc = _load_for_cli(scenario, method, time_limit)
+    _note_ipg_only(planner, sc.planners)
     if not 0 <= agent < sc.n_agents:
         raise UsageError(f"--agent must be in 0..{sc.n_agents - 1}, not {agent}")
     label = method or io.method_label(sc)
@@ -1071,8 +1076,13 @@ def sweep(
         task = prog.add_task("sweep", total=len(vals))
         for v in vals:
             prog.update(task, description=f"{param} = {v:g}")
-            ep = run(with_value(v))
-            ep.info.update(method=label, seed=None, sweep={"param": param, "value": v})
+            ep = run(with_value(v), SimConfig(planner=planner))
+            ep.info.update(
+                method=label,
+                seed=None,
+                planner=_planner_options(planner),
+                sweep={"param": param, "value": v},
+            )
             episodes.append(ep)
             prog.advance(task)
     rows = []
