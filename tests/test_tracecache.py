@@ -199,10 +199,11 @@ def test_the_source_digest_covers_every_module(tmp_path, monkeypatch):
     from pathlib import Path
 
     pkg = tmp_path / "ipgsim"
+    real = tracecache._source_digest()  # the package's source now
     shutil.copytree(Path(tracecache.__file__).parent, pkg, ignore=shutil.ignore_patterns("data"))
     monkeypatch.setattr(tracecache, "__file__", str(pkg / "tracecache.py"))
     before = tracecache._source_digest()
-    assert before == tracecache._SOURCE  # the copy is the source as imported
+    assert before == real  # the copy digests as the package does
     p = pkg / "costs.py"
     p.write_text(p.read_text() + "\n# edited\n")
     edited = tracecache._source_digest()
