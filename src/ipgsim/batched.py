@@ -4,7 +4,8 @@
 agent, obstacle counts and perception settings; e.g. the cases of one sampled family) step by
 step together. At each step the game rows (IPG: one per ego; centralized: one per episode) of
 *all* episodes are stacked into one batched solve (:func:`ipgsim.planners.solve_rows`, the
-same compiled ``vmap`` pieces :class:`ipgsim.planners.GamePlanner` uses), so ``B`` episodes
+same compiled pieces :class:`ipgsim.planners.GamePlanner` uses, ``vmap`` or ``map`` as
+``PlannerConfig.row_solves`` resolves), so ``B`` episodes
 cost one call of ``B`` times the rows instead of ``B`` calls. The single-agent baselines
 (``vanilla``, ``brake``, ``ignore``) step in lockstep too but plan episode by episode.
 

@@ -848,7 +848,7 @@ def _an_earlier_demo(out: Path) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------
-# run / sweep: one scenario to a folder of figures, animations and data (see docs/VIZ.md)
+# run / sweep: one scenario to a folder of figures, animations and data (README, "See and share")
 
 SWEEP_PARAMS = ("Q", "D", "s")
 # each parameter's own scale: the paper's D = 40, Q as a factor, s in metres (0.8-2.3 sampled)

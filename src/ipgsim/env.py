@@ -23,9 +23,10 @@ An episode ends (``terminated``) for everyone at any collision, when the success
 or at a solver failure, as :func:`ipgsim.sim.run` ends a run, and for an agent when it
 arrives; it is ``truncated`` at the time limit (``SimConfig.max_time``, default the
 scenario's). The default settings (:data:`ENV_CONFIG`) count success per agent: every agent
-within ``arrive_tol`` (0.5 m) of its goal, not the published sum rule of Table I. A
-``config`` replaces them whole (``SimConfig()`` has the sum rule): to change one setting and
-keep the per-agent rule, start from them, ``dataclasses.replace(ENV_CONFIG, max_time=30)``.
+within ``success_tol`` (0.5 m, ``success_rule="each"``) of its goal, not the published sum
+rule of Table I. A ``config`` replaces them whole (``SimConfig()`` has the sum rule): to
+change one setting and keep the per-agent rule, start from them,
+``dataclasses.replace(ENV_CONFIG, max_time=30)``.
 ``info`` says ``collision`` (this agent is in one), ``arrived``,
 ``is_success`` (the same: the key Stable-Baselines3 logs), ``distance_to_goal_m``,
 ``time_s`` and ``stop`` (why the run ended, else None: also when only your agent's arrival
@@ -67,9 +68,10 @@ from ipgsim.sim import ClosedLoop, SimConfig
 ScenarioSource = Scenario | str | os.PathLike | Callable[[np.random.Generator], Scenario]
 
 #: The environments' default closed-loop settings: success counted per agent (every agent
-#: within ``arrive_tol`` of its goal), so that a run never ends as a success before your agent
-#: has arrived. (:func:`ipgsim.sim.run` and Table I use the published rule instead: the sum of
-#: goal distances below 1 m, which holds with one agent still up to 1 m away.)
+#: within ``success_tol`` of its goal, ``success_rule="each"``), so that a run never ends as
+#: a success before your agent has arrived. (:func:`ipgsim.sim.run` and Table I use the
+#: published rule instead: the sum of goal distances below 1 m, which holds with one agent
+#: still up to 1 m away.)
 ENV_CONFIG = SimConfig(rules=OutcomeRules(success_rule="each", success_tol=0.5))
 
 

@@ -47,8 +47,8 @@ A run folder (:func:`write_run`) holds
 ``eth_ucy.txt``
     The ETH/UCY raw format: tab separated ``frame_id track_id pos_x pos_y``, no header, one
     line per agent per state ordered by frame then track. ``frame_id`` is the step index
-    ``k`` (time ``k * Ts``; the original data sets count frames in steps of 10 at 2.5 Hz, so
-    divide by ``Ts`` rather than assuming their rate); ``track_id`` is the agent index;
+    ``k`` (time ``k * Ts``: multiply by ``Ts``; the original data sets count frames in steps
+    of 10 at 2.5 Hz, so do not assume their rate); ``track_id`` is the agent index;
     positions in metres written as Python's shortest round-trip ``repr`` (they read back
     exactly).
 

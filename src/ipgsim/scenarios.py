@@ -14,7 +14,7 @@ A YAML scenario looks like::
       rectangles: [[-1, -1, 0, 0]]         # xmin, ymin, xmax, ymax (m)
       polygons: [{vertices: [[0, 0], [1, 0], [0, 1]]}]   # convex
     perception: {enabled: true, sensing_range: 1.5, front_range: .inf, occlusion: true}
-    agent_defaults: {radius: 0.4, D: 40}   # any AgentParams field
+    agent_defaults: {radius: 0.4, D: 40}   # any agent key but start and goal
     agents:
       - {start: [8.78, -1.04, 2.31, 0], goal: [-0.7, -0.67, 1.64, 0], safety: 1.8, planner: ipg}
 

@@ -56,7 +56,8 @@ from ipgsim.sim import Episode  # noqa: E402
 from ipgsim.world import World  # noqa: E402
 
 #: Okabe-Ito colours (blue, vermillion, bluish green, reddish purple, orange, sky blue,
-#: yellow), then black; agent i gets ``PALETTE[i % len(PALETTE)]``.
+#: yellow), then black; agents cycle through these and then ``_MORE``, 20 colours in all
+#: (:func:`agent_color`).
 PALETTE = (
     "#0072B2",
     "#D55E00",
