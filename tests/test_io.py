@@ -508,3 +508,61 @@ def test_cli_sweep_takes_runs_planner_options(tmp_path, monkeypatch, capsys):
         cli.main()
     assert e.value.code == 2
     assert capsys.readouterr().err.startswith("error: --row-solves must be one of")
+
+
+def test_a_scenario_built_from_numpy_values_is_the_literal_one(tmp_path):
+    """NumPy numbers and arrays (a sampler's draws) in a scenario built in Python become
+    plain Python numbers and tuples: the scenario equals and hashes like the one written
+    with literals, and its run writes and reads back (YAML cannot hold NumPy scalars)."""
+    from ipgsim.agents import AgentParams
+    from ipgsim.scenarios import AgentSpec, Scenario
+    from ipgsim.world import Circle, World
+
+    def build(f, arr):
+        return Scenario(
+            name="np",
+            world=World(arr([-5.0, -5, 5, 5]), circles=[Circle(arr([0.0, 2.5]), f(0.8))]),
+            agents=[
+                AgentSpec(AgentParams(goal=arr([3.5, 0, 0, 0])), start=arr([-3.5, 0.1, 0, 0])),
+                AgentSpec(AgentParams(goal=(-3.5, 0, 3.0, 0)), (f(3.5), 0, 3.0, 0), "vanilla"),
+            ],
+            ts=f(0.1),
+            horizon=np.int64(40) if f is np.float64 else 40,
+            time_limit=f(0.3),
+        )
+
+    literal = build(float, tuple)
+    sc = build(np.float64, np.array)
+    assert sc == literal and hash(sc) == hash(literal)
+    assert type(sc.horizon) is int and type(sc.world.circles[0].radius) is float
+    assert all(type(v) is float for a in sc.agents for v in a.start)
+    from ipgsim.sim import run
+
+    ep = run(sc)
+    io.write_run(ep, tmp_path / "r")
+    assert io.load_run(tmp_path / "r").scenario == sc
+
+
+def test_write_run_is_all_or_nothing(tmp_path, monkeypatch):
+    """A failure while writing a run's files (here the summary, the last) leaves nothing: a
+    folder the call made goes again, and a folder that was there keeps only what it had."""
+    ep = synthetic_episode()
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(io, "write_summary", boom)
+    with pytest.raises(RuntimeError):
+        io.write_run(ep, tmp_path / "new" / "run")
+    assert not (tmp_path / "new").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    with pytest.raises(RuntimeError):
+        io.write_run(ep, mine)
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    monkeypatch.undo()
+    paths = io.write_run(ep, mine)
+    assert sorted(p.name for p in mine.iterdir()) == sorted(
+        ["notes.txt", *(p.name for p in paths.values())]
+    )

@@ -68,6 +68,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, fields
@@ -507,16 +508,39 @@ def write_run(
     ep: Episode, out: str | Path, method: str | None = None, seed: int | None = None
 ) -> dict[str, Path]:
     """Write every data file of a run into folder ``out`` (created if needed). Returns the
-    paths by kind: ``trajectories``, ``plans``, ``eth_ucy``, ``scenario``, ``summary``."""
+    paths by kind: ``trajectories``, ``plans``, ``eth_ucy``, ``scenario``, ``summary``.
+
+    All or nothing: the files are written into a hidden folder inside ``out`` and moved into
+    place once every one of them is written, so a failure (or an interruption) leaves the
+    files ``out`` had, and removes ``out`` again if this call made it."""
     out = Path(out)
+    created = [p for p in (out, *out.parents) if not p.exists()]  # deepest first
     out.mkdir(parents=True, exist_ok=True)
-    return {
-        "trajectories": write_trajectories(ep, out / TRAJECTORIES, method, seed),
-        "plans": write_plans(ep, out / PLANS),
-        "eth_ucy": write_eth_ucy(ep, out / ETH_UCY),
-        "scenario": write_scenario(ep.scenario, out / SCENARIO),
-        "summary": write_summary(ep, out / SUMMARY, method=method, seed=seed),
+    tmp = Path(tempfile.mkdtemp(prefix=".write-run.", suffix=".tmp", dir=out))
+    names = {
+        "trajectories": TRAJECTORIES,
+        "plans": PLANS,
+        "eth_ucy": ETH_UCY,
+        "scenario": SCENARIO,
+        "summary": SUMMARY,
     }
+    try:
+        write_trajectories(ep, tmp / TRAJECTORIES, method, seed)
+        write_plans(ep, tmp / PLANS)
+        write_eth_ucy(ep, tmp / ETH_UCY)
+        write_scenario(ep.scenario, tmp / SCENARIO)
+        write_summary(ep, tmp / SUMMARY, method=method, seed=seed)
+        for name in names.values():
+            os.replace(tmp / name, out / name)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            for p in created:
+                p.rmdir()
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {kind: out / name for kind, name in names.items()}
 
 
 def load_run(path: str | Path) -> Episode:

@@ -56,7 +56,7 @@ from pydantic import (
 
 from ipgsim.agents import AgentParams
 from ipgsim.perception import PerceptionConfig
-from ipgsim.world import Circle, Polygon, World, is_convex_simple
+from ipgsim.world import Circle, Polygon, World, is_convex_simple, plain, plain_floats
 
 PLANNER_NAMES = ("ipg", "centralized", "vanilla", "brake", "ignore")
 
@@ -290,6 +290,11 @@ class AgentSpec:
     start: tuple[float, float, float, float]
     planner: str = "ipg"
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", plain_floats(self.start))
+        if isinstance(self.planner, np.str_):
+            object.__setattr__(self, "planner", str(self.planner))
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -304,6 +309,15 @@ class Scenario:
     time_limit: float = 10.0
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     description: str = ""
+
+    def __post_init__(self) -> None:
+        # NumPy numbers (a sampler's draws) become Python ones: the scenario then compares,
+        # hashes and writes to YAML like one built from literals
+        for name in ("ts", "time_limit"):
+            object.__setattr__(self, name, plain_floats(getattr(self, name)))
+        object.__setattr__(self, "horizon", plain(self.horizon))
+        if isinstance(self.agents, list):
+            object.__setattr__(self, "agents", tuple(self.agents))
 
     @property
     def n_agents(self) -> int:

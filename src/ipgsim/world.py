@@ -19,12 +19,40 @@ import numpy as np
 _EPS = 1e-12
 
 
+def plain(v: Any) -> Any:
+    """``v`` with NumPy numbers made Python ones and arrays or lists made tuples (of plain
+    numbers), so that a scenario built from NumPy values compares, hashes and writes (YAML,
+    JSON) like one built from literals; anything else (text, None, a nested object) is left
+    for validation to report."""
+    if isinstance(v, bool | np.bool_):
+        return v
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating | float | int):
+        return float(v) if isinstance(v, np.floating) else v
+    if isinstance(v, np.ndarray | list | tuple):
+        return tuple(plain(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v))
+    return v
+
+
+def plain_floats(v: Any) -> Any:
+    """A plain number as a float (an int too: ``1`` and ``1.0`` are one coordinate)."""
+    v = plain(v)
+    if isinstance(v, tuple):
+        return tuple(plain_floats(x) for x in v)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else v
+
+
 @dataclass(frozen=True)
 class Circle:
     """A circular obstacle: centre ``(x, y)`` and radius, metres."""
 
     center: tuple[float, float]
     radius: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", plain_floats(self.center))
+        object.__setattr__(self, "radius", plain_floats(self.radius))
 
 
 @dataclass(frozen=True)
@@ -80,6 +108,13 @@ class World:
     boundary: tuple[float, float, float, float]
     circles: tuple[Circle, ...] = field(default_factory=tuple)
     polygons: tuple[Polygon, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "boundary", plain_floats(self.boundary))
+        for name in ("circles", "polygons"):
+            v = getattr(self, name)
+            if isinstance(v, list):
+                object.__setattr__(self, name, tuple(v))
 
     def arrays(self) -> WorldArrays:
         """The fixed-shape pytree used inside jitted code."""
