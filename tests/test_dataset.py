@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
@@ -476,3 +477,28 @@ def test_resume_refuses_a_family_option_left_off_and_resume_with_force(tmp_path)
         check_out(plain, out, resume=True)
     with pytest.raises(DatasetError, match="--resume keeps .* and --force deletes them"):
         check_out(spec, out, resume=True, force=True)
+
+
+def test_the_scenario_method_keeps_each_agents_own_planner(tmp_path):
+    """``methods=("scenario", "ipg")`` on ``hetero_vanilla`` (an IPG and a vanilla agent):
+    the ``scenario`` shards keep that mix, agent by agent, in the trajectories' planner column
+    and in each episode's scenario file; the ``ipg`` shards drive both agents with IPG."""
+    import yaml
+
+    spec = DatasetSpec(
+        "hetero_vanilla", count=2, seed=0, methods=("scenario", "ipg"), batch=2, time_limit=0.3
+    )
+    generate(spec, tmp_path / "ds")
+    episodes, trajectories = load_dataset(tmp_path / "ds")
+    for method, want in (("scenario", ["ipg", "vanilla"]), ("ipg", ["ipg", "ipg"])):
+        t = trajectories.filter(pc.equal(trajectories["method"], method)).to_pylist()
+        per_agent = {(r["scenario"], r["agent"]): r["planner"] for r in t}
+        assert len(per_agent) == 4
+        assert [per_agent[(name, a)] for name, a in sorted(per_agent)] == want * 2
+        rows = episodes.filter(pc.equal(episodes["method"], method)).to_pylist()
+        assert len(rows) == 2
+        for r in rows:
+            sc = yaml.safe_load(r["scenario_yaml"])
+            assert [a["planner"] for a in sc["agents"]] == want
+    with pytest.raises(DatasetError, match="unknown method 'mix'; valid: .*, scenario"):
+        DatasetSpec("hetero_vanilla", count=1, methods=("mix",)).validate()

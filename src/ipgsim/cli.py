@@ -282,7 +282,7 @@ def _note_ipg_only(planner, methods) -> None:
         if getattr(planner, field) != getattr(default, field)
     ]
     methods = list(dict.fromkeys(methods))
-    if given and "ipg" not in methods:
+    if given and "ipg" not in methods and "scenario" not in methods:  # 'scenario': its own
         _print_error(
             f"note: {' and '.join(given)} only shape{'s' * (len(given) == 1)} the games of ipg "
             f"agents, and this run has none ({', '.join(methods)}): no effect"
@@ -717,7 +717,13 @@ def generate(
     seed: Annotated[
         int, typer.Option(help="Seed; case k draws from child k of SeedSequence(seed).")
     ] = 0,
-    methods: Annotated[str, typer.Option(help="Comma-separated methods.")] = "ipg",
+    methods: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated methods, each driving every agent; 'scenario' keeps each "
+            "agent's planner as the scenario names it (e.g. hetero_vanilla's ipg + vanilla)."
+        ),
+    ] = "ipg",
     batch: Annotated[int, typer.Option(help="Cases per shard (and per task).")] = 16,
     jobs: Annotated[
         int | None, typer.Option(help="Worker processes (--dask local: workers; default 1 / CPUs).")

@@ -9,6 +9,9 @@
     trajectories-<scenario>-<method>-s<S>-<first:05d>-<last:05d>.parquet
 
 (``first`` and ``last`` are the shard's case indices, inclusive), and ``manifest.json``.
+A method drives every agent of a case; the method ``scenario`` keeps each agent's planner as
+the family names it (``hetero_vanilla``: an IPG and a vanilla agent), and the trajectories'
+``planner`` column says which agent had which.
 
 ``episodes-*`` (:data:`EPISODE_SCHEMA`): one row per episode (Arena-Rosnav style), ordered by
 ``case_id``: the case (``scenario`` family, ``case_id``, ``case_name``, ``dataset_seed``,
@@ -85,6 +88,10 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets (seeds)
 ENGINES = ("loop", "lockstep")
+#: The method that keeps each agent's planner as the scenario (family) names it, e.g. the
+#: IPG and vanilla agents of ``hetero_vanilla``; every other method drives all agents.
+AS_SCENARIO = "scenario"
+DATASET_METHODS = (*PLANNER_NAMES, AS_SCENARIO)
 STUCK_SPEED = 0.2  # m/s
 
 EPISODE_SCHEMA = pa.schema(
@@ -180,9 +187,9 @@ class DatasetSpec:
             )
         if not self.methods:
             raise DatasetError("--methods needs at least one method")
-        bad = [m for m in self.methods if m not in PLANNER_NAMES]
+        bad = [m for m in self.methods if m not in DATASET_METHODS]
         if bad:
-            raise DatasetError(f"unknown method {bad[0]!r}; valid: {', '.join(PLANNER_NAMES)}")
+            raise DatasetError(f"unknown method {bad[0]!r}; valid: {', '.join(DATASET_METHODS)}")
         if len(set(self.methods)) != len(self.methods):
             raise DatasetError("--methods lists a method twice")
         if self.engine not in ENGINES:
@@ -386,7 +393,9 @@ def run_shard(task: ShardTask) -> dict[str, Any]:
     manifest entry (plus ``data``: the file contents, when ``task.out`` is None)."""
     spec = task.spec
     t0 = time.perf_counter()
-    cases = [spec.case(k).with_method(task.method) for k in range(task.first, task.stop)]
+    cases = [spec.case(k) for k in range(task.first, task.stop)]
+    if task.method != AS_SCENARIO:
+        cases = [sc.with_method(task.method) for sc in cases]
     config = replace(spec.sim, max_time=None)
     episodes = run_episodes(cases, config, spec.engine)
     sim_wall = time.perf_counter() - t0
