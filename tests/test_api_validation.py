@@ -111,6 +111,16 @@ def test_settings_are_checked():
         SimConfig(max_time=-1.0)
     with pytest.raises(ValueError, match="success_rule must be 'sum' or 'each'"):
         OutcomeRules(success_rule="bogus")
+    # wrong types are refused when the settings are made, not steps later in the loop
+    for kw, message in (
+        ({"planner": "ipg"}, "planner must be a PlannerConfig, not str; the method is the"),
+        ({"rules": {"success_rule": "each"}}, "rules must be an OutcomeRules, not dict"),
+        ({"max_time": "1"}, "max_time must be a number of seconds, not '1'"),
+        ({"record_plans": "no"}, "record_plans must be True or False, not 'no'"),
+    ):
+        with pytest.raises(TypeError, match=message):
+            SimConfig(**kw)
+    assert type(SimConfig(max_time=np.float64(2)).max_time) is float
     with pytest.raises(ValueError, match="collision_tol must be a finite distance"):
         OutcomeRules(collision_tol=math.nan)
 
@@ -185,3 +195,17 @@ def test_dataset_specs_are_checked():
             DatasetSpec("narrow_way", **{"count": 1, **kw}).validate()
     assert np.int64(3) == DatasetSpec("narrow_way", np.int64(3)).count  # numpy ints are fine
     DatasetSpec("narrow_way", np.int64(3)).validate()
+
+
+def test_the_closed_loop_refuses_what_is_not_a_scenario_or_its_settings():
+    from ipgsim.scenarios import load_scenario
+    from ipgsim.sim import ClosedLoop, run
+
+    with pytest.raises(TypeError, match="a closed loop runs a Scenario, not str: .*load_scenario"):
+        run("narrow_way")
+    sc = load_scenario("narrow_way")
+    with pytest.raises(TypeError, match="config must be a SimConfig, not dict"):
+        run(sc, {"max_time": 0.2})
+    for external in (0, "0"):
+        with pytest.raises(TypeError, match="external must be a list of agent indices"):
+            ClosedLoop(sc, external=external)

@@ -307,6 +307,9 @@ def test_spec_validation():
         with pytest.raises(DatasetError, match=msg):
             spec.validate()
     SPEC.validate()  # a valid spec passes
+    auto = DatasetSpec("narrow_way", count=2, engine="auto")  # resolved when made
+    auto.validate()
+    assert auto.engine == "loop" and auto.definition()["engine"] == "loop"  # on CPU
     json.dumps(SPEC.definition(), allow_nan=False)  # and its definition is strict JSON
 
 

@@ -144,7 +144,9 @@ class DatasetSpec:
     (``agents``, ``jitter``); ``time_limit``: run and judge every case this long (s; default
     each case's own); ``engine``: ``loop`` (one episode at a time, :func:`ipgsim.sim.run`) or
     ``lockstep`` (a shard's episodes stepped together, their solves in one batched call;
-    :mod:`ipgsim.batched`)."""
+    :mod:`ipgsim.batched`), or ``auto``, resolved when the spec is made by
+    :func:`ipgsim.batched.choose_engine` (the definition records the resolved one). Errors
+    name the settings as ``ipgsim generate``'s options (``--count`` for ``count``)."""
 
     scenario: str
     count: int
@@ -161,6 +163,10 @@ class DatasetSpec:
         if isinstance(methods, str):  # "ipg,vanilla" as on the command line, not 3 letters
             methods = [m.strip() for m in methods.split(",") if m.strip()]
         object.__setattr__(self, "methods", tuple(methods))
+        if self.engine == "auto" and isinstance(self.batch, int):
+            from ipgsim.batched import choose_engine
+
+            object.__setattr__(self, "engine", choose_engine(self.batch))
         object.__setattr__(
             self,
             "options",
@@ -793,10 +799,6 @@ def spec_from_options(
             raise DatasetError(str(e)) from None
     else:
         ms = list(methods)
-    if engine == "auto":
-        from ipgsim.batched import choose_engine
-
-        engine = choose_engine(batch)
     spec = DatasetSpec(
         scenario=scenario,
         count=count,

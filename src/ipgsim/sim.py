@@ -58,8 +58,23 @@ class SimConfig:
     max_consecutive_faults: int = 10
 
     def __post_init__(self) -> None:
+        # wrong types fail here, in one line, not steps later inside the loop
+        for name, cls, hint in (
+            ("planner", PlannerConfig, "; the method is the scenario's (Scenario.with_method)"),
+            ("rules", OutcomeRules, ""),
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, cls):
+                a = "an" if cls.__name__[0] in "AEIOU" else "a"
+                raise TypeError(f"{name} must be {a} {cls.__name__}, not {type(v).__name__}{hint}")
+        for name in ("stop_on_collision", "record_plans"):
+            v = getattr(self, name)
+            if not isinstance(v, bool | np.bool_):
+                raise TypeError(f"{name} must be True or False, not {v!r}")
         if self.max_time is not None:
-            check_time_limit(self.max_time, "max_time")
+            if isinstance(self.max_time, bool) or not isinstance(self.max_time, int | float):
+                raise TypeError(f"max_time must be a number of seconds, not {self.max_time!r}")
+            object.__setattr__(self, "max_time", check_time_limit(self.max_time, "max_time"))
         if isinstance(self.max_consecutive_faults, bool) or self.max_consecutive_faults < 1:
             raise ValueError(
                 f"max_consecutive_faults must be a whole number >= 1, not "
@@ -163,10 +178,19 @@ class ClosedLoop:
     def __init__(
         self, scenario: Scenario, config: SimConfig | None = None, external: Sequence[int] = ()
     ) -> None:
+        if not isinstance(scenario, Scenario):
+            raise TypeError(
+                f"a closed loop runs a Scenario, not {type(scenario).__name__}: "
+                "ipgsim.scenarios.load_scenario(name or file) makes one"
+            )
+        if config is not None and not isinstance(config, SimConfig):
+            raise TypeError(f"config must be a SimConfig, not {type(config).__name__}")
         check_scenario(scenario)
         self.scenario = scenario
         self.config = config = config or SimConfig()
         n, T = scenario.n_agents, scenario.horizon
+        if isinstance(external, int | str | np.integer):
+            raise TypeError(f"external must be a list of agent indices, not {external!r}")
         ext = list(external)
         if any(isinstance(i, bool) or not float(i).is_integer() or not 0 <= i < n for i in ext):
             raise ValueError(f"external agents must be indices in 0..{n - 1}, not {ext}")
@@ -285,9 +309,9 @@ class ClosedLoop:
 
 def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
     """Simulate ``scenario`` in closed loop and record the episode."""
-    config = config or SimConfig()
-    max_time = scenario.time_limit if config.max_time is None else config.max_time
     loop = ClosedLoop(scenario, config)
+    config = loop.config
+    max_time = scenario.time_limit if config.max_time is None else config.max_time
     n_steps = steps_in(max_time, scenario.ts)
     t_start = time.perf_counter()
     for _ in range(n_steps):
