@@ -209,3 +209,22 @@ def test_the_closed_loop_refuses_what_is_not_a_scenario_or_its_settings():
     for external in (0, "0"):
         with pytest.raises(TypeError, match="external must be a list of agent indices"):
             ClosedLoop(sc, external=external)
+
+
+def test_a_closed_loop_knows_its_time_limit():
+    """Stepped by hand, a closed loop stops at its time limit (``max_time``, else the
+    scenario's) like :func:`run`: 0.2 s is 2 steps, a third is refused; an episode taken
+    before reads ``unfinished``, at the limit the deadlock it is."""
+    from ipgsim.scenarios import load_scenario
+    from ipgsim.sim import ClosedLoop
+
+    loop = ClosedLoop(load_scenario("narrow_way"), SimConfig(max_time=0.2))
+    assert loop.n_steps == 2 and not loop.finished
+    assert loop.episode().outcome().status == "unfinished"
+    loop.step()
+    assert loop.episode().info["in_progress"] and not loop.finished
+    loop.step()
+    assert loop.finished and "in_progress" not in loop.episode().info
+    assert loop.episode().outcome().status == "deadlock"
+    with pytest.raises(RuntimeError, match=r"reached its time limit \(0.2 s\)"):
+        loop.step()

@@ -173,6 +173,10 @@ class ClosedLoop:
             in the current state ``(N, N)`` (what the planners will see at the next step).
         stop: why the run ended (``"collision"``, ``"success"``, ``"failure"``) or None;
             a run that has ended takes no more steps.
+        n_steps: the steps of its time limit (``SimConfig.max_time``, default the
+            scenario's); a run that has taken them takes no more either.
+        finished: it ended, or reached its time limit. :meth:`episode` taken before marks
+            its recording ``info["in_progress"]`` (its outcome reads ``unfinished``).
     """
 
     def __init__(
@@ -210,6 +214,8 @@ class ClosedLoop:
         self.streak = np.zeros(n, int)
         self.failure: str | None = None
         self.stop: str | None = None
+        limit = scenario.time_limit if config.max_time is None else config.max_time
+        self.n_steps = steps_in(limit, scenario.ts)
         self.rec: dict[str, list] = {
             k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *STEP_STATS)
         }
@@ -219,6 +225,11 @@ class ClosedLoop:
         sc, config, ts = self.scenario, self.config, self.scenario.ts
         if self.stop is not None:
             raise RuntimeError(f"the run has ended ({self.stop}) and takes no more steps")
+        if self.k >= self.n_steps:
+            raise RuntimeError(
+                f"the run has reached its time limit ({self.n_steps * self.scenario.ts:g} s) "
+                "and takes no more steps; SimConfig(max_time=...) runs it longer"
+            )
         given = self._external_controls(external_u or {})  # checked before anything moves
         x, vis = self.x, self.vis
         ctx = StepContext(self.k, x, vis)
@@ -299,22 +310,26 @@ class ClosedLoop:
             out[i] = ui
         return out
 
+    @property
+    def finished(self) -> bool:
+        return self.stop is not None or self.k >= self.n_steps
+
     def episode(self, wall: float = 0.0) -> Episode:
-        """The :class:`Episode` recorded so far."""
+        """The :class:`Episode` recorded so far (marked ``info["in_progress"]`` while the run
+        goes on)."""
         ep = build_episode(self.scenario, self.states, self.rec, self.config, self.failure, wall)
         if self.external:
             ep.info["external"] = list(self.external)
+        if not self.finished:
+            ep.info["in_progress"] = True
         return ep
 
 
 def run(scenario: Scenario, config: SimConfig | None = None) -> Episode:
     """Simulate ``scenario`` in closed loop and record the episode."""
     loop = ClosedLoop(scenario, config)
-    config = loop.config
-    max_time = scenario.time_limit if config.max_time is None else config.max_time
-    n_steps = steps_in(max_time, scenario.ts)
     t_start = time.perf_counter()
-    for _ in range(n_steps):
+    for _ in range(loop.n_steps):
         if loop.step() is not None:
             break
     return loop.episode(time.perf_counter() - t_start)
