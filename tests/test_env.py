@@ -234,10 +234,17 @@ def test_sampled_cases_follow_the_seed():
     sampler = scenarios.NarrowWaySampler()
     env = NavEnv(sampler.sample)
     a, _ = env.reset(seed=3)
+    sc3 = env.scenario  # the case being run, with its world, which observations leave out
+    assert sc3 == sampler.sample(np.random.default_rng(3))  # gymnasium seeds a default_rng
     b, _ = env.reset(seed=3)
+    assert env.scenario == sc3
     c, _ = env.reset(seed=4)
     np.testing.assert_array_equal(a, b)
-    assert not np.array_equal(a, c)
+    assert not np.array_equal(a, c) and env.scenario != sc3
+    assert env.unwrapped.episode().scenario == env.scenario
+    penv = ParallelNavEnv(sampler.sample)
+    penv.reset(seed=3)
+    assert penv.scenario == sc3  # the same draw from the same seed
 
 
 def test_bad_arguments_are_refused():

@@ -566,3 +566,18 @@ def test_write_run_is_all_or_nothing(tmp_path, monkeypatch):
     assert sorted(p.name for p in mine.iterdir()) == sorted(
         ["notes.txt", *(p.name for p in paths.values())]
     )
+
+
+def test_write_run_refuses_a_bad_label_or_seed_before_writing(tmp_path):
+    ep = synthetic_episode()
+    for kw, err, message in (
+        ({"seed": -1}, ValueError, "seed must be a whole number in 0..9223372036854775807"),
+        ({"seed": 2**63}, ValueError, "seed must be a whole number"),
+        ({"seed": 1.5}, ValueError, "seed must be a whole number"),
+        ({"method": 5}, TypeError, "method must be text"),
+    ):
+        with pytest.raises(err, match=message):
+            io.write_run(ep, tmp_path / "r", **kw)
+        assert not (tmp_path / "r").exists()
+    io.write_run(ep, tmp_path / "r", seed=np.int64(7), method="mine")
+    assert io.load_run(tmp_path / "r").info["seed"] == 7

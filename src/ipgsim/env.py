@@ -286,6 +286,13 @@ class NavEnv(gymnasium.Env):
         self._ep: _Episode | None = None
         self._done = False
 
+    @property
+    def scenario(self) -> Scenario:
+        """The case being run: the world (obstacles, boundary) and every agent's parameters
+        and goal, which the observation leaves out (before the first reset: the first case,
+        from which the spaces were made)."""
+        return self._scenario
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -379,6 +386,11 @@ class ParallelNavEnv(ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Box:
         return self._act_spaces[self._known(agent)]
+
+    @property
+    def scenario(self) -> Scenario:
+        """The case being run (see :attr:`NavEnv.scenario`)."""
+        return self._first if self._ep is None else self._ep.scenario
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None

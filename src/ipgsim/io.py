@@ -198,12 +198,26 @@ def _meta(ep: Episode, key: str, default: Any = None) -> Any:
     return ep.info.get(key, default) if ep.info else default
 
 
+def _check_label(method: Any, seed: Any) -> None:
+    """Refuse a method label that is not text, or a seed the files' int64 column cannot hold
+    (or that no sampler takes: seeds are >= 0), before anything is written."""
+    if method is not None and not isinstance(method, str):
+        raise TypeError(f"method must be text (a label such as 'ipg'), not {method!r}")
+    if seed is not None and (
+        isinstance(seed, bool)
+        or not isinstance(seed, int | np.integer)
+        or not 0 <= int(seed) <= MAX_SEED
+    ):
+        raise ValueError(f"seed must be a whole number in 0..{MAX_SEED} or None, not {seed!r}")
+
+
 # ---------------------------------------------------------------------------------------------
 # Trajectories
 
 
 def trajectory_table(ep: Episode, method: str | None = None, seed: int | None = None) -> pa.Table:
     """The run as an Arrow table with :data:`TRAJECTORY_SCHEMA` (see the module docstring)."""
+    _check_label(method, seed)
     sc = ep.scenario
     method = method or _meta(ep, "method") or _drivers_label(ep)
     seed = seed if seed is not None else _meta(ep, "seed")
@@ -513,6 +527,7 @@ def write_run(
     All or nothing: the files are written into a hidden folder inside ``out`` and moved into
     place once every one of them is written, so a failure (or an interruption) leaves the
     files ``out`` had, and removes ``out`` again if this call made it."""
+    _check_label(method, seed)
     out = Path(out)
     created = [p for p in (out, *out.parents) if not p.exists()]  # deepest first
     out.mkdir(parents=True, exist_ok=True)
