@@ -505,3 +505,49 @@ def test_the_scenario_method_keeps_each_agents_own_planner(tmp_path):
             assert [a["planner"] for a in sc["agents"]] == want
     with pytest.raises(DatasetError, match="unknown method 'mix'; valid: .*, scenario"):
         DatasetSpec("hetero_vanilla", count=1, methods=("mix",)).validate()
+
+
+def test_a_dataset_of_a_scenario_file(tmp_path, monkeypatch, capsys):
+    """``generate FILE.yaml``: jittered copies of the file's scenario, its text kept in the
+    definition. A copy of the built-in ``hetero_vanilla`` gives the built-in's own dataset
+    shard for shard, from Python and from the command line; a resume with an edited file is
+    refused, and a file that is not a valid scenario is refused in one line."""
+    import shutil
+
+    from ipgsim import cli
+    from ipgsim.scenarios import builtin_path
+
+    mine = tmp_path / "mine.yaml"
+    shutil.copy(builtin_path("hetero_vanilla"), mine)
+    kw = dict(count=2, seed=1, methods=("scenario",), batch=1, time_limit=0.3)
+    spec = DatasetSpec.from_file(mine, options=(("jitter", 0.1),), **kw)
+    assert spec.scenario == "hetero_vanilla" and spec.base == mine.read_text()
+    ref = DatasetSpec("hetero_vanilla", options=(("jitter", 0.1),), **kw)
+    generate(spec, tmp_path / "file")
+    generate(ref, tmp_path / "builtin")
+    assert _shas(tmp_path / "file") == _shas(tmp_path / "builtin")
+    assert read_manifest(tmp_path / "file")["definition"]["base"] == mine.read_text()
+    # the CLI, and a resume that needs no file but refuses another one
+    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.chdir(tmp_path)
+
+    def gen(*args):
+        argv = ["ipgsim", "generate", *args, "--count", "2", "--seed", "1", "--batch", "1"]
+        argv += ["--methods", "scenario", "--time-limit", "0.3", "--jitter", "0.1"]
+        monkeypatch.setattr(sys, "argv", argv)
+        with pytest.raises(SystemExit) as e:
+            cli.main()
+            sys.exit(0)
+        return e.value.code, capsys.readouterr().err
+
+    code, err = gen("mine.yaml", "--out", "cli", "--resume")
+    assert code == 0, err
+    assert _shas(tmp_path / "cli") == _shas(tmp_path / "builtin")
+    mine.write_text(mine.read_text().replace("safety: 1.1", "safety: 1.2"))
+    code, err = gen("mine.yaml", "--out", "cli", "--resume")
+    assert code == 2 and "base: the scenario file is not the one the dataset was drawn" in err
+    mine.write_text("name: broken\nagents: []\n")
+    code, err = gen("mine.yaml", "--out", "other")
+    assert code == 2 and err.startswith("error: mine.yaml: invalid scenario")
+    assert err.count("\n") == 1  # one line
+    assert not (tmp_path / "other").exists()

@@ -708,8 +708,8 @@ def generate(
     scenario: Annotated[
         str,
         typer.Argument(
-            help="Scenario family (narrow_way, circle_swap, corridor) or a built-in "
-            "scenario (jittered copies)."
+            help="Scenario family (narrow_way, circle_swap, corridor), or a built-in scenario "
+            "or a scenario file (.yaml; jittered copies, --jitter)."
         ),
     ],
     out: Annotated[Path, typer.Option(help="Dataset folder (shards + manifest.json).")],

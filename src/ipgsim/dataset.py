@@ -56,6 +56,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
+import functools
 import hashlib
 import json
 import logging
@@ -75,7 +76,7 @@ import yaml
 
 from ipgsim import io
 from ipgsim.executors import Executor, SerialExecutor, default_cache, worker_env
-from ipgsim.families import case_seed, get_family
+from ipgsim.families import Family, case_seed, file_family, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
 from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError, split_methods
@@ -146,7 +147,11 @@ class DatasetSpec:
     ``lockstep`` (a shard's episodes stepped together, their solves in one batched call;
     :mod:`ipgsim.batched`), or ``auto``, resolved when the spec is made by
     :func:`ipgsim.batched.choose_engine` (the definition records the resolved one). Errors
-    name the settings as ``ipgsim generate``'s options (``--count`` for ``count``)."""
+    name the settings as ``ipgsim generate``'s options (``--count`` for ``count``).
+    ``base``: a scenario file's contents; the cases are then jittered copies of it
+    (:func:`ipgsim.families.file_family`, option ``jitter``) and ``scenario`` is its name
+    (:meth:`from_file` sets both). The text goes into the definition, so a dataset of a
+    file is the same on every machine and resumes only with the same file."""
 
     scenario: str
     count: int
@@ -157,6 +162,7 @@ class DatasetSpec:
     time_limit: float | None = None
     engine: str = "loop"
     sim: SimConfig = field(default_factory=lambda: SimConfig(record_plans=False))
+    base: str | None = None
 
     def __post_init__(self) -> None:
         methods = self.methods
@@ -172,6 +178,31 @@ class DatasetSpec:
             "options",
             tuple(sorted((k, v) for k, v in dict(self.options).items() if v is not None)),
         )
+
+    @classmethod
+    def from_file(cls, path: str | Path, **kw: Any) -> DatasetSpec:
+        """A spec of jittered copies of the scenario file ``path`` (``kw``: the other fields);
+        a :class:`DatasetError` for a file that cannot be read or is not a valid scenario."""
+        from ipgsim.scenarios import read_scenario_data, resolve_scenario_path
+
+        try:
+            path = resolve_scenario_path(path)
+            read_scenario_data(path)  # the file's own errors: missing, not text, not YAML
+            text = path.read_text(encoding="utf-8")
+            name = file_family(text, str(path)).name
+        except ScenarioError as e:
+            lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+            raise DatasetError("; ".join(lines)) from None
+        return cls(scenario=name, base=text, **kw)
+
+    def family(self) -> Family:
+        """The family the cases are drawn from: ``scenario``'s, or ``base``'s copies."""
+        if self.base is None:
+            return get_family(self.scenario)
+        fam = file_family(self.base, f"the scenario file of {self.scenario!r}")
+        if fam.name != self.scenario:
+            raise ScenarioError(f"the scenario file is named {fam.name!r}, not {self.scenario!r}")
+        return fam
 
     def validate(self) -> None:
         for name in ("count", "seed", "batch"):
@@ -207,7 +238,7 @@ class DatasetSpec:
         ):
             raise DatasetError("--time-limit must be a positive number of seconds")
         try:
-            fam = get_family(self.scenario)
+            fam = self.family()
             unknown = [k for k, _ in self.options if k not in fam.options]
             if unknown:
                 raise DatasetError(
@@ -225,10 +256,12 @@ class DatasetSpec:
             )
 
     def definition(self) -> dict[str, Any]:
-        """The JSON form of everything that determines the shards' content."""
+        """The JSON form of everything that determines the shards' content (``base`` only
+        where there is one: the definitions of earlier datasets have no such key)."""
         return {
             "scenario": self.scenario,
-            "family_version": get_family(self.scenario).version,
+            **({"base": self.base} if self.base is not None else {}),
+            "family_version": self.family().version,
             "options": dict(self.options),
             "seed": self.seed,
             "count": self.count,
@@ -241,7 +274,7 @@ class DatasetSpec:
 
     def case(self, k: int) -> Scenario:
         """Case ``k`` (every agent with its family's planner; the time limit applied)."""
-        sc = get_family(self.scenario).case(self.seed, k, **dict(self.options))
+        sc = self.family().case(self.seed, k, **dict(self.options))
         if self.time_limit is not None:
             sc = replace(sc, time_limit=self.time_limit)
         return sc
@@ -583,6 +616,13 @@ def _differences(mine: Any, theirs: Any, path: str = "") -> list[str]:
         return out
     if mine == theirs:
         return []
+    if path == "base":  # a whole scenario file: say which side has one, not both texts
+        have = {True: "a scenario file", False: "none"}
+        if mine is _UNSET or theirs is _UNSET:
+            return [
+                f"base: {have[theirs is not _UNSET]} in the dataset, {have[mine is not _UNSET]} now"
+            ]
+        return ["base: the scenario file is not the one the dataset was drawn from"]
 
     def shown(v: Any) -> str:
         return "not set" if v is _UNSET else json.dumps(v)
@@ -692,7 +732,7 @@ def _generate(
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "definition": spec.definition(),
-        **{k: v for k, v in spec.definition().items() if k != "sim"},
+        **{k: v for k, v in spec.definition().items() if k not in ("sim", "base")},
         "shards": sorted(done.values(), key=lambda e: order[e["name"]]),
         "complete": not todo,
         "versions": versions(),
@@ -791,7 +831,9 @@ def spec_from_options(
     sim: SimConfig | None = None,
 ) -> DatasetSpec:
     """A validated :class:`DatasetSpec` from command-line values (``methods`` comma
-    separated; ``engine = "auto"`` resolved by :func:`ipgsim.batched.choose_engine`)."""
+    separated; ``engine = "auto"`` resolved by :func:`ipgsim.batched.choose_engine`).
+    ``scenario`` is a family or built-in name, or a scenario file (:meth:`DatasetSpec.from_file`:
+    a path that exists or ends in ``.yaml``, ``.yml`` or ``.json``)."""
     if isinstance(methods, str):
         try:
             ms = split_methods(methods)
@@ -799,8 +841,11 @@ def spec_from_options(
             raise DatasetError(str(e)) from None
     else:
         ms = list(methods)
-    spec = DatasetSpec(
-        scenario=scenario,
+    path = Path(scenario)
+    is_file = path.suffix.lower() in (".yaml", ".yml", ".json") or path.is_file()
+    make = functools.partial(DatasetSpec.from_file, path) if is_file else DatasetSpec
+    spec = make(
+        **({} if is_file else {"scenario": scenario}),
         count=count,
         seed=seed,
         methods=tuple(ms),

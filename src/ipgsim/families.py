@@ -33,6 +33,7 @@ un-jittered members of the two many-agent families (:func:`circle_swap` and
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -49,6 +50,7 @@ from ipgsim.scenarios import (
     builtin_names,
     geometry_problems,
     load_scenario,
+    scenario_from_text,
 )
 from ipgsim.world import Circle, World
 
@@ -224,9 +226,9 @@ def _redraw(draw: Callable[[], Scenario], name: str, hint: str = "", tries: int 
     raise ScenarioError(f"{name}: no valid case in {tries} draws (the last: {problems[0]}){hint}")
 
 
-def _jittered(base: str) -> Callable[..., Scenario]:
+def _jittered(base: str | Scenario) -> Callable[..., Scenario]:
     def sample(rng, name, jitter: float | None = None, **_):
-        sc = load_scenario(base)
+        sc = base if isinstance(base, Scenario) else load_scenario(base)
         j = 0.15 if jitter is None else float(jitter)
         if not (math.isfinite(j) and j >= 0):
             raise ScenarioError(f"--jitter must be a finite number >= 0 (m and rad), not {jitter}")
@@ -241,7 +243,8 @@ def _jittered(base: str) -> Callable[..., Scenario]:
                 agents.append(replace(a, start=(x + dx, y + dy, th + dth, v)))
             return replace(sc, name=name, agents=tuple(agents))
 
-        return _redraw(draw, name, f"; --jitter {j:g} may be too large for {base}")
+        label = sc.name if isinstance(base, Scenario) else base
+        return _redraw(draw, name, f"; --jitter {j:g} may be too large for {label}")
 
     return sample
 
@@ -264,6 +267,16 @@ FAMILIES: dict[str, Family] = {
         ("agents",),
     ),
 }
+
+
+@functools.lru_cache(maxsize=16)  # a dataset draws every case from the same text
+def file_family(text: str, source: str = "scenario file") -> Family:
+    """Jittered copies (``--jitter``, as for a built-in) of the scenario in ``text``, a
+    scenario file's contents; named by the scenario's ``name``. A dataset keeps the text in
+    its definition, so its cases are the same on any machine, whether or not the file is
+    there. Raises :class:`ScenarioError` for text that is not a valid scenario."""
+    sc = scenario_from_text(text, source)
+    return Family(sc.name, f"jittered copies of {source}", _jittered(sc), ("jitter",))
 
 
 def family_names() -> list[str]:

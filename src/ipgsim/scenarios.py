@@ -880,21 +880,32 @@ def read_scenario_data(path: str | Path) -> Any:
         raise ScenarioError(f"{path}: not a text (UTF-8) file", source=str(path)) from None
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read ({e.strerror})", source=str(path)) from None
+    return parse_scenario_text(text, str(path))
+
+
+def parse_scenario_text(text: str, source: str = "scenario") -> Any:
+    """The parsed YAML (or JSON) of a scenario file's contents ``text``; a
+    :class:`ScenarioError` naming ``source`` when it is not valid YAML."""
     try:
         return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         what = e.problem or e.context or "syntax error"
-        raise ScenarioError(f"{path}: not valid YAML: {what}{where}", source=str(path)) from None
+        raise ScenarioError(f"{source}: not valid YAML: {what}{where}", source=source) from None
     except yaml.YAMLError as e:
         first = str(e).splitlines()[0] if str(e) else e.__class__.__name__
-        raise ScenarioError(f"{path}: not valid YAML: {first}", source=str(path)) from None
+        raise ScenarioError(f"{source}: not valid YAML: {first}", source=source) from None
     except RecursionError:  # PyYAML parses nested collections recursively
         raise ScenarioError(
-            f"{path}: not a scenario: its lists or mappings are nested too deeply",
-            source=str(path),
+            f"{source}: not a scenario: its lists or mappings are nested too deeply",
+            source=source,
         ) from None
+
+
+def scenario_from_text(text: str, source: str = "scenario") -> Scenario:
+    """The scenario in a scenario file's contents ``text``, checked as a file is."""
+    return scenario_from_dict(parse_scenario_text(text, source), source)
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
