@@ -121,6 +121,11 @@ def test_settings_are_checked():
         with pytest.raises(TypeError, match=message):
             SimConfig(**kw)
     assert type(SimConfig(max_time=np.float64(2)).max_time) is float
+    # NumPy numbers, 0-d arrays and 0 / 1 are fine, and stored as Python ones
+    for v in (np.int64(2), np.float32(2.0), np.array(2.0)):
+        assert SimConfig(max_time=v).max_time == 2.0
+    assert SimConfig(record_plans=0).record_plans is False
+    assert SimConfig(stop_on_collision=np.bool_(True)).stop_on_collision is True
     with pytest.raises(ValueError, match="collision_tol must be a finite distance"):
         OutcomeRules(collision_tol=math.nan)
 

@@ -273,10 +273,15 @@ def test_generate_interrupted_before_its_first_shard_leaves_nothing(reference, t
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("mine")
+    (mine / "trajectories-my-export.parquet").write_text("mine too")  # named like a shard
     with pytest.raises(KeyboardInterrupt):
         generate(SPEC, mine, _InterruptedAfter(0))
-    # the folder stays with the user's file, and holds no dataset to be refused or resumed
-    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    # the folder stays with the user's files, and holds no dataset to be refused or resumed
+    assert sorted(p.name for p in mine.iterdir()) == [
+        "notes.txt",
+        "trajectories-my-export.parquet",
+    ]
+    (mine / "trajectories-my-export.parquet").unlink()
     generate(SPEC, mine)  # a plain generate is not refused: there is no dataset there
     assert _shas(mine) == _shas(reference)
     # --force replaces a dataset; interrupted before its first shard, none is left either
@@ -307,7 +312,7 @@ def test_spec_validation():
         with pytest.raises(DatasetError, match=msg):
             spec.validate()
     SPEC.validate()  # a valid spec passes
-    auto = DatasetSpec("narrow_way", count=2, engine="auto")  # resolved when made
+    auto = DatasetSpec("narrow_way", count=2, batch=np.int64(4), engine="auto")  # resolved
     auto.validate()
     assert auto.engine == "loop" and auto.definition()["engine"] == "loop"  # on CPU
     json.dumps(SPEC.definition(), allow_nan=False)  # and its definition is strict JSON
@@ -551,3 +556,12 @@ def test_a_dataset_of_a_scenario_file(tmp_path, monkeypatch, capsys):
     assert code == 2 and err.startswith("error: mine.yaml: invalid scenario")
     assert err.count("\n") == 1  # one line
     assert not (tmp_path / "other").exists()
+
+
+def test_a_family_name_wins_over_a_file_of_that_name(tmp_path, monkeypatch):
+    from ipgsim.dataset import spec_from_options
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "narrow_way").write_text("my notes, not a scenario\n")
+    spec = spec_from_options("narrow_way", 1, 0, "ipg", 1)
+    assert spec.base is None and spec.scenario == "narrow_way"

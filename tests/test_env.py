@@ -245,6 +245,11 @@ def test_sampled_cases_follow_the_seed():
     penv = ParallelNavEnv(sampler.sample)
     penv.reset(seed=3)
     assert penv.scenario == sc3  # the same draw from the same seed
+    # both report the case as it is run: with config.max_time as its time limit
+    config = dataclasses.replace(ENV_CONFIG, max_time=0.5)
+    for e in (NavEnv(sampler.sample, config=config), ParallelNavEnv(sampler.sample, config=config)):
+        e.reset(seed=3)
+        assert e.scenario == dataclasses.replace(sc3, time_limit=0.5)
 
 
 def test_bad_arguments_are_refused():

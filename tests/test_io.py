@@ -534,6 +534,7 @@ def test_a_scenario_built_from_numpy_values_is_the_literal_one(tmp_path):
     literal = build(float, tuple)
     sc = build(np.float64, np.array)
     assert sc == literal and hash(sc) == hash(literal)
+    assert build(np.array, np.array) == literal  # 0-d arrays too
     assert type(sc.horizon) is int and type(sc.world.circles[0].radius) is float
     assert all(type(v) is float for a in sc.agents for v in a.start)
     from ipgsim.sim import run

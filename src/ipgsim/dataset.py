@@ -76,7 +76,7 @@ import yaml
 
 from ipgsim import io
 from ipgsim.executors import Executor, SerialExecutor, default_cache, worker_env
-from ipgsim.families import Family, case_seed, file_family, get_family
+from ipgsim.families import Family, case_seed, family_names, file_family, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
 from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError, split_methods
@@ -169,7 +169,7 @@ class DatasetSpec:
         if isinstance(methods, str):  # "ipg,vanilla" as on the command line, not 3 letters
             methods = [m.strip() for m in methods.split(",") if m.strip()]
         object.__setattr__(self, "methods", tuple(methods))
-        if self.engine == "auto" and isinstance(self.batch, int):
+        if self.engine == "auto" and isinstance(self.batch, int | np.integer):
             from ipgsim.batched import choose_engine
 
             object.__setattr__(self, "engine", choose_engine(self.batch))
@@ -678,7 +678,12 @@ def generate(
         # made go with it, a folder that was there stays with its other files. A resumed
         # dataset keeps the manifest it had.
         if (old is None or force) and not _finished_shards(out):
-            _remove_dataset(out, {})
+            # only what this call writes: the manifest and its planned shards (other files
+            # in a folder that was there, even ones named like shards, are the user's)
+            (out / MANIFEST).unlink(missing_ok=True)
+            for task in spec.shards():
+                for f in task.files.values():
+                    (out / f).unlink(missing_ok=True)
             _remove_stale_tmp(out)
             with contextlib.suppress(OSError):
                 for p in created:
@@ -842,7 +847,10 @@ def spec_from_options(
     else:
         ms = list(methods)
     path = Path(scenario)
-    is_file = path.suffix.lower() in (".yaml", ".yml", ".json") or path.is_file()
+    # a family or built-in name wins over a stray file of that name in the current folder
+    is_file = path.suffix.lower() in (".yaml", ".yml", ".json") or (
+        path.is_file() and scenario not in family_names()
+    )
     make = functools.partial(DatasetSpec.from_file, path) if is_file else DatasetSpec
     spec = make(
         **({} if is_file else {"scenario": scenario}),

@@ -289,9 +289,10 @@ class NavEnv(gymnasium.Env):
     @property
     def scenario(self) -> Scenario:
         """The case being run: the world (obstacles, boundary) and every agent's parameters
-        and goal, which the observation leaves out (before the first reset: the first case,
-        from which the spaces were made)."""
-        return self._scenario
+        and goal, which the observation leaves out; after a reset as it is run (its time
+        limit ``config.max_time`` where that is set), before the first reset the first case
+        as given, from which the spaces were made."""
+        return self._scenario if self._ep is None else self._ep.scenario
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

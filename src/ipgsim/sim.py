@@ -30,6 +30,7 @@ from ipgsim.metrics import (
 from ipgsim.perception import visibility
 from ipgsim.planners import Memory, PlannerConfig, StepContext, brake_accel, make_planners
 from ipgsim.scenarios import Scenario, check_scenario
+from ipgsim.world import plain
 
 log = logging.getLogger(__name__)
 _step = jax.jit(unicycle_step)
@@ -68,13 +69,15 @@ class SimConfig:
                 a = "an" if cls.__name__[0] in "AEIOU" else "a"
                 raise TypeError(f"{name} must be {a} {cls.__name__}, not {type(v).__name__}{hint}")
         for name in ("stop_on_collision", "record_plans"):
-            v = getattr(self, name)
-            if not isinstance(v, bool | np.bool_):
+            v = plain(getattr(self, name))
+            if not (isinstance(v, bool | np.bool_) or (isinstance(v, int) and v in (0, 1))):
                 raise TypeError(f"{name} must be True or False, not {v!r}")
+            object.__setattr__(self, name, bool(v))
         if self.max_time is not None:
-            if isinstance(self.max_time, bool) or not isinstance(self.max_time, int | float):
+            t = plain(self.max_time)  # NumPy numbers are fine
+            if isinstance(t, bool) or not isinstance(t, int | float):
                 raise TypeError(f"max_time must be a number of seconds, not {self.max_time!r}")
-            object.__setattr__(self, "max_time", check_time_limit(self.max_time, "max_time"))
+            object.__setattr__(self, "max_time", check_time_limit(t, "max_time"))
         if isinstance(self.max_consecutive_faults, bool) or self.max_consecutive_faults < 1:
             raise ValueError(
                 f"max_consecutive_faults must be a whole number >= 1, not "

@@ -24,6 +24,8 @@ def plain(v: Any) -> Any:
     numbers), so that a scenario built from NumPy values compares, hashes and writes (YAML,
     JSON) like one built from literals; anything else (text, None, a nested object) is left
     for validation to report."""
+    if isinstance(v, np.ndarray) and v.ndim == 0:  # np.array(0.3): a number
+        v = v.item()
     if isinstance(v, bool | np.bool_):
         return v
     if isinstance(v, np.integer):
