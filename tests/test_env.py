@@ -365,6 +365,9 @@ def test_scenario_paths_actions_and_agent_names_are_checked(tmp_path):
     penv.reset(seed=0)
     with pytest.raises(ValueError, match="no agent named agent_9; yours are agent_1"):
         penv.step({"agent_1": [0.0, 0.0], "agent_9": [1.0, 1.0]})
+    # a bad action is named as the environment names the agent
+    with pytest.raises(ValueError, match=r"^the control of agent_1 must be finite numbers"):
+        penv.step({"agent_1": [np.nan, 0.0]})
     assert penv.episode().n_steps == 0
     with pytest.raises(ValueError, match="no agent named 'agent_0'; yours are agent_1"):
         penv.observation_space("agent_0")

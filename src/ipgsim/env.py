@@ -185,6 +185,7 @@ class _Episode:
         self.scenario = scenario
         self.mine = list(mine)
         self.loop = ClosedLoop(scenario, config, external=mine)
+        self.loop.agent_names = {i: f"agent_{i}" for i in mine}  # the environments' names
         self.rules = config.rules
         self.collision_penalty = collision_penalty
         self.arrival_bonus = arrival_bonus

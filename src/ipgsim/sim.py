@@ -217,6 +217,7 @@ class ClosedLoop:
         self.streak = np.zeros(n, int)
         self.failure: str | None = None
         self.stop: str | None = None
+        self.agent_names: dict[int, str] = {}  # for messages; default "agent i"
         limit = scenario.time_limit if config.max_time is None else config.max_time
         self.n_steps = steps_in(limit, scenario.ts)
         self.rec: dict[str, list] = {
@@ -289,6 +290,11 @@ class ClosedLoop:
         # jnp.asarray first is an eager conversion of ~25 us each
         return np.asarray(visibility(x, self.radii, self.wa, self.scenario.perception))
 
+    def _name(self, i: int) -> str:
+        """How messages name agent ``i`` (``agent_names``: the caller's names, e.g. an
+        environment's ``agent_0``)."""
+        return self.agent_names.get(i, f"agent {i}")
+
     def _external_controls(self, given: Mapping[int, Sequence[float]]) -> dict[int, np.ndarray]:
         """The controls of the external agents as ``(2,)`` arrays, or a ValueError."""
         extra = sorted(set(given) - set(self.external))
@@ -306,10 +312,10 @@ class ClosedLoop:
             if ui is None or ui.shape != (2,):
                 shape = "" if ui is None else f", not an array of shape {ui.shape}"
                 raise ValueError(
-                    f"the control of agent {i} must be 2 numbers [accel, yaw_rate]{shape}"
+                    f"the control of {self._name(i)} must be 2 numbers [accel, yaw_rate]{shape}"
                 )
             if not np.isfinite(ui).all():
-                raise ValueError(f"the control of agent {i} must be finite numbers, not {ui}")
+                raise ValueError(f"the control of {self._name(i)} must be finite numbers, not {ui}")
             out[i] = ui
         return out
 
