@@ -192,7 +192,7 @@ def test_a_refused_step_changes_nothing_and_a_finished_episode_takes_no_step():
         a.step([1.0, 0.0])
         b.step([1.0, 0.0])
     for bad in ([np.nan, 0.0], [1.0, 0.0, 5.0], "ab"):
-        with pytest.raises(ValueError, match="control of agent 1"):
+        with pytest.raises(ValueError, match="control of agent_1"):
             a.step(bad)
     for _ in range(3):
         a.step([1.0, 0.0])
