@@ -233,3 +233,22 @@ def test_a_closed_loop_knows_its_time_limit():
     assert loop.episode().outcome().status == "deadlock"
     with pytest.raises(RuntimeError, match=r"reached its time limit \(0.2 s\)"):
         loop.step()
+
+
+def test_the_wrong_kind_of_part_is_refused_where_it_is_given():
+    """A dict or tuple where a dataclass belongs fails when the object is made, naming the
+    field, not later inside a check or a solve."""
+    from ipgsim.env import NavEnv
+    from ipgsim.scenarios import AgentSpec, load_scenario
+
+    sc = load_scenario("narrow_way")
+    for make, message in (
+        (lambda: dataclasses.replace(sc, perception={"enabled": False}), "perception must be a"),
+        (lambda: dataclasses.replace(sc, world=[0, 0, 1, 1]), "world must be a World, not list"),
+        (lambda: dataclasses.replace(sc, agents=[1, 2]), "agents must be a tuple .* of AgentSpec"),
+        (lambda: AgentSpec(params=(3, 0, 0, 0), start=(0, 0, 0, 0)), "params must be an Agent"),
+        (lambda: NavEnv(123), "scenario must be a built-in name, a scenario file, a Scenario"),
+        (lambda: NavEnv("narrow_way", config={}), "config must be a SimConfig, not dict"),
+    ):
+        with pytest.raises(TypeError, match=message):
+            make()

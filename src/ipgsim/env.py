@@ -80,6 +80,11 @@ def _resolve(source: ScenarioSource, rng: np.random.Generator | None) -> Scenari
         return source
     if isinstance(source, str | os.PathLike):
         return load_scenario(source)
+    if not callable(source):
+        raise TypeError(
+            "scenario must be a built-in name, a scenario file, a Scenario or a function "
+            f"rng -> Scenario, not {type(source).__name__}"
+        )
     if rng is None:
         rng = np.random.default_rng()
     sc = source(rng)
@@ -144,6 +149,8 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     first = _resolve(scenario, np.random.default_rng(0))
     # a rendered frame is one step of the scenario: real time at 1 / ts frames a second
     env.metadata = {**type(env).metadata, "render_fps": round(1.0 / first.ts, 6)}
+    if config is not None and not isinstance(config, SimConfig):
+        raise TypeError(f"config must be a SimConfig, not {type(config).__name__}")
     env.config = config or ENV_CONFIG
     limit = env.config.max_time
     if limit is not None and steps_in(limit, first.ts) < 1:  # it becomes the case's limit

@@ -291,6 +291,11 @@ class AgentSpec:
     planner: str = "ipg"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.params, AgentParams):
+            raise TypeError(
+                "params must be an AgentParams (goal, radius, ...), not "
+                f"{type(self.params).__name__}"
+            )
         object.__setattr__(self, "start", plain_floats(self.start))
         if isinstance(self.planner, np.str_):
             object.__setattr__(self, "planner", str(self.planner))
@@ -318,6 +323,15 @@ class Scenario:
         object.__setattr__(self, "horizon", plain(self.horizon))
         if isinstance(self.agents, list):
             object.__setattr__(self, "agents", tuple(self.agents))
+        # the wrong kind of part fails here, named, not deep inside a check or a solve
+        for name, cls in (("world", World), ("perception", PerceptionConfig)):
+            v = getattr(self, name)
+            if not isinstance(v, cls):
+                raise TypeError(f"{name} must be a {cls.__name__}, not {type(v).__name__}")
+        if not isinstance(self.agents, tuple) or not all(
+            isinstance(a, AgentSpec) for a in self.agents
+        ):
+            raise TypeError("agents must be a tuple (or list) of AgentSpec")
 
     @property
     def n_agents(self) -> int:
