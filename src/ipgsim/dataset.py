@@ -681,9 +681,8 @@ def generate(
             # only what this call writes: the manifest and its planned shards (other files
             # in a folder that was there, even ones named like shards, are the user's)
             (out / MANIFEST).unlink(missing_ok=True)
-            for task in spec.shards():
-                for f in task.files.values():
-                    (out / f).unlink(missing_ok=True)
+            planned = _planned_files(spec.shards())
+            _remove_shards(out, lambda name: name in planned)
             _remove_stale_tmp(out)
             with contextlib.suppress(OSError):
                 for p in created:
@@ -721,11 +720,8 @@ def _generate(
         # a resume with another --count splits the cases into other shards: shard files out
         # of the plan go (listed or not: one may have been written just before an
         # interruption), or a reader of the folder would count their episodes twice
-        planned = {f for t in plan for f in t.files.values()}
-        for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
-            for p in out.glob(pattern):
-                if p.name not in planned:
-                    p.unlink()
+        planned = _planned_files(plan)
+        _remove_shards(out, lambda name: name not in planned)
     _remove_stale_tmp(out)
     order = {t.name: i for i, t in enumerate(plan)}
     todo = [t for t in plan if t.name not in done]
@@ -781,6 +777,18 @@ def _remove_dataset(out: Path, manifest: dict[str, Any]) -> None:
         for p in out.glob(pattern):
             p.unlink()
     (out / MANIFEST).unlink(missing_ok=True)
+
+
+def _planned_files(plan: Sequence[ShardTask]) -> set[str]:
+    return {f for t in plan for f in t.files.values()}
+
+
+def _remove_shards(out: Path, which: Callable[[str], bool]) -> None:
+    """Delete the files in ``out`` named like shards for which ``which(name)`` holds."""
+    for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
+        for p in out.glob(pattern):
+            if which(p.name):
+                p.unlink()
 
 
 def _remove_stale_tmp(out: Path) -> None:
