@@ -194,6 +194,9 @@ def test_cache_command_counts_and_clears_only_the_caches_files(tmp_path):
     assert use.compiled_entries >= 1 and use.traced_entries == 1
     assert use.compiled_bytes > 0 and use.traced_bytes > 0
     assert use.compiled_entries == len(list(cache.glob("*-cache")))
+    # the cache is size-bounded, so JAX locked it and recorded each entry's last use
+    assert (cache / ".lockfile").is_file()
+    assert len(list(cache.glob("*-atime"))) == use.compiled_entries
 
     def ipgsim(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run(
@@ -228,3 +231,37 @@ def test_cache_command_counts_and_clears_only_the_caches_files(tmp_path):
         2,
         f"error: the compilation cache {cache / 'notes.txt'} is not a folder\n",
     )
+
+
+def test_cache_size_bound_from_the_environment(monkeypatch, caplog):
+    """``IPGSIM_CACHE_MAX_MB`` bounds the compilation cache; a value that is not a whole
+    number of MiB >= 1 is logged and the default used."""
+    mib = 1024 * 1024
+    monkeypatch.delenv("IPGSIM_CACHE_MAX_MB", raising=False)
+    assert executors.cache_max_bytes() == executors.CACHE_MAX_MB * mib
+    monkeypatch.setenv("IPGSIM_CACHE_MAX_MB", " 64 ")
+    assert executors.cache_max_bytes() == 64 * mib
+    for bad in ("0", "-1", "1.5", "lots"):
+        monkeypatch.setenv("IPGSIM_CACHE_MAX_MB", bad)
+        caplog.clear()
+        assert executors.cache_max_bytes() == executors.CACHE_MAX_MB * mib
+        assert f"IPGSIM_CACHE_MAX_MB={bad!r}" in caplog.text
+
+
+def test_a_cache_written_unbounded_still_takes_new_entries(tmp_path):
+    """An entry without an access time (written while the cache was unbounded) would make
+    JAX's bounded cache refuse every new entry; ``worker_setup`` dates it first."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    (cache / "jit_old-0123-cache").write_bytes(b"an entry from an unbounded cache")
+    r = subprocess.run(
+        [sys.executable, "-c", _COMPILE_INTO_CACHE, str(cache)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "IPGSIM_CACHE": str(cache)},
+    )
+    assert r.returncode == 0, r.stderr
+    assert "persistent compilation cache" not in r.stderr, r.stderr
+    assert (cache / "jit_old-0123-atime").is_file()
+    assert executors.cache_usage(cache).compiled_entries >= 2

@@ -1137,9 +1137,11 @@ def cache(
 ) -> None:
     """Show (or clear) the compilation cache: where it is and how much it holds.
 
-    The cache (IPGSIM_CACHE, default ~/.cache/ipgsim/jax) never removes old entries by
-    itself; a new ipgsim or JAX version writes new ones. Clearing is safe at any time: the
-    next run compiles again (tens of seconds for a first narrow-way run on two cores)."""
+    The cache (IPGSIM_CACHE, default ~/.cache/ipgsim/jax) keeps its compiled functions under
+    IPGSIM_CACHE_MAX_MB (default 2048 MiB), removing the least recently used first; stored
+    traces are not bounded, and a new ipgsim or JAX version writes new ones. Clearing is safe
+    at any time: the next run compiles again (tens of seconds for a first narrow-way run on
+    two cores)."""
     from ipgsim import executors
 
     folder = executors.default_cache()
@@ -1168,7 +1170,8 @@ def cache(
     where = "IPGSIM_CACHE" if "IPGSIM_CACHE" in os.environ else "the default; IPGSIM_CACHE moves it"
     console.print(f"compilation cache: {path} ({where})", soft_wrap=True, highlight=False)
     console.print(
-        f"  compiled functions: {use.compiled_entries} ({_mb(use.compiled_bytes)})\n"
+        f"  compiled functions: {use.compiled_entries} ({_mb(use.compiled_bytes)}; at most "
+        f"{executors.cache_max_bytes() // 2**20} MiB, IPGSIM_CACHE_MAX_MB)\n"
         f"  stored traces:      {use.traced_entries} ({_mb(use.traced_bytes)})\n"
         f"  total:              {_mb(use.compiled_bytes + use.traced_bytes)}"
         + ("" if path.exists() else " (not created yet)"),

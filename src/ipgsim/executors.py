@@ -14,12 +14,15 @@ order of completion:
 
 Worker processes are set up by :func:`worker_setup` before they compute anything: one thread
 for XLA, OpenMP, MKL and OpenBLAS (so ``J`` workers on ``J`` cores do not oversubscribe them),
-and JAX's persistent compilation cache in ``IPGSIM_CACHE`` (default ``~/.cache/ipgsim/jax``;
-an empty value switches it off), the directory the CLI uses, so each worker compiles a solver
-shape once per machine, not once per process. The parent's ``IPGSIM_CACHE`` is passed on to
-local workers. Local workers (the pool's, a ``LocalCluster``'s) are each pinned to a CPU of
-their own when there are at least as many CPUs as workers; workers of a remote scheduler are
-not pinned.
+and JAX's persistent compilation cache in ``IPGSIM_CACHE`` (default ``~/.cache/ipgsim/jax``; an
+empty value switches it off), the directory the CLI uses, so each worker compiles a solver
+shape once per machine, not once per process. The cache is size-bounded
+(``IPGSIM_CACHE_MAX_MB``, default 2048; least recently used entries go first), which also makes
+JAX take a file lock around each read and write: unbounded, JAX writes entries unlocked, and a
+process reading an entry another is still writing warned and compiled it again. The parent's
+``IPGSIM_CACHE`` (and ``IPGSIM_CACHE_MAX_MB``) is passed on to local workers. Local workers
+(the pool's, a ``LocalCluster``'s) are each pinned to a CPU of their own when there are at
+least as many CPUs as workers; workers of a remote scheduler are not pinned.
 
 This module imports neither JAX nor Dask at import time.
 """
@@ -61,6 +64,30 @@ _ELEMENTAL_FUSIONS_JAXLIB = ((0, 10),)
 _SETUP_DONE: str | None = None
 
 
+CACHE_MAX_MB = 2048  # default bound on the compiled executables' size (MiB)
+
+
+def cache_max_bytes() -> int:
+    """The compilation cache's size bound in bytes: ``IPGSIM_CACHE_MAX_MB`` (a whole number of
+    MiB, at least 1) if set, else :data:`CACHE_MAX_MB`; an unusable value is logged and the
+    default used."""
+    raw = os.environ.get("IPGSIM_CACHE_MAX_MB", "").strip()
+    mb = CACHE_MAX_MB
+    if raw:
+        try:
+            mb = int(raw)
+            if mb < 1:
+                raise ValueError
+        except ValueError:
+            log.warning(
+                "IPGSIM_CACHE_MAX_MB=%r is not a whole number of MiB >= 1; using %d",
+                raw,
+                CACHE_MAX_MB,
+            )
+            mb = CACHE_MAX_MB
+    return mb * 1024 * 1024
+
+
 def default_cache() -> str:
     """The compilation cache directory: ``IPGSIM_CACHE`` if set (empty: none), else
     ``~/.cache/ipgsim/jax`` (the CLI's convention)."""
@@ -69,9 +96,9 @@ def default_cache() -> str:
 
 # What the caches write into the folder, and nothing else (``clear_cache`` removes only
 # these, so a cache pointed at a folder that holds other files leaves them be): JAX's
-# compiled executables and their access times, and ipgsim's stored traces (with the
-# temporary files of a store that was cut off).
-_COMPILED_PATTERNS = ("*-cache", "*-atime")
+# compiled executables, their access times and lock file, and ipgsim's stored traces (with
+# the temporary files of a store that was cut off).
+_COMPILED_PATTERNS = ("*-cache", "*-atime", ".lockfile")
 TRACED_SUBDIR = "ipgsim-traced"  # ipgsim.tracecache stores its traces here
 _TRACED_PATTERNS = ("*.jaxexport", ".*.tmp")
 
@@ -278,11 +305,32 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
         # every executable, not only those over JAX's default second: a step compiles ~45,
         # most in well under a second, and together they were half of a cached run's start
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        # a bound makes JAX lock each entry's read and write (see the module's docstring)
+        _backfill_access_times(Path(cache))
+        jax.config.update("jax_compilation_cache_max_size", cache_max_bytes())
     if threads and jax.config.jax_platforms in (None, "", "cpu"):
         _start_cpu_backend(core)
     if threads:
         _restore_malloc_thresholds()
     _SETUP_DONE = requested
+
+
+def _backfill_access_times(folder: Path) -> None:
+    """Give every compiled entry without one an access time (its file's modification time).
+
+    A bounded cache prices its entries by their ``-atime`` files, and JAX fails every write
+    into a folder holding an entry without one (one written while the cache was unbounded,
+    as ipgsim's was until 2026-12-18, or by another program): it warns and keeps nothing."""
+    import filelock
+
+    try:
+        with filelock.FileLock(folder / ".lockfile", timeout=10):
+            for entry in folder.glob("*-cache"):
+                atime = entry.with_name(entry.name.removesuffix("-cache") + "-atime")
+                if not atime.exists():
+                    atime.write_bytes(entry.stat().st_mtime_ns.to_bytes(8, "little"))
+    except (OSError, filelock.Timeout) as e:
+        log.warning("could not date the compilation cache's entries in %s: %s", folder, e)
 
 
 def _usable_cache(cache: str) -> bool:
