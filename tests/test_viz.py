@@ -194,6 +194,10 @@ def test_sweep_figure_overlays_runs() -> None:
     assert {f"sweep:{v}:{i}" for v in (10, 40, 160) for i in (0, 1)} <= gids
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert sum(t.startswith("D = ") for t in labels) == 3
+    assert not any(t.startswith("D = 10 m") for t in labels)  # a weight has no unit
+    fig = viz.sweep_figure(eps, [0.8, 1.6, 2.4], "s", 0)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert sum(t.startswith("s = 1.6 m: ") for t in labels) == 1  # the safety distance's is m
 
 
 def test_a_recording_in_progress_shows_its_latest_plans_and_no_outcome() -> None:
@@ -230,3 +234,32 @@ def test_long_names_are_shortened_in_the_middle_for_frame_titles() -> None:
     short = viz.short_name(name)
     assert len(short) == 40 and short.startswith("a_very_long_scenario") and short.endswith("_end")
     assert "\u2026" in short and viz.short_name("narrow_way") == "narrow_way"
+
+
+def test_a_prediction_along_the_predicted_agents_own_plan_stays_visible() -> None:
+    """In an imagined game agent 0's prediction of agent 1 nearly equals agent 1's own plan:
+    both lines must show (their dots alternate) instead of one hiding the other. Counted in
+    rendered pixels, where the two coincide exactly: the pixels that change when either
+    line is left out."""
+    ep = synthetic_episode()
+    preds = ep.predictions.copy()
+    preds[:, 0, 1] = ep.plans[:, 1]
+    ep = dataclasses.replace(ep, predictions=preds)
+    fig = viz.snapshot(ep, times=[0.2], panel_width=6, dpi=150)
+    ax = _visible_axes(fig)[0]
+    lines = _lines(ax)
+
+    def render():
+        fig.canvas.draw()
+        return np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(float) / 255
+
+    def shown(gid: str) -> int:
+        lines[gid].set_visible(False)
+        without = render()
+        lines[gid].set_visible(True)
+        return int((np.abs(render() - without).max(axis=2) > 0.15).sum())
+
+    plan_px, pred_px = shown("plan:1"), shown("pred:0->1")
+    assert plan_px > 100 and pred_px > 0.3 * plan_px, (plan_px, pred_px)
+    # the axes are in metres
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x (m)", "y (m)")

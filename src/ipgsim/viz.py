@@ -94,6 +94,14 @@ _MORE = (
 )
 
 
+# Plans and predictions are dotted alike, the predictions' dots half a period later and drawn
+# above: where an agent's predicted path runs along that agent's own plan (in an imagined
+# game they nearly coincide) the dots alternate, dark and light, instead of one line hiding
+# the other.
+PLAN_DOTS = (0.0, (1.0, 1.6))
+PREDICTION_DOTS = (1.3, (1.0, 1.6))
+
+
 def agent_color(i: int) -> str:
     """Agent ``i``'s colour: the Okabe-Ito palette for the first eight agents (safe for
     colour-blind readers), twelve further distinct colours after them."""
@@ -163,6 +171,10 @@ def draw_world(ax: Axes, world: World, margin: float = 0.25) -> None:
     ax.set_ylim(b[1] - margin, b[3] + margin)
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7, length=2)
+    ax.set_xlabel("x (m)", fontsize=7, labelpad=1)
+    spec = ax.get_subplotspec()
+    if spec is None or spec.is_first_col():  # one y label per row of panels
+        ax.set_ylabel("y (m)", fontsize=7, labelpad=1)
 
 
 class Panel:
@@ -237,14 +249,14 @@ class Panel:
             self.safety.append(ax.add_patch(ring))
         for i in planners:
             c = agent_color(i)
-            (pl,) = ax.plot([], [], color=dark(c), lw=1.8, ls=(0, (1, 1.6)), zorder=5)
+            (pl,) = ax.plot([], [], color=dark(c), lw=1.8, ls=PLAN_DOTS, zorder=5)
             pl.set_gid(f"plan:{i}")
             self.plans[i] = pl
             for j in range(n):
                 if j == i:
                     continue
                 pc = light(c if prediction_colors == "predictor" else agent_color(j))
-                (pr,) = ax.plot([], [], color=pc, lw=1.8, ls=(0, (1, 1.6)), zorder=4)
+                (pr,) = ax.plot([], [], color=pc, lw=1.8, ls=PREDICTION_DOTS, zorder=5.5)
                 pr.set_gid(f"pred:{i}->{j}")
                 self.preds[(i, j)] = pr
         r = np.array([p.radius for p in sc.params])
@@ -374,9 +386,9 @@ def legend_handles(ep: Episode, with_planner: bool = True, ego: int | None = Non
     g = "#555555"
     hs += [
         Line2D([], [], color=g, lw=1.6, label="past path"),
-        Line2D([], [], color=dark(g), lw=1.8, ls=(0, (1, 1.6)), label="own plan (dark dotted)"),
+        Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label="own plan (dark dotted)"),
         Line2D(
-            [], [], color=light(g), lw=1.8, ls=(0, (1, 1.6)), label="predictions (light dotted)"
+            [], [], color=light(g), lw=1.8, ls=PREDICTION_DOTS, label="predictions (light dotted)"
         ),
         Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle (radius s/2)"),
         Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
@@ -713,7 +725,8 @@ def sweep_figure(
             )
         o = ep.outcome()
         what = o.status + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
-        handles.append(Line2D([], [], color=c, lw=1.8, label=f"{param} = {v:g}: {what}"))
+        unit = " m" if param == "s" else ""  # the safety distance; Q, R, D, B are weights
+        handles.append(Line2D([], [], color=c, lw=1.8, label=f"{param} = {v:g}{unit}: {what}"))
     handles += [
         Line2D([], [], color="#555555", lw=1.8, label=f"agent {agent} (swept)"),
         Line2D([], [], color="#555555", lw=1.1, ls=(0, (4, 2)), label="other agents"),
