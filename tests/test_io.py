@@ -165,6 +165,65 @@ def test_load_run_round_trips_exactly(tmp_path: Path) -> None:
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
 
 
+def _damage(run: Path, how: str) -> None:
+    traj = run / "trajectories.parquet"
+    table = pq.read_table(traj)
+    if how == "last row":
+        pq.write_table(table.slice(0, table.num_rows - 1), traj)
+    elif how == "last step":
+        last = max(table.column("step").to_pylist())
+        keep = pa.array([k < last for k in table.column("step").to_pylist()])
+        pq.write_table(table.filter(keep), traj)
+    elif how == "duplicated row":
+        pq.write_table(
+            pa.concat_tables([table.slice(0, table.num_rows - 1), table.slice(0, 1)]), traj
+        )
+    elif how == "truncated parquet":
+        traj.write_bytes(traj.read_bytes()[:200])
+    elif how == "no summary":
+        (run / "summary.json").unlink()
+    elif how == "bad json":
+        (run / "summary.json").write_text("{")
+    elif how == "short plans":
+        with np.load(run / "plans.npz") as z:
+            arrays = {k: z[k][:-1] if k == "plans" else z[k] for k in z.files}
+        np.savez(run / "plans.npz", **arrays)
+
+
+@pytest.mark.parametrize(
+    "how, says",
+    [
+        ("last row", "rows, not one per agent and step"),
+        ("last step", "rows, not one per agent and step"),
+        ("duplicated row", "rows, not one per agent and step"),
+        ("truncated parquet", "trajectories.parquet cannot be read"),
+        ("no summary", "no summary.json"),
+        ("bad json", "summary.json cannot be read"),
+        ("short plans", "plans.npz holds plans of shape"),
+    ],
+)
+def test_load_run_refuses_a_damaged_folder(tmp_path: Path, how: str, says: str) -> None:
+    """A run folder whose files are damaged or disagree is refused in one line naming the
+    folder and the file, never read back as a shorter or NaN-filled run."""
+    run = tmp_path / "run"
+    io.write_run(synthetic_episode(), run, method="ipg")
+    _damage(run, how)
+    with pytest.raises(io.RunFolderError) as e:
+        io.load_run(run)
+    msg = str(e.value)
+    assert says in msg and str(run) in msg and "\n" not in msg, msg
+
+
+def test_load_run_refuses_what_is_not_a_run_folder(tmp_path: Path) -> None:
+    with pytest.raises(io.RunFolderError, match="no such run folder"):
+        io.load_run(tmp_path / "missing")
+    (tmp_path / "f.txt").write_text("x")
+    with pytest.raises(io.RunFolderError, match="no such run folder"):
+        io.load_run(tmp_path / "f.txt")
+    with pytest.raises(io.RunFolderError, match="no summary.json"):
+        io.load_run(tmp_path)
+
+
 def test_plans_npz_documented_arrays(tmp_path: Path) -> None:
     ep = synthetic_episode()
     io.write_plans(ep, tmp_path / "plans.npz")

@@ -558,20 +558,95 @@ def write_run(
     return {kind: out / name for kind, name in names.items()}
 
 
+class RunFolderError(ValueError):
+    """A run folder that :func:`load_run` cannot read back: a file missing, unreadable, or
+    not matching the others (``str()`` is one line naming the folder and the file)."""
+
+
+def _read_part(path: Path, name: str, read: Any) -> Any:
+    """``read(path / name)``, with any failure to find or parse it as a RunFolderError."""
+    f = path / name
+    if not f.is_file():
+        raise RunFolderError(f"{path}: no {name} (not a run folder written by ipgsim run?)")
+    try:
+        return read(f)
+    except RunFolderError:
+        raise
+    except Exception as e:  # each reader's own error types: JSON, YAML, Arrow, NumPy
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise RunFolderError(f"{path}: {name} cannot be read: {first}") from None
+
+
+def _check_trajectories(path: Path, table: pa.Table, n_agents: int, n_steps: int) -> None:
+    """Every (step, agent) of ``n_steps + 1`` states and ``n_agents`` agents exactly once."""
+    where = f"{path}: {TRAJECTORIES}"
+    missing = [c for c in ("step", "agent", "x", "y", "theta", "v", "accel", "yaw_rate")
+               if c not in table.column_names]  # fmt: skip
+    if missing:
+        raise RunFolderError(f"{where} has no column {missing[0]!r}")
+    step = table.column("step").to_numpy(zero_copy_only=False)
+    agent = table.column("agent").to_numpy(zero_copy_only=False)
+    expected = (n_steps + 1) * n_agents
+    ok = (
+        len(step) == expected
+        and step.min(initial=0) >= 0
+        and step.max(initial=-1) == n_steps
+        and agent.min(initial=0) >= 0
+        and agent.max(initial=-1) == n_agents - 1
+        and len(np.unique(step.astype(np.int64) * n_agents + agent)) == expected
+    )
+    if not ok:
+        raise RunFolderError(
+            f"{where} holds {len(step)} rows, not one per agent and step "
+            f"({n_agents} agents x {n_steps + 1} states = {expected}, as {SUMMARY} records)"
+        )
+
+
 def load_run(path: str | Path) -> Episode:
     """Read a run folder written by :func:`write_run` back into an :class:`Episode`.
 
     Arrays come back bit-for-bit; ``info`` holds the recorded ``method`` and ``seed`` (and
-    whatever JSON-able ``info`` the run had)."""
+    whatever JSON-able ``info`` the run had). A folder whose files are missing, damaged or
+    do not match one another (rows missing from the trajectories, plans of another length)
+    raises :class:`RunFolderError`."""
     path = Path(path)
-    meta = json.loads((path / SUMMARY).read_text())["run"]
-    sc = scenario_from_data(yaml.safe_load((path / SCENARIO).read_text()))
-    states, controls, _ = read_trajectories(path / TRAJECTORIES)
-    with np.load(path / PLANS, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
+    if not path.is_dir():
+        raise RunFolderError(f"{path}: no such run folder")
+    summ = _read_part(path, SUMMARY, lambda f: json.loads(f.read_text()))
+    try:
+        meta = summ["run"]
+        n_agents, n_steps = int(meta["n_agents"]), int(meta["n_steps"])
+        rules = OutcomeRules(**meta["rules"])
+        method, seed = meta["method"], meta["seed"]
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunFolderError(f"{path}: {SUMMARY} lacks its run record ({e})") from None
+    sc = _read_part(path, SCENARIO, lambda f: scenario_from_data(yaml.safe_load(f.read_text())))
+    if sc.n_agents != n_agents:
+        raise RunFolderError(
+            f"{path}: {SCENARIO} has {sc.n_agents} agents, {SUMMARY} records {n_agents}"
+        )
+
+    def trajectories(f: Path) -> tuple[np.ndarray, np.ndarray]:
+        states, controls, table = read_trajectories(f)
+        _check_trajectories(path, table, n_agents, n_steps)
+        return states, controls
+
+    states, controls = _read_part(path, TRAJECTORIES, trajectories)
+
+    def plans(f: Path) -> dict[str, np.ndarray]:
+        with np.load(f, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+
+    arrays = _read_part(path, PLANS, plans)
+    for k, a in arrays.items():
+        if a.ndim < 2 or a.shape[:2] != (n_steps, n_agents):
+            raise RunFolderError(
+                f"{path}: {PLANS} holds {k} of shape {a.shape}, not one row per step and "
+                f"agent ({n_steps} x {n_agents}, as {SUMMARY} records)"
+            )
     info = dict(meta.get("info") or {})
-    info["method"] = meta["method"]
-    info["seed"] = meta["seed"]
+    info["method"] = method
+    info["seed"] = seed
     names = {f.name for f in fields(Episode)}
     kw: dict[str, Any] = {k: v for k, v in (meta.get("episode") or {}).items() if k in names}
     kw.update({k: v for k, v in arrays.items() if k in names})
@@ -582,7 +657,7 @@ def load_run(path: str | Path) -> Episode:
         scenario=sc,
         states=states,
         controls=controls,
-        rules=OutcomeRules(**meta["rules"]),
+        rules=rules,
         info=info,
         **kw,
     )
