@@ -477,3 +477,65 @@ def test_only_the_agents_in_a_collision_pay_its_penalty():
     for a in ("agent_1", "agent_2"):
         assert rewards[a] == pytest.approx(0.1 - 10.0, abs=1e-6)
     assert all(terms.values())
+
+
+def test_a_case_that_starts_all_your_agents_on_their_goals_is_refused():
+    """Such an episode would be over before it began: both environments refuse the case at
+    reset, naming the agent. (One of several of yours on its goal is finished from the
+    start, as ``test_success_waits_for_your_agent_...`` checks.)"""
+    sc = scenario_from_dict(_two_ignore_agents([3, 0, 0, 0]))  # agent 0 stands on its goal
+    NavEnv(sc, agent=1).reset(seed=0)
+    assert ParallelNavEnv(sc, controlled=[0, 1]).reset(seed=0)[0].keys() == {"agent_1"}
+    with pytest.raises(ValueError, match=r"^agent_0 starts within arrive_tol \(0.5 m\) of its"):
+        NavEnv(sc, agent=0).reset(seed=0)
+    with pytest.raises(ValueError, match=r"^agent_0 starts within arrive_tol .*agent_0: 0 m"):
+        ParallelNavEnv(sc, controlled=[0]).reset(seed=0)
+    both = scenario_from_dict(_two_ignore_agents([0, 0, 0, 0]))
+    with pytest.raises(ValueError, match=r"^each of your agents starts within arrive_tol"):
+        ParallelNavEnv(both).reset(seed=0)
+
+
+def test_controlled_must_be_a_list_of_agents():
+    with pytest.raises(
+        TypeError, match=r"^controlled must be a list of agent indices \(e.g. \[1\]\)"
+    ):
+        ParallelNavEnv("hetero_ignore", controlled=1)
+    with pytest.raises(TypeError, match="controlled must be a list"):
+        ParallelNavEnv("hetero_ignore", controlled="1")
+
+
+def test_an_environment_made_in_a_fork_of_a_jax_process_is_refused():
+    """JAX's first computation in a child forked after it started hangs (gymnasium's
+    AsyncVectorEnv forks by default on Linux): the environment says so, with the fix, instead.
+    The parent is untouched."""
+    import os
+    import time
+
+    import jax.numpy as jnp
+
+    import ipgsim.env as ienv
+
+    float(jnp.ones(1)[0])  # JAX has started in this process
+    r, w = os.pipe()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # JAX's own warning about the fork
+        pid = os.fork()
+    if pid == 0:  # the child: only Python runs here, JAX never computes
+        os.close(r)
+        try:
+            NavEnv("hetero_ignore")
+            msg = "made"
+        except RuntimeError as e:
+            msg = str(e)
+        os.write(w, msg.encode())
+        os._exit(0)
+    os.close(w)
+    deadline = time.monotonic() + 60
+    while os.waitpid(pid, os.WNOHANG) == (0, 0):
+        assert time.monotonic() < deadline, "the forked child hung"
+        time.sleep(0.05)
+    with os.fdopen(r) as f:
+        msg = f.read()
+    assert msg == ienv.FORK_MESSAGE and "context='spawn'" in msg
+    assert not ienv._FORKED_AFTER_JAX
+    NavEnv("hetero_ignore")  # the parent makes environments as before

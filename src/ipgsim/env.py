@@ -36,8 +36,15 @@ stops past its goal: at 4 m/s, 4 m past, and then the recorded run's outcome, wh
 every agent within 0.5 m at once, can read deadlock at the time limit, or ``unfinished``
 before it; its ``arrived`` stays true), a step
 with no agent left changes nothing, and an action for an agent that is not yours is refused
-(one for an agent of yours that has finished is ignored); :class:`NavEnv` refuses a step
-after the end.
+(one for an agent of yours that has finished is ignored; one that starts within
+``arrive_tol`` of its goal is finished from the start); :class:`NavEnv` refuses a step after
+the end. A case in which none of your agents has anywhere to go (each starts within
+``arrive_tol`` of its goal) is refused at ``reset``.
+
+Vector environments: ``gymnasium.vector.SyncVectorEnv`` works as it is; an
+``AsyncVectorEnv`` must start its workers with ``context="spawn"`` (or ``"forkserver"``)
+once JAX has run in the parent, since a child forked from a JAX process hangs at its first
+computation. An environment made in such a child says so (:data:`FORK_MESSAGE`) instead.
 
 ``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario` or a
 function ``rng -> Scenario`` (e.g. ``scenarios.NarrowWaySampler().sample``) that ``reset``
@@ -51,7 +58,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import gymnasium
@@ -73,6 +80,43 @@ ScenarioSource = Scenario | str | os.PathLike | Callable[[np.random.Generator], 
 #: published rule instead: the sum of goal distances below 1 m, which holds with one agent
 #: still up to 1 m away.)
 ENV_CONFIG = SimConfig(rules=OutcomeRules(success_rule="each", success_tol=0.5))
+
+
+def _jax_started() -> bool:
+    import sys
+
+    if "jax" not in sys.modules:
+        return False
+    from jax._src import xla_bridge
+
+    return xla_bridge.backends_are_initialized()
+
+
+# Whether this process is a fork of one in which JAX had started: JAX's threads do not
+# survive a fork, and its first computation in such a child deadlocks (gymnasium's
+# AsyncVectorEnv forks by default on Linux). Set in the parent just before a fork, cleared
+# there just after, so only the child keeps it.
+_FORKED_AFTER_JAX = False
+
+
+def _before_fork() -> None:
+    global _FORKED_AFTER_JAX
+    _FORKED_AFTER_JAX = _jax_started()
+
+
+def _after_fork_in_parent() -> None:
+    global _FORKED_AFTER_JAX
+    _FORKED_AFTER_JAX = False
+
+
+os.register_at_fork(before=_before_fork, after_in_parent=_after_fork_in_parent)
+
+FORK_MESSAGE = (
+    "this process was forked after JAX had started in its parent, and JAX would hang here: "
+    "make vector environments in spawned processes, gymnasium.vector.AsyncVectorEnv(fns, "
+    "context='spawn') or gymnasium.make_vec(..., vectorization_mode='async', "
+    "vector_kwargs={'context': 'spawn'})"
+)
 
 
 def _resolve(source: ScenarioSource, rng: np.random.Generator | None) -> Scenario:
@@ -143,6 +187,8 @@ def _frame(ep) -> np.ndarray:
 
 def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mode) -> Scenario:
     """Check and store the settings both environments share; returns the first case."""
+    if _FORKED_AFTER_JAX:
+        raise RuntimeError(FORK_MESSAGE)
     if render_mode not in (None, *env.metadata["render_modes"]):
         raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
     env.source = scenario
@@ -198,6 +244,14 @@ class _Episode:
         self.arrival_bonus = arrival_bonus
         self.dist = goal_distances(self.loop.x, scenario.goals)
         self.arrived = self.dist < self.rules.arrive_tol
+        if self.arrived[self.mine].all():  # the episode would be over before it began
+            i = self.mine[0]
+            who = self.loop.agent_names[i] if len(self.mine) == 1 else "each of your agents"
+            raise ValueError(
+                f"{who} starts within arrive_tol ({self.rules.arrive_tol:g} m) of its goal "
+                f"({self.loop.agent_names[i]}: {self.dist[i]:.3g} m): a case must leave one "
+                f"of your agents somewhere to go"
+            )
         self.n_steps = steps_in(scenario.time_limit, scenario.ts)
         self.over = False  # the run ended for everyone: collision, success or solver failure
         self.reason: str | None = None
@@ -368,6 +422,10 @@ class ParallelNavEnv(ParallelEnv):
         n = first.n_agents
         if controlled is None:
             mine = list(range(n))
+        elif isinstance(controlled, str | bytes) or not isinstance(controlled, Iterable):
+            raise TypeError(
+                f"controlled must be a list of agent indices (e.g. [{n - 1}]), not {controlled!r}"
+            )
         else:
             mine = sorted({_index(i, n, "controlled") for i in controlled})
         if not mine:
@@ -417,6 +475,7 @@ class ParallelNavEnv(ParallelEnv):
             self.arrival_bonus,
             seed,
         )
+        # an agent of yours that starts on its goal has arrived: it is finished from the start
         self.agents = [a for a in self.possible_agents if not self._ep.arrived[self._index[a]]]
         obs = {a: self._ep.obs(self._index[a]) for a in self.agents}
         return obs, {a: self._info(a) for a in self.agents}

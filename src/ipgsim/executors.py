@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import sys
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -285,6 +286,14 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
     if cache == _SETUP_DONE:
         return
     requested = cache
+    if threads and "jax" in sys.modules:
+        from jax._src import xla_bridge
+
+        if xla_bridge.backends_are_initialized():
+            log.warning(
+                "JAX started before worker_setup(): its XLA settings (one thread, loops "
+                "compiled whole) apply only in a new process; call ipgsim.setup() first"
+            )
     if threads:
         for k, v in worker_env(cache).items():
             if k == "XLA_FLAGS":
