@@ -250,6 +250,8 @@ def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
     """``ipgsim ARGS`` through the console script's entry point, in this process."""
     monkeypatch.setattr(sys, "argv", ["ipgsim", *args])
     monkeypatch.setenv("IPGSIM_CACHE", "")  # leave JAX's compilation cache settings alone
+    # after a signal the console script exits at once (os._exit); here, as sys.exit does
+    monkeypatch.setattr(cli, "_exit_now", sys.exit)
     with pytest.raises(SystemExit) as e:
         cli.main()
         sys.exit(0)
@@ -1124,3 +1126,22 @@ def test_resume_with_nothing_to_resume_says_so_and_starts(monkeypatch, capsys, t
     assert Path("ds/manifest.json").is_file()
     code, _, err = _main(monkeypatch, capsys, *argv, "0.2", "--out", "ds", "--resume")
     assert code == 0 and "note: --resume" not in err  # now there is one: no note
+
+
+def test_the_signal_handlers_are_given_back_when_the_command_is_done(monkeypatch, capsys):
+    """A SIGTERM in the interpreter's exit, after the command's work, must act as without
+    ipgsim (end the process, 143), not raise in an atexit callback, where Python prints a
+    traceback and exits 0: main() leaves the handlers as it found them."""
+    import signal
+
+    saved = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        code, out, _ = _main(monkeypatch, capsys, "--version")
+        assert code == 0 and out.strip()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGINT, saved[0])
+        signal.signal(signal.SIGTERM, saved[1])

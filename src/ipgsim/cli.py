@@ -16,7 +16,7 @@ import threading
 import time
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 from rich.console import Console
@@ -1326,14 +1326,37 @@ def _on_signal(signum, frame) -> None:
     raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated
 
 
-def _install_signal_handlers() -> None:
+def _install_signal_handlers() -> dict:
     """:func:`_on_signal` for SIGINT and SIGTERM, where they have their default handling: a
     signal the caller ignores (a shell's background job ignores SIGINT, ``trap '' INT``)
-    stays ignored."""
+    stays ignored. Returns the handlers it replaced, for :func:`_restore_signal_handlers`."""
+    replaced = {}
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _on_signal)
+        replaced[signal.SIGINT] = signal.signal(signal.SIGINT, _on_signal)
     if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-        signal.signal(signal.SIGTERM, _on_signal)
+        replaced[signal.SIGTERM] = signal.signal(signal.SIGTERM, _on_signal)
+    return replaced
+
+
+def _restore_signal_handlers(replaced: dict) -> None:
+    """Once the command is done: a signal arriving in the interpreter's exit (its atexit
+    callbacks) then acts as it would without ipgsim (SIGTERM ends the process with 143),
+    instead of raising there, where Python prints "Exception ignored ..." with a traceback
+    and exits 0."""
+    for signum, handler in replaced.items():
+        if signal.getsignal(signum) is _on_signal:
+            signal.signal(signum, handler)
+
+
+def _exit_now(code: int) -> NoReturn:
+    """Exit with ``code`` at once after a signal, skipping the interpreter's teardown: the
+    outputs are cleaned up by then, and a teardown with XLA's threads mid-compile crashed
+    (SIGSEGV, exit 139) in 3 of 5 runs killed during their first compile."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    logging.shutdown()
+    os._exit(code)
 
 
 PATH_OPTIONS = ("--out", "--json", "--report")
@@ -1363,7 +1386,14 @@ def main() -> None:
     debug = "--debug" in sys.argv
     if debug:
         sys.argv.remove("--debug")
-    _install_signal_handlers()
+    replaced = _install_signal_handlers()
+    try:
+        _main(debug)
+    finally:
+        _restore_signal_handlers(replaced)
+
+
+def _main(debug: bool) -> None:
     try:
         _check_raw_paths(sys.argv[1:])
         # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
@@ -1378,11 +1408,11 @@ def main() -> None:
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         _print_error("aborted" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
-        sys.exit(130)
+        _exit_now(130)
     except _Terminated:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         _print_error("terminated" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
-        sys.exit(143)  # 128 + SIGTERM, as a shell reports a process killed by it
+        _exit_now(143)  # 128 + SIGTERM, as a shell reports a process killed by it
     except Exception as e:  # noqa: BLE001 - the CLI reports, --debug shows the traceback
         if isinstance(e, typer.Exit):
             sys.exit(e.exit_code)
