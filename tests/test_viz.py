@@ -263,3 +263,58 @@ def test_a_prediction_along_the_predicted_agents_own_plan_stays_visible() -> Non
     assert plan_px > 100 and pred_px > 0.3 * plan_px, (plan_px, pred_px)
     # the axes are in metres
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("x (m)", "y (m)")
+
+
+def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
+    """``ipgsim plot DIR``: panels at chosen times, an agent's planner view and predictor
+    colours, or an animation, from a run folder; bad input is one line, exit 2, and leaves
+    nothing behind."""
+    from matplotlib import image as mimage
+
+    from ipgsim import io
+    from test_validation import _main
+
+    run = tmp_path / "run"
+    ep = synthetic_episode()
+    io.write_run(ep, run, method="ipg")
+    code, out, _ = _main(monkeypatch, capsys, "plot", str(run))
+    assert code == 0 and out.strip() == f"figure written to {run / 'plot.png'}"
+    default = mimage.imread(run / "plot.png")
+    code, _, err = _main(monkeypatch, capsys, "plot", str(run))  # it exists now
+    assert (
+        code == 2
+        and err
+        == f"error: the default output {run / 'plot.png'} exists; pass --force to overwrite it\n"
+    )
+    fig = tmp_path / "new" / "ego.png"
+    args = ["--times", "0.2,0.8", "--agent", "1", "--prediction-colors", "predictor"]
+    code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(fig), *args)
+    assert code == 0, err
+    img = mimage.imread(fig)
+    # the same figure as the library draws with these settings
+    viz.snapshot(ep, [0.2, 0.8], 1, tmp_path / "lib.png", prediction_colors="predictor")
+    assert np.array_equal(img, mimage.imread(tmp_path / "lib.png"))
+    assert img.shape != default.shape  # two panels, not four
+    gif = tmp_path / "a.gif"
+    code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(gif), "--agent", "0")
+    assert code == 0, err
+    assert iio.improps(gif).shape[0] == N_STEPS + 1
+    before = sorted(p.name for p in tmp_path.iterdir())
+    for extra, line in (
+        (["--times", "0.2,9"], "error: --times: 9 s is after the run's end (1.2 s)"),
+        (["--times", "x"], "error: --times: 'x' is not a number of seconds"),
+        (["--agent", "2"], "error: --agent must be an agent index in 0..1, not 2"),
+        (["--prediction-colors", "mine"], "error: --prediction-colors must be predicted or"),
+        (["--out", str(tmp_path / "b.jpg")], "error: --out"),
+        (["--out", str(tmp_path / "b.gif"), "--times", "1"], "error: --times chooses panels"),
+        (["--out", str(tmp_path / "sub" / "c.png"), "--force", "--agent", "-1"], "error: --agent"),
+    ):
+        code, _, err = _main(monkeypatch, capsys, "plot", str(run), *extra)
+        assert code == 2 and err.startswith(line) and err.count("\n") == 1, (extra, err)
+    (run / "plans.npz").unlink()
+    code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(tmp_path / "d.png"))
+    assert (
+        code == 2
+        and err == f"error: {run}: no plans.npz (not a run folder written by ipgsim run?)\n"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

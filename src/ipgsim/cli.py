@@ -7,6 +7,7 @@ import fnmatch
 import gc
 import json
 import logging
+import math
 import os
 import shutil
 import signal
@@ -1111,6 +1112,118 @@ def sweep(
             + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
         )
     console.print(f"files in {out}/: sweep.png, sweep.json", highlight=False, soft_wrap=True)
+
+
+PLOT_PANELS = (".png", ".pdf", ".svg")
+PLOT_ANIMATIONS = (".gif", ".mp4")
+
+
+def _parse_times(text: str, end: float) -> list[float]:
+    """``--times``: seconds, comma separated, each within the run (0 to ``end``)."""
+    out = []
+    for part in text.split(","):
+        try:
+            t = float(part)
+        except ValueError:
+            raise UsageError(f"--times: {part.strip()!r} is not a number of seconds") from None
+        if not math.isfinite(t) or t < 0:
+            raise UsageError(f"--times: {part.strip()} is not a time >= 0 s")
+        if t > end + 1e-9:
+            raise UsageError(f"--times: {t:g} s is after the run's end ({end:g} s)")
+        out.append(t)
+    return out
+
+
+@app.command()
+def plot(
+    run_dir: Annotated[
+        Path, typer.Argument(help="A run folder written by ipgsim run, demo or sweep.")
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="The file to write: .png, .pdf or .svg for panels, .gif or .mp4 for an "
+            "animation (default RUN_DIR/plot.png)."
+        ),
+    ] = None,
+    times: Annotated[
+        str | None,
+        typer.Option(
+            help="Panel times in seconds, comma separated, e.g. 0,1.6,2.7 (default: the "
+            "start, 1/3, 2/3 and the end of the run)."
+        ),
+    ] = None,
+    agent: Annotated[
+        int | None,
+        typer.Option(
+            help="Draw this agent's planner view: its own plan and its predictions only, "
+            "the agents it does not see faded."
+        ),
+    ] = None,
+    prediction_colors: Annotated[
+        str,
+        typer.Option(
+            help="predicted: a prediction in the (light) colour of the agent it predicts; "
+            "predictor: in that of the agent whose planner made it, as in the paper's figures."
+        ),
+    ] = "predicted",
+    force: Annotated[bool, typer.Option(help="Overwrite an existing --out file.")] = False,
+) -> None:
+    """Draw a recorded run again: panels at chosen times, one agent's planner view, or an
+    animation (past paths solid, own plans dark dotted, predictions light dotted)."""
+    _setup()
+    from ipgsim import io, viz
+
+    if prediction_colors not in ("predicted", "predictor"):
+        raise UsageError(
+            f"--prediction-colors must be predicted or predictor, not {prediction_colors!r}"
+        )
+    given = out is not None
+    out = out if given else run_dir / "plot.png"
+    suffix = out.suffix.lower()
+    if suffix not in PLOT_PANELS + PLOT_ANIMATIONS:
+        raise UsageError(
+            f"--out {out}: the suffix must be one of {', '.join(PLOT_PANELS + PLOT_ANIMATIONS)}"
+        )
+    if suffix in PLOT_ANIMATIONS and times is not None:
+        raise UsageError("--times chooses panels; an animation (.gif, .mp4) shows every step")
+    try:
+        ep = io.load_run(run_dir)
+    except io.RunFolderError as e:
+        raise UsageError(str(e)) from None
+    n = ep.scenario.n_agents
+    if agent is not None and not 0 <= agent < n:
+        raise UsageError(f"--agent must be an agent index in 0..{n - 1}, not {agent}")
+    at = None if times is None else _parse_times(times, ep.n_steps * ep.scenario.ts)
+    _check_names(out, "--out")
+    if out.is_dir():
+        raise UsageError(f"--out {out} is a folder; name a file")
+    if out.exists() and not force:
+        what = "--out" if given else "the default output"
+        raise UsageError(f"{what} {out} exists; pass --force to overwrite it")
+    _check_writable(out, "--out")
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    try:  # written atomically (viz), into folders made for it
+        if suffix in PLOT_ANIMATIONS:
+            with _progress() as prog:
+                task = prog.add_task("animation", total=len(ep.states))
+                viz.animate(
+                    ep,
+                    out,
+                    ego=agent,
+                    prediction_colors=prediction_colors,
+                    progress=lambda done, total: prog.update(task, completed=done),
+                )
+        else:
+            viz.snapshot(ep, at, agent, out, prediction_colors=prediction_colors).clear()
+    except BaseException:
+        for p in created:  # deepest first; a folder something else wrote into stays
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        raise
+    console.print(f"figure written to {out}", highlight=False, soft_wrap=True)
 
 
 @app.command("scenarios")
