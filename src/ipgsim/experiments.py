@@ -11,8 +11,10 @@ to it (:func:`table`).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -194,3 +196,102 @@ def table(
         row["aet_cases"] = len(extra)
         out[m] = row
     return out
+
+
+Policy = Callable[[np.ndarray], Any]
+
+
+def run_policy_case(
+    scenario: Scenario,
+    policy: Policy,
+    agent: int = 0,
+    others: str | None = "ipg",
+    config: SimConfig | None = None,
+    time_limits: Sequence[float] = (10.0,),
+    label: str = "policy",
+    brake_on_arrival: bool = True,
+) -> tuple[CaseResult, Episode]:
+    """Your ``policy`` drives ``agent`` of ``scenario``; the others plan with ``others``
+    (a planner name; None: each keeps the scenario's). Returns the run's
+    :class:`CaseResult` (as method ``label``) and its :class:`~ipgsim.sim.Episode`.
+
+    ``policy(obs) -> [accel m/s^2, yaw_rate rad/s]`` gets the observation of
+    :class:`ipgsim.env.NavEnv` (float32 ``(8 + 5 (N-1),)``), so a policy trained there runs
+    here as it is; a policy with a ``reset(scenario)`` method has it called before each run.
+    The run goes on until it ends as :func:`ipgsim.sim.run`'s do (success by ``config``'s
+    rules, by default the published ones, a collision, or ``config.max_time``, default the
+    largest of ``time_limits``); once your agent has arrived (within ``arrive_tol`` of its
+    goal) it brakes to a stop there, as an arrived agent of :class:`ipgsim.env.ParallelNavEnv`
+    does, and the policy is no longer called (``brake_on_arrival=False``: it is, to the end).
+    """
+    from ipgsim.env import observation
+    from ipgsim.metrics import goal_distances
+    from ipgsim.planners import brake_accel
+    from ipgsim.sim import ClosedLoop
+
+    if others is not None:
+        scenario = scenario.with_method(others)
+    config = config or SimConfig()
+    if config.max_time is None:
+        config = dataclasses.replace(config, max_time=max(time_limits))
+    loop = ClosedLoop(scenario, config, external=[agent])
+    if hasattr(policy, "reset"):
+        policy.reset(scenario)
+    goals, p, ts = scenario.goals, scenario.params[agent], scenario.ts
+    arrived = False
+    t0 = time.perf_counter()
+    while not loop.finished:
+        arrived = arrived or goal_distances(loop.x, goals)[agent] < config.rules.arrive_tol
+        if arrived and brake_on_arrival:
+            u = np.array([brake_accel(loop.x[agent, 3], p, ts), 0.0])
+        else:
+            u = policy(observation(loop.x, goals, loop.vis[agent], agent))
+        loop.step({agent: u})
+    ep = loop.episode()
+    ep.wall_s = time.perf_counter() - t0
+    return summarize_episode(ep, label, time_limits), ep
+
+
+def evaluate_policy(
+    policy: Policy,
+    cases: Sequence[Scenario],
+    agent: int = 0,
+    others: str | None = "ipg",
+    baselines: Sequence[str] = ("centralized",),
+    time_limit: float = 10.0,
+    config: SimConfig | None = None,
+    label: str = "policy",
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Your ``policy`` as a row of Table I: it drives ``agent`` in every case (the others
+    planning with ``others``, see :func:`run_policy_case`), beside ``baselines`` run on the
+    same cases with every agent driven by them; ``"centralized"`` is always among them, for
+    AET. Returns ``{"methods": table, "cases": [CaseResult.to_dict(), ...]}``, the shape of
+    ``ipgsim bench --json``, under ``time_limit`` (s). ``progress(done, total)`` is called
+    after each run.
+    """
+    cases = list(cases)
+    if not cases:
+        raise ValueError("cases must hold at least one scenario")
+    methods = list(dict.fromkeys(["centralized", *baselines]))
+    if label in methods:
+        raise ValueError(f"label {label!r} is the name of a baseline; choose another")
+    config = config or SimConfig(max_time=time_limit)
+    limits = (time_limit,)
+    total = len(cases) * (1 + len(methods))
+    results: list[CaseResult] = []
+
+    def finished(r: CaseResult) -> None:
+        results.append(r)
+        if progress is not None:
+            progress(len(results), total)
+
+    for sc in cases:
+        finished(run_policy_case(sc, policy, agent, others, config, limits, label)[0])
+        for m in methods:
+            finished(run_case(sc, m, config, limits))
+        log.info("policy evaluation: %s done (%d of %d runs)", sc.name, len(results), total)
+    return {
+        "methods": table(results, time_limit, [label, *methods]),
+        "cases": [r.to_dict() for r in results],
+    }
