@@ -299,11 +299,16 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
     code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(gif), "--agent", "0")
     assert code == 0, err
     assert iio.improps(gif).shape[0] == N_STEPS + 1
+    big = tmp_path / "big.gif"
+    code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(big), "--dpi", "160")
+    assert code == 0, err
+    assert iio.improps(big).shape[2] == 2 * iio.improps(gif).shape[2]  # twice as wide
     before = sorted(p.name for p in tmp_path.iterdir())
     for extra, line in (
         (["--times", "0.2,9"], "error: --times: 9 s is after the run's end (1.2 s)"),
         (["--times", "x"], "error: --times: 'x' is not a number of seconds"),
         (["--agent", "2"], "error: --agent must be an agent index in 0..1, not 2"),
+        (["--dpi", "0"], "error: --dpi must be between 10 and 1200, not 0"),
         (["--prediction-colors", "mine"], "error: --prediction-colors must be predicted or"),
         (["--out", str(tmp_path / "b.jpg")], "error: --out"),
         (["--out", str(tmp_path / "b.gif"), "--times", "1"], "error: --times chooses panels"),

@@ -1167,6 +1167,10 @@ def plot(
             "predictor: in that of the agent whose planner made it, as in the paper's figures."
         ),
     ] = "predicted",
+    dpi: Annotated[
+        float | None,
+        typer.Option(help="Resolution, dots per inch (default 150 for panels, 80 for animations)."),
+    ] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing --out file.")] = False,
 ) -> None:
     """Draw a recorded run again: panels at chosen times, one agent's planner view, or an
@@ -1185,6 +1189,8 @@ def plot(
         raise UsageError(
             f"--out {out}: the suffix must be one of {', '.join(PLOT_PANELS + PLOT_ANIMATIONS)}"
         )
+    if dpi is not None and not (math.isfinite(dpi) and 10 <= dpi <= 1200):
+        raise UsageError(f"--dpi must be between 10 and 1200, not {dpi:g}")
     if suffix in PLOT_ANIMATIONS and times is not None:
         raise UsageError("--times chooses panels; an animation (.gif, .mp4) shows every step")
     try:
@@ -1213,9 +1219,13 @@ def plot(
                     ego=agent,
                     prediction_colors=prediction_colors,
                     progress=lambda done, total: prog.update(task, completed=done),
+                    dpi=dpi or 80,
                 )
         else:
-            viz.snapshot(ep, at, agent, out, prediction_colors=prediction_colors).clear()
+            fig = viz.snapshot(
+                ep, at, agent, out, prediction_colors=prediction_colors, dpi=dpi or 150
+            )
+            fig.clear()
     except BaseException:
         for p in created:  # deepest first; a folder something else wrote into stays
             try:
