@@ -504,7 +504,7 @@ def test_controlled_must_be_a_list_of_agents():
         ParallelNavEnv("hetero_ignore", controlled="1")
 
 
-def test_an_environment_made_in_a_fork_of_a_jax_process_is_refused():
+def test_an_environment_made_in_a_fork_of_a_jax_process_is_refused(monkeypatch):
     """JAX's first computation in a child forked after it started hangs (gymnasium's
     AsyncVectorEnv forks by default on Linux): the environment says so, with the fix, instead.
     The parent is untouched."""
@@ -532,10 +532,24 @@ def test_an_environment_made_in_a_fork_of_a_jax_process_is_refused():
     os.close(w)
     deadline = time.monotonic() + 60
     while os.waitpid(pid, os.WNOHANG) == (0, 0):
-        assert time.monotonic() < deadline, "the forked child hung"
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            raise AssertionError("the forked child hung")
         time.sleep(0.05)
     with os.fdopen(r) as f:
         msg = f.read()
     assert msg == ienv.FORK_MESSAGE and "context='spawn'" in msg
     assert not ienv._FORKED_AFTER_JAX
     NavEnv("hetero_ignore")  # the parent makes environments as before
+    # a fork of such a child is one too, and the child keeps its own flag after forking
+    ienv._before_fork()
+    assert ienv._FORKED_AFTER_JAX
+    ienv._after_fork_in_parent()
+    assert not ienv._FORKED_AFTER_JAX
+    monkeypatch.setattr(ienv, "_FORKED_AFTER_JAX", True)  # as in a forked child
+    monkeypatch.setattr(ienv, "_jax_started", lambda: False)
+    ienv._before_fork()
+    assert ienv._FORKED_AFTER_JAX
+    ienv._after_fork_in_parent()
+    assert ienv._FORKED_AFTER_JAX

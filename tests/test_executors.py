@@ -217,7 +217,8 @@ def test_cache_command_counts_and_clears_only_the_caches_files(tmp_path):
     assert f"removed {use.compiled_entries} compiled functions and 1 stored traces" in (
         cleared.stdout
     )
-    assert sorted(p.name for p in cache.iterdir()) == ["notes.txt"]
+    # JAX's lock file stays: another process may hold it
+    assert sorted(p.name for p in cache.iterdir()) == [executors.LOCK_FILE, "notes.txt"]
     assert executors.cache_usage(cache) == (cache, 0, 0, 0, 0)
     env["IPGSIM_CACHE"] = ""
     off = ipgsim()
@@ -265,3 +266,33 @@ def test_a_cache_written_unbounded_still_takes_new_entries(tmp_path):
     assert "persistent compilation cache" not in r.stderr, r.stderr
     assert (cache / "jit_old-0123-atime").is_file()
     assert executors.cache_usage(cache).compiled_entries >= 2
+
+
+def test_clearing_the_cache_waits_for_its_lock(tmp_path):
+    """A process holding JAX's cache lock is reading or writing an entry: clearing waits for
+    it, and leaves the lock file (removing it would let a third process in meanwhile)."""
+    import threading
+    import time
+
+    import filelock
+
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    (cache / "jit_f-0a-cache").write_bytes(b"x")
+    (cache / "jit_f-0a-atime").write_bytes(b"\0" * 8)
+    held = threading.Event()
+
+    def hold() -> None:  # another holder of the lock, for half a second
+        with filelock.FileLock(cache / executors.LOCK_FILE):
+            held.set()
+            time.sleep(0.5)
+
+    holder = threading.Thread(target=hold)
+    holder.start()
+    held.wait()
+    t0 = time.monotonic()
+    gone = executors.clear_cache(cache)
+    assert time.monotonic() - t0 >= 0.4
+    holder.join()
+    assert gone.compiled_entries == 1
+    assert sorted(p.name for p in cache.iterdir()) == [executors.LOCK_FILE]

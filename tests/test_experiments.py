@@ -94,5 +94,24 @@ def test_evaluate_policy_makes_a_table_i_row_beside_the_baselines():
     )
     with pytest.raises(ValueError, match="label 'ipg' is the name of a baseline"):
         experiments.evaluate_policy(to_goal, cases, baselines=("ipg",), label="ipg")
+    with pytest.raises(ValueError, match=r"config.max_time \(6 s\) is shorter than time_limit"):
+        experiments.evaluate_policy(to_goal, cases, time_limit=8, config=SimConfig(max_time=6))
     with pytest.raises(ValueError, match="cases must hold at least one scenario"):
         experiments.evaluate_policy(to_goal, [])
+
+
+def test_every_run_is_recorded_to_the_time_limit_it_is_counted_at():
+    """A config without max_time: the policy's and the baselines' runs all go on to
+    ``time_limit`` (here longer than the case's own 10 s), so the table can be made."""
+    from ipgsim.metrics import OutcomeRules
+
+    out = experiments.evaluate_policy(
+        lambda obs: [0.0, 0.0],  # stands still: the IPG agent cannot pass it in time
+        paper_cases()[:1],
+        time_limit=12.0,
+        config=SimConfig(rules=OutcomeRules()),
+    )
+    runs = {c["method"]: c for c in out["cases"]}
+    assert runs["policy"]["recorded_s"] == pytest.approx(12.0)
+    assert out["methods"]["policy"]["deadlock"] == 1
+    assert out["methods"]["centralized"]["success"] == 1

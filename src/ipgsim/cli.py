@@ -1294,7 +1294,8 @@ def cache(
     console.print(f"compilation cache: {path} ({where})", soft_wrap=True, highlight=False)
     console.print(
         f"  compiled functions: {use.compiled_entries} ({_mb(use.compiled_bytes)}; at most "
-        f"{executors.cache_max_bytes() // 2**20} MiB, IPGSIM_CACHE_MAX_MB)\n"
+        f"{_mb(executors.cache_max_bytes())}, IPGSIM_CACHE_MAX_MB="
+        f"{executors.cache_max_bytes() // 2**20})\n"
         f"  stored traces:      {use.traced_entries} ({_mb(use.traced_bytes)})\n"
         f"  total:              {_mb(use.compiled_bytes + use.traced_bytes)}"
         + ("" if path.exists() else " (not created yet)"),
@@ -1475,6 +1476,13 @@ def _exit_now(code: int) -> NoReturn:
     """Exit with ``code`` at once after a signal, skipping the interpreter's teardown: the
     outputs are cleaned up by then, and a teardown with XLA's threads mid-compile crashed
     (SIGSEGV, exit 139) in 3 of 5 runs killed during their first compile."""
+    if "multiprocessing" in sys.modules:
+        # what multiprocessing's own exit hook does: release a pool's semaphores and stop
+        # its resource tracker (else it warns of "leaked semaphore objects" after our line)
+        from multiprocessing import util
+
+        with contextlib.suppress(Exception):
+            util._exit_function()
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
@@ -1483,7 +1491,7 @@ def _exit_now(code: int) -> NoReturn:
 
 
 PATH_OPTIONS = ("--out", "--json", "--report")
-FILE_OPTIONS = {"bench": ("--json",), "schema": ("--out",)}  # the others name folders
+FILE_OPTIONS = {"bench": ("--json",), "schema": ("--out",), "plot": ("--out",)}  # others: folders
 
 
 def _check_raw_paths(argv: list[str]) -> None:

@@ -97,16 +97,19 @@ def _jax_started() -> bool:
 # AsyncVectorEnv forks by default on Linux). Set in the parent just before a fork, cleared
 # there just after, so only the child keeps it.
 _FORKED_AFTER_JAX = False
+_BEFORE_THIS_FORK: list[bool] = []  # the parent's own flag, restored after each fork
 
 
 def _before_fork() -> None:
     global _FORKED_AFTER_JAX
-    _FORKED_AFTER_JAX = _jax_started()
+    _BEFORE_THIS_FORK.append(_FORKED_AFTER_JAX)
+    # a fork of a fork of a JAX process is one too (its JAX is just as broken)
+    _FORKED_AFTER_JAX = _FORKED_AFTER_JAX or _jax_started()
 
 
 def _after_fork_in_parent() -> None:
     global _FORKED_AFTER_JAX
-    _FORKED_AFTER_JAX = False
+    _FORKED_AFTER_JAX = _BEFORE_THIS_FORK.pop() if _BEFORE_THIS_FORK else False
 
 
 os.register_at_fork(before=_before_fork, after_in_parent=_after_fork_in_parent)

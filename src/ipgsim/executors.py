@@ -97,9 +97,10 @@ def default_cache() -> str:
 
 # What the caches write into the folder, and nothing else (``clear_cache`` removes only
 # these, so a cache pointed at a folder that holds other files leaves them be): JAX's
-# compiled executables, their access times and lock file, and ipgsim's stored traces (with
-# the temporary files of a store that was cut off).
-_COMPILED_PATTERNS = ("*-cache", "*-atime", ".lockfile")
+# compiled executables and their access times, and ipgsim's stored traces (with the
+# temporary files of a store that was cut off).
+_COMPILED_PATTERNS = ("*-cache", "*-atime")
+LOCK_FILE = ".lockfile"  # JAX's lock on the bounded cache: held while clearing, never removed
 TRACED_SUBDIR = "ipgsim-traced"  # ipgsim.tracecache stores its traces here
 _TRACED_PATTERNS = ("*.jaxexport", ".*.tmp")
 
@@ -152,14 +153,20 @@ def clear_cache(folder: str | Path) -> CacheUsage:
     """Remove every compiled executable and stored trace from the cache in ``folder`` (and
     the traces' folder once empty); other files are left. Returns what was removed. Safe
     while other processes use the cache: a removed entry is compiled or traced again."""
+    import filelock
+
     folder = Path(folder)
     before = cache_usage(folder)
-    compiled, traced = _cache_files(folder)
-    for p in compiled + traced:
-        with contextlib.suppress(FileNotFoundError):
-            p.unlink()
-    with contextlib.suppress(OSError):  # not empty (another process stored meanwhile)
-        (folder / TRACED_SUBDIR).rmdir()
+    held: contextlib.AbstractContextManager = contextlib.nullcontext()
+    if folder.is_dir():  # JAX's lock: no process reads or writes an entry meanwhile
+        held = filelock.FileLock(folder / LOCK_FILE, timeout=30)
+    with held:
+        compiled, traced = _cache_files(folder)
+        for p in compiled + traced:
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+        with contextlib.suppress(OSError):  # not empty (another process stored meanwhile)
+            (folder / TRACED_SUBDIR).rmdir()
     log.info("compilation cache %s cleared", folder)
     return before
 
@@ -286,7 +293,7 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
     if cache == _SETUP_DONE:
         return
     requested = cache
-    if threads and "jax" in sys.modules:
+    if threads and _SETUP_DONE is None and "jax" in sys.modules:  # a first setup, too late
         from jax._src import xla_bridge
 
         if xla_bridge.backends_are_initialized():

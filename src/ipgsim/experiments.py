@@ -276,7 +276,14 @@ def evaluate_policy(
     methods = list(dict.fromkeys(["centralized", *baselines]))
     if label in methods:
         raise ValueError(f"label {label!r} is the name of a baseline; choose another")
-    config = config or SimConfig(max_time=time_limit)
+    config = config or SimConfig()
+    if config.max_time is None:  # every run, yours and the baselines', recorded to the limit
+        config = dataclasses.replace(config, max_time=time_limit)
+    elif config.max_time < time_limit - 1e-9:
+        raise ValueError(
+            f"config.max_time ({config.max_time:g} s) is shorter than time_limit "
+            f"({time_limit:g} s): the runs would end before the limit they are counted at"
+        )
     limits = (time_limit,)
     total = len(cases) * (1 + len(methods))
     results: list[CaseResult] = []
