@@ -84,9 +84,10 @@ def _realloc_faults(n: int = 200) -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
 
 
-def _placement(_: int) -> tuple[int, list[int], int, int]:
-    """A worker's pid, allowed CPUs, number of XLA pool threads after one computation, and
-    page faults of reallocating 1 MiB blocks."""
+def _placement(_: int) -> tuple[int, list[int], int, int, bool]:
+    """A worker's pid, allowed CPUs, number of XLA pool threads after one computation,
+    page faults of reallocating 1 MiB blocks, and whether it ignores Ctrl-C."""
+    import signal
     import time
 
     import jax.numpy as jnp
@@ -98,7 +99,8 @@ def _placement(_: int) -> tuple[int, list[int], int, int]:
         with open(f"/proc/self/task/{t}/comm") as f:
             names.append(f.read().strip())
     xla = sum(n.startswith("tf_XLA") for n in names)
-    return os.getpid(), sorted(os.sched_getaffinity(0)), xla, _realloc_faults()
+    ignores = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    return os.getpid(), sorted(os.sched_getaffinity(0)), xla, _realloc_faults(), ignores
 
 
 _LINUX_2CPUS = pytest.mark.skipif(
@@ -125,10 +127,12 @@ def test_local_workers_get_a_cpu_each_and_one_xla_thread(tmp_path, kind):
     assert len(cpus) == 2  # both workers took tasks
     assert all(len(c) == 1 for c in cpus.values())
     assert len(set(cpus.values())) == 2  # ... each on a CPU of its own
-    assert {n for _, _, n, _ in got} == {1}  # XLA's pool has one thread
+    assert {n for _, _, n, _, _ in got} == {1}  # XLA's pool has one thread
     # large blocks are reused, not mapped anew each time (Dask's nannies fix glibc's trim
     # threshold, which froze its mmap threshold: 200 x 256 faults)
-    assert max(f for *_, f in got) < 2000
+    assert max(f for _, _, _, f, _ in got) < 2000
+    # a terminal's Ctrl-C goes to the parent, which stops them (no traceback from each)
+    assert all(ignores for *_, ignores in got)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc")

@@ -360,7 +360,12 @@ def _usable_cache(cache: str) -> bool:
 
 
 def _pool_init(cache: str, cores) -> None:
-    """Pool initializer: each worker takes a CPU of its own from the queue ``cores``."""
+    """Pool initializer: each worker takes a CPU of its own from the queue ``cores``, and
+    leaves Ctrl-C to the parent (a terminal sends it to the whole process group): the parent
+    stops the pool, and the workers do not each print a KeyboardInterrupt traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     core = None
     if cores is not None:
         with contextlib.suppress(Exception):
@@ -520,6 +525,9 @@ class DaskExecutor(Executor):
             # local workers get a CPU each when there are enough (see _start_cpu_backend)
             self._pin = bool(worker_cores(jobs))
             self._client = Client(self._cluster)
+            from ipgsim.dask_worker import LeaveCtrlCToTheParent
+
+            self._client.register_plugin(LeaveCtrlCToTheParent())
         else:
             # remote workers use their own IPGSIM_CACHE unless the caller names one, and
             # return what they computed instead of writing files (no shared disk assumed)
