@@ -111,6 +111,24 @@ def test_existing_dataset_needs_resume_or_force(reference, tmp_path):
     assert m["complete"] and len(m["shards"]) == 5
 
 
+def test_a_dataset_of_another_format_is_not_resumed(reference, tmp_path):
+    """Format 1 shards lack the episode table's ``jerk_mean`` and ``personal_space_time``:
+    resuming one would mix two tables; --force replaces it."""
+    import shutil
+
+    from ipgsim.dataset import FORMAT_VERSION, MANIFEST
+
+    out = tmp_path / "old"
+    shutil.copytree(reference, out)
+    m = json.loads((out / MANIFEST).read_text())
+    assert m["format_version"] == FORMAT_VERSION == 2
+    m["format_version"] = 1
+    (out / MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match=r"holds a dataset of format 1, written by another"):
+        generate(SPEC, out, resume=True)
+    assert generate(SPEC, out, force=True)["complete"]
+
+
 def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
     """Manifests written before ``PlannerConfig.row_solves`` and ``max_obstacle_agents``
     existed lack them in their definition; they were computed vmapped and without obstacle

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from ipgsim.agents import AgentParams
 from ipgsim.metrics import (
@@ -114,3 +115,34 @@ def test_obstacle_clearance_by_hand():
         [(9.7, 0.0), (9.0, 0.0)],  # the boundary x = 10: 0.3 m, then 1.0 m
     )
     np.testing.assert_allclose(obstacle_clearance(states, sc), [0.3, 0.6, 0.1, -0.1], atol=1e-9)
+
+
+def test_path_jerk_by_hand():
+    """Third differences are exact on a cubic: p(t) = c t^3 / 6 has jerk c everywhere; a
+    straight line at constant speed, and a standing agent, have none."""
+    from ipgsim.metrics import path_jerk
+
+    ts, c = 0.1, np.array([0.6, -0.8])  # |c| = 1 m/s^3
+    t = np.arange(12)[:, None] * ts
+    states = np.zeros((12, 3, 4))
+    states[:, 0, :2] = c * t**3 / 6
+    states[:, 1, :2] = np.array([1.0, 2.0]) * t + 5.0
+    jerk = path_jerk(states, ts)
+    assert jerk[0] == pytest.approx(1.0, rel=1e-9)
+    assert jerk[1] == pytest.approx(0.0, abs=1e-9) and jerk[2] == 0.0
+    assert list(path_jerk(states[:3], ts)) == [0.0, 0.0, 0.0]  # too short to say
+
+
+def test_personal_space_time_by_hand():
+    """Agents 0 and 1 (radius 0.2 m) close in from a 1.0 m gap between their edges to 0.2 m,
+    0.1 m per step; agent 2 stays far away. The gaps under 0.45 m are 0.4, 0.3 and 0.2 m:
+    3 steps of 0.1 s for both, none for agent 2."""
+    from ipgsim.metrics import PERSONAL_SPACE, personal_space_time
+
+    assert PERSONAL_SPACE == 0.45
+    states = np.zeros((9, 3, 4))
+    states[:, 1, 0] = 1.4 - 0.1 * np.arange(9)  # centres 1.4 m apart, then 1.3, ... 0.6 m
+    states[:, 2, :2] = [10.0, 10.0]
+    radii = np.array([0.2, 0.2, 0.2])
+    assert personal_space_time(states, radii, 0.1) == pytest.approx([0.3, 0.3, 0.0])
+    assert personal_space_time(states, radii, 0.1, distance=0.0)[0] == 0.0

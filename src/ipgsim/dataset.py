@@ -23,7 +23,10 @@ agent never arrived within ``arrive_tol``; ``arrived``, ``time_to_goal_mean`` ov
 that arrived, ``time_to_goal_max`` null unless all arrived), ``path_length`` per agent and
 ``path_length_total``, ``min_distance`` (smallest body-to-body gap, m; inf for one agent),
 ``min_obstacle_distance`` (smallest gap to obstacles or the boundary, m), ``stuck_time``
-(most time any agent spent slower than 0.2 m/s away from its goal, s), solver figures
+(most time any agent spent slower than 0.2 m/s away from its goal, s), ``jerk_mean`` per
+agent (mean norm of the path's third derivative, m/s^3, :func:`ipgsim.metrics.path_jerk`),
+``personal_space_time`` per agent (s with another body's edge within 0.45 m of its own,
+:func:`ipgsim.metrics.personal_space_time`), solver figures
 (``solver_iterations_mean``, ``solver_iterations_max``, ``converged_fraction``,
 ``fallback_steps``, ``faults``, ``violation_max``), ``safety`` per agent, ``failure`` (why a
 run ended as solver_failure) and ``scenario_yaml`` (the case in the scenario-file format:
@@ -78,14 +81,24 @@ from ipgsim import io
 from ipgsim.executors import Executor, SerialExecutor, default_cache, worker_env
 from ipgsim.families import Family, case_seed, family_names, file_family, get_family
 from ipgsim.io import MAX_SEED
-from ipgsim.metrics import min_clearance, obstacle_clearance, overlaps, path_length, steps_in
+from ipgsim.metrics import (
+    min_clearance,
+    obstacle_clearance,
+    overlaps,
+    path_jerk,
+    path_length,
+    personal_space_time,
+    steps_in,
+)
 from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError, split_methods
 from ipgsim.sim import Episode, SimConfig
 
 log = logging.getLogger(__name__)
 
 FORMAT = "ipgsim-dataset"
-FORMAT_VERSION = 1
+# 2 (2026-12-18): the episode table gained ``jerk_mean`` and ``personal_space_time``; a
+# dataset of another format is not resumed (its shards have other columns).
+FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets (seeds)
 ENGINES = ("loop", "lockstep")
@@ -122,6 +135,8 @@ EPISODE_SCHEMA = pa.schema(
         ("min_distance", pa.float64()),
         ("min_obstacle_distance", pa.float64()),
         ("stuck_time", pa.float64()),
+        ("jerk_mean", pa.list_(pa.float64())),
+        ("personal_space_time", pa.list_(pa.float64())),
         ("solver_iterations_mean", pa.float64()),
         ("solver_iterations_max", pa.int32()),
         ("converged_fraction", pa.float64()),
@@ -391,6 +406,8 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
         "min_distance": float(np.min(clear)) if len(clear) else math.inf,
         "min_obstacle_distance": float(np.min(obs)),
         "stuck_time": _stuck_time(ep),
+        "jerk_mean": [float(v) for v in path_jerk(ep.states, sc.ts)],
+        "personal_space_time": [float(v) for v in personal_space_time(ep.states, radii, sc.ts)],
         "solver_iterations_mean": float(it.mean()) if it.size else 0.0,
         "solver_iterations_max": int(it.max()) if it.size else 0,
         "converged_fraction": float(np.mean(ep.converged)) if it.size else None,
@@ -598,6 +615,13 @@ def check_out(
         raise DatasetError(
             f"{out} holds a different dataset ({shown}); resume with its settings, or use "
             "another --out or --force"
+        )
+    fmt = old.get("format_version", FORMAT_VERSION)  # every manifest ipgsim wrote has one
+    if fmt != FORMAT_VERSION:
+        raise DatasetError(
+            f"{out} holds a dataset of format {fmt}, written by another ipgsim version (this "
+            f"one writes format {FORMAT_VERSION}, other columns): resume it with that "
+            "version, or use another --out or --force"
         )
     return old
 

@@ -81,7 +81,14 @@ import pyarrow.parquet as pq
 import yaml
 
 from ipgsim.agents import AgentParams
-from ipgsim.metrics import OutcomeRules, min_clearance, obstacle_clearance, path_length
+from ipgsim.metrics import (
+    OutcomeRules,
+    min_clearance,
+    obstacle_clearance,
+    path_jerk,
+    path_length,
+    personal_space_time,
+)
 from ipgsim.perception import PerceptionConfig
 from ipgsim.scenarios import AgentSpec, Scenario
 from ipgsim.sim import Episode
@@ -433,7 +440,8 @@ def summary(
 
     Keys: ``outcome`` (status, completion/end time, time limit, first collision), ``agents``
     (per agent: planner, safety ``s``, arrival time, minimum clearance to other bodies and to
-    obstacles/boundary, path length, solver statistics), ``solver`` (over all agents and
+    obstacles/boundary, path length, mean jerk (m/s^3), time with another body within 0.45 m
+    (s), solver statistics), ``solver`` (over all agents and
     steps), and ``run`` (scenario, method, seed, Ts, horizon, sizes, outcome rules, wall time,
     format version).
     """
@@ -447,6 +455,8 @@ def summary(
     clear = min_clearance(np.asarray(ep.states), radii)
     obs = obstacle_clearance(ep.states, ep.scenario)
     length = path_length(np.asarray(ep.states))
+    jerk = path_jerk(ep.states, sc.ts)
+    personal = personal_space_time(ep.states, radii, sc.ts)
 
     def solver(sl) -> dict[str, Any]:
         it = np.asarray(ep.iterations)[:, sl]
@@ -487,6 +497,8 @@ def summary(
                 "min_clearance_agents": _none_if_nan(clear[i]),
                 "min_clearance_obstacles": _none_if_nan(obs[i]),
                 "path_length": float(length[i]),
+                "jerk_mean": float(jerk[i]),
+                "personal_space_time": float(personal[i]),
                 "solver": solver(slice(i, i + 1)) if drivers[i] != "external" else None,
             }
             for i, a in enumerate(sc.agents)

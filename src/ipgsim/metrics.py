@@ -225,6 +225,35 @@ def path_length(states: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(states[..., :2], axis=0), axis=-1).sum(0)
 
 
+# Hall's "intimate" distance: closer than this between two bodies' edges counts as an
+# intrusion into personal space (the social-navigation metric; m).
+PERSONAL_SPACE = 0.45
+
+
+def path_jerk(states: np.ndarray, ts: float) -> np.ndarray:
+    """Mean jerk of each agent's path (m/s^3): the norm of the third time derivative of its
+    position, by third differences over ``states (K+1, N, 4)`` at ``ts`` seconds (exact for
+    a cubic path), averaged over the run; 0 for a run shorter than 3 steps. Returns ``(N,)``."""
+    p = np.asarray(states)[..., :2]
+    if len(p) < 4:
+        return np.zeros(p.shape[1])
+    j = np.diff(p, n=3, axis=0) / ts**3
+    return np.linalg.norm(j, axis=-1).mean(0)
+
+
+def personal_space_time(
+    states: np.ndarray, radii: np.ndarray, ts: float, distance: float = PERSONAL_SPACE
+) -> np.ndarray:
+    """Time (s) each agent had another agent's body closer than ``distance`` (m, between the
+    bodies' edges; default :data:`PERSONAL_SPACE`) over ``states (K+1, N, 4)``, counting the
+    states after the first, one step of ``ts`` each. Returns ``(N,)``."""
+    p = np.asarray(states)[1:, :, :2]
+    n = p.shape[1]
+    gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1) - radii[:, None] - radii[None, :]
+    gap[:, np.arange(n), np.arange(n)] = np.inf
+    return (gap < distance).any(axis=2).sum(0) * ts
+
+
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """Wilson score interval (95% by default) for ``k`` successes out of ``n``."""
     if not 0 <= k <= n:
