@@ -306,7 +306,8 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
     before = sorted(p.name for p in tmp_path.iterdir())
     for extra, line in (
         (["--times", "0.2,9"], "error: --times: 9 s is after the run's end (1.2 s)"),
-        (["--times", "x"], "error: --times: 'x' is not a number of seconds"),
+        (["--times", "x"], "error: --times must be comma-separated numbers, not 'x'"),
+        (["--times", "-1"], "error: --times must be finite and non-negative, not '-1'"),
         (["--agent", "2"], "error: --agent must be an agent index in 0..1, not 2"),
         (["--dpi", "0"], "error: --dpi must be between 10 and 1200, not 0"),
         (["--prediction-colors", "mine"], "error: --prediction-colors must be predicted or"),

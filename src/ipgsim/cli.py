@@ -986,18 +986,24 @@ def _value_folder(param: str, v: float) -> str:
     return f"{param}={text[:-2] if text.endswith('.0') else text}"
 
 
-def _parse_values(text: str) -> list[float]:
-    import math
-
-    vals = []
+def _comma_numbers(text: str, option: str) -> list[float]:
+    """The comma-separated numbers of ``option``'s ``text``, each finite and >= 0."""
+    out = []
     for part in text.split(","):
         part = part.strip()
         try:
             v = float(part)
         except ValueError:
-            raise UsageError(f"--values must be comma-separated numbers, not {part!r}") from None
+            raise UsageError(f"{option} must be comma-separated numbers, not {part!r}") from None
         if not math.isfinite(v) or v < 0:
-            raise UsageError(f"--values must be finite and non-negative, not {part!r}")
+            raise UsageError(f"{option} must be finite and non-negative, not {part!r}")
+        out.append(v)
+    return out
+
+
+def _parse_values(text: str) -> list[float]:
+    vals: list[float] = []
+    for v in _comma_numbers(text, "--values"):
         if v in vals:  # one run folder per value: the second would overwrite the first
             raise UsageError(f"--values lists {v:.10g} twice")
         vals.append(v)
@@ -1120,17 +1126,10 @@ PLOT_ANIMATIONS = (".gif", ".mp4")
 
 def _parse_times(text: str, end: float) -> list[float]:
     """``--times``: seconds, comma separated, each within the run (0 to ``end``)."""
-    out = []
-    for part in text.split(","):
-        try:
-            t = float(part)
-        except ValueError:
-            raise UsageError(f"--times: {part.strip()!r} is not a number of seconds") from None
-        if not math.isfinite(t) or t < 0:
-            raise UsageError(f"--times: {part.strip()} is not a time >= 0 s")
+    out = _comma_numbers(text, "--times")
+    for t in out:
         if t > end + 1e-9:
             raise UsageError(f"--times: {t:g} s is after the run's end ({end:g} s)")
-        out.append(t)
     return out
 
 
