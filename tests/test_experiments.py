@@ -4,6 +4,7 @@ give that IPG run back."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -86,12 +87,26 @@ def test_evaluate_policy_makes_a_table_i_row_beside_the_baselines():
     for row in out["methods"].values():
         assert row["trials"] == 2
         assert row["success"] + row["deadlock"] + row["collision"] + row["solver_failure"] == 2
-    by = {(c["case"], c["method"]): c for c in out["cases"]}
+    by = {(c["case"], c["method"]): c for c in out["runs"]}
     assert len(by) == 6
     c0 = run(cases[0].with_method("centralized"), SimConfig(max_time=10.0)).outcome()
     assert by[(cases[0].name, "centralized")]["completion_time"] == pytest.approx(
         c0.completion_time
     )
+    assert out["cases"] == "custom" and out["trials"] == 2 and out["time_limit"] == 10.0
+    assert out["policy"] == {"label": "policy", "agent": 1, "others": "ipg"}
+    # saved, it is a bench result: ipgsim report takes it
+    from ipgsim import report
+
+    report.check_payload(json.loads(json.dumps(out)))
+    # settings are checked before any run
+    for kw, says in (
+        ({"baselines": ("fast",)}, "unknown method 'fast'"),
+        ({"others": "fast"}, "unknown method 'fast'"),
+        ({"agent": 2}, "agent 2 is not an agent of case"),
+    ):
+        with pytest.raises(ValueError, match=says):
+            experiments.evaluate_policy(lambda o: pytest.fail("a run started"), cases, **kw)
     with pytest.raises(ValueError, match="label 'ipg' is the name of a baseline"):
         experiments.evaluate_policy(to_goal, cases, baselines=("ipg",), label="ipg")
     with pytest.raises(ValueError, match=r"config.max_time \(6 s\) is shorter than time_limit"):
@@ -111,7 +126,7 @@ def test_every_run_is_recorded_to_the_time_limit_it_is_counted_at():
         time_limit=12.0,
         config=SimConfig(rules=OutcomeRules()),
     )
-    runs = {c["method"]: c for c in out["cases"]}
+    runs = {c["method"]: c for c in out["runs"]}
     assert runs["policy"]["recorded_s"] == pytest.approx(12.0)
     assert out["methods"]["policy"]["deadlock"] == 1
     assert out["methods"]["centralized"]["success"] == 1

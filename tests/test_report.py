@@ -268,3 +268,18 @@ def test_bench_on_the_published_cases_end_to_end(monkeypatch, capsys, tmp_path):
     assert env["cpu"] and "xla_cpu_multi_thread_eigen" in env["xla_flags"]
     line = next(ln for ln in stdout.splitlines() if "ignore" in ln)
     assert f"{row['success']}/20" in line and f"{row['collision']}/20" in line
+
+
+def test_extra_time_legend_when_the_first_method_has_no_success(payload, tmp_path):
+    """The legend's entries come from the first method with points: a first row without a
+    success (a policy of yours that never arrives) left the figure without one, and
+    matplotlib warned on stderr."""
+    import warnings
+
+    first_empty = dict(payload)
+    first_empty["methods"] = {
+        m: payload["methods"][m] for m in ("vanilla", "centralized", "ipg")
+    }  # vanilla: no success within 10 s
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report.write_report(first_empty, tmp_path / "rep")

@@ -266,16 +266,32 @@ def evaluate_policy(
     """Your ``policy`` as a row of Table I: it drives ``agent`` in every case (the others
     planning with ``others``, see :func:`run_policy_case`), beside ``baselines`` run on the
     same cases with every agent driven by them; ``"centralized"`` is always among them, for
-    AET. Returns ``{"methods": table, "cases": [CaseResult.to_dict(), ...]}``, the shape of
-    ``ipgsim bench --json``, under ``time_limit`` (s). ``progress(done, total)`` is called
-    after each run.
+    AET. Returns what ``ipgsim bench --json`` writes, so ``ipgsim report`` takes it saved
+    as JSON: ``methods`` (the table under ``time_limit``, s), ``runs`` (every run's
+    :meth:`CaseResult.to_dict`), ``time_limit``, ``max_time``, ``cases`` (``"paper"`` for
+    the 20 published cases in order, else ``"custom"``), ``trials``, the settings
+    (``terminal``, ``row_solves``), ``wall_s``, ``environment`` and ``policy`` (``label``,
+    ``agent``, ``others``). ``progress(done, total)`` is called after each run. Settings
+    are checked before the first run.
     """
+    from ipgsim.scenarios import PLANNER_NAMES, paper_cases
+
     cases = list(cases)
     if not cases:
         raise ValueError("cases must hold at least one scenario")
     methods = list(dict.fromkeys(["centralized", *baselines]))
+    for m in [*methods, *([others] if others is not None else [])]:
+        if m not in PLANNER_NAMES:
+            raise ValueError(f"unknown method {m!r}; valid: {', '.join(PLANNER_NAMES)}")
     if label in methods:
         raise ValueError(f"label {label!r} is the name of a baseline; choose another")
+    for sc in cases:
+        if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
+            raise TypeError(f"agent must be an agent index, not {agent!r}")
+        if not 0 <= agent < sc.n_agents:
+            raise ValueError(
+                f"agent {agent} is not an agent of case {sc.name} (agents 0..{sc.n_agents - 1})"
+            )
     config = config or SimConfig()
     if config.max_time is None:  # every run, yours and the baselines', recorded to the limit
         config = dataclasses.replace(config, max_time=time_limit)
@@ -293,12 +309,27 @@ def evaluate_policy(
         if progress is not None:
             progress(len(results), total)
 
+    t0 = time.perf_counter()
     for sc in cases:
-        finished(run_policy_case(sc, policy, agent, others, config, limits, label)[0])
+        finished(run_policy_case(sc, policy, int(agent), others, config, limits, label)[0])
         for m in methods:
             finished(run_case(sc, m, config, limits))
         log.info("policy evaluation: %s done (%d of %d runs)", sc.name, len(results), total)
+    from ipgsim.dataset import versions
+    from ipgsim.planners import row_mode
+
+    published = [c.name for c in paper_cases()] == [c.name for c in cases]
     return {
+        "scenario": "narrow_way" if published else f"{len(cases)} cases of your own",
+        "cases": "paper" if published else "custom",
+        "trials": len(cases),
+        "time_limit": time_limit,
+        "max_time": config.max_time,
+        "terminal": config.planner.terminal,
+        "row_solves": row_mode(config.planner, max(sc.n_agents for sc in cases)),
+        "policy": {"label": label, "agent": int(agent), "others": others},
         "methods": table(results, time_limit, [label, *methods]),
-        "cases": [r.to_dict() for r in results],
+        "runs": [r.to_dict() for r in results],
+        "wall_s": time.perf_counter() - t0,
+        "environment": versions(),
     }

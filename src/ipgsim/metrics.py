@@ -233,7 +233,11 @@ PERSONAL_SPACE = 0.45
 def path_jerk(states: np.ndarray, ts: float) -> np.ndarray:
     """Mean jerk of each agent's path (m/s^3): the norm of the third time derivative of its
     position, by third differences over ``states (K+1, N, 4)`` at ``ts`` seconds (exact for
-    a cubic path), averaged over the run; 0 for a run shorter than 3 steps. Returns ``(N,)``."""
+    a cubic path), averaged over the run; 0 for a run shorter than 3 steps. Returns ``(N,)``.
+
+    It counts turning too (the sideways part), so it exceeds the rate of change of the
+    ``accel`` control (the narrow-way demo: 2.7 against 0.6 m/s^3), and, averaged over every
+    step, it falls the longer an agent stands still (after it arrived)."""
     p = np.asarray(states)[..., :2]
     if len(p) < 4:
         return np.zeros(p.shape[1])
@@ -251,7 +255,7 @@ def personal_space_time(
     n = p.shape[1]
     gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1) - radii[:, None] - radii[None, :]
     gap[:, np.arange(n), np.arange(n)] = np.inf
-    return (gap < distance).any(axis=2).sum(0) * ts
+    return np.round((gap < distance).any(axis=2).sum(0) * ts, 10)  # 6 steps: 0.6, not ...01
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:

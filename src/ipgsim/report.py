@@ -194,12 +194,14 @@ def extra_time_figure(
     methods = list(extra)
     fig, ax = plt.subplots(figsize=(1.4 * max(len(methods), 1) + 2.5, 3.4), layout="constrained")
     rng = np.random.default_rng(0)  # horizontal jitter of the points only
+    labelled = False  # the legend's entries come from the first method with points
     for i, m in enumerate(methods):
         v = np.array([e for _, e in extra[m]], float)
         if v.size == 0:
             note = (empty or {}).get(m, "no success")
             ax.text(i, 0.0, note, ha="center", va="bottom", fontsize=8)
             continue
+        first, labelled = not labelled, True
         ax.boxplot(v, positions=[i], widths=0.5, showfliers=False, medianprops={"color": "k"})
         ax.scatter(
             i + rng.uniform(-0.12, 0.12, v.size),
@@ -208,7 +210,7 @@ def extra_time_figure(
             color="#0072B2",
             alpha=0.8,
             zorder=3,
-            label="case" if i == 0 else None,
+            label="case" if first else None,
         )
         ax.scatter(
             [i],
@@ -217,7 +219,7 @@ def extra_time_figure(
             s=36,
             color="#D55E00",
             zorder=4,
-            label="mean (AET)" if i == 0 else None,
+            label="mean (AET)" if first else None,
         )
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.set_xticks(range(len(methods)), methods)
