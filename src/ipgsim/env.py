@@ -94,7 +94,7 @@ def _jax_started() -> bool:
 
 # Whether this process is a fork of one in which JAX had started: JAX's threads do not
 # survive a fork, and its first computation in such a child deadlocks (gymnasium's
-# AsyncVectorEnv forks by default on Linux). Set in the parent just before a fork, cleared
+# AsyncVectorEnv forks by default on Linux). Set in the parent just before a fork, restored
 # there just after, so only the child keeps it.
 _FORKED_AFTER_JAX = False
 _BEFORE_THIS_FORK: list[bool] = []  # the parent's own flag, restored after each fork

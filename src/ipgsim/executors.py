@@ -340,7 +340,7 @@ def _backfill_access_times(folder: Path) -> None:
     import filelock
 
     try:
-        with filelock.FileLock(folder / ".lockfile", timeout=10):
+        with filelock.FileLock(folder / LOCK_FILE, timeout=10):
             for entry in folder.glob("*-cache"):
                 atime = entry.with_name(entry.name.removesuffix("-cache") + "-atime")
                 if not atime.exists():
