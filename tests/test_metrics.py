@@ -99,6 +99,14 @@ def test_wilson_interval_known_values():
     assert math.isclose(lo, 0.4329, abs_tol=1e-3) and math.isclose(hi, 0.8188, abs_tol=1e-3)
 
 
+def test_wilson_interval_ends_exactly_at_0_and_1_for_none_and_all():
+    """With no (or every) trial a success the interval starts at 0 (ends at 1) exactly, not
+    ~1e-17 off it (rounding of centre - half, which a JSON reader would see)."""
+    for n in (1, 2, 3, 7, 20, 200):
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+        assert wilson_interval(0, n)[1] == pytest.approx(1 - wilson_interval(n, n)[0])
+
+
 def test_obstacle_clearance_by_hand():
     """Each agent (radius 0.4 m) passes closest to a different thing: a circle, a rectangle's
     side, a triangle's apex, the boundary (overlapping it by 0.1 m)."""

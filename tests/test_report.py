@@ -141,6 +141,21 @@ def test_report_names_the_machine_a_bench_ran_on(payload, tmp_path):
     assert "Run on " not in plain
 
 
+def test_report_says_what_a_policy_row_is(payload, tmp_path):
+    """A bench with --policy (or evaluate_policy's result) names the policy, the agent it
+    drove and how the others planned; a bench without one says nothing of policies."""
+    pol = {"ref": "mine.py:to_goal", "label": "mine", "agent": 1, "others": "vanilla"}
+    md = report.write_report({**payload, "policy": pol}, tmp_path / "a")["report"].read_text()
+    assert (
+        "`mine`: your policy (`mine.py:to_goal`) driving agent 1, the others planning with "
+        "`vanilla`." in md.splitlines()
+    )
+    pol = {"label": "p", "agent": 0, "others": None}  # evaluate_policy's: no reference
+    md = report.write_report({**payload, "policy": pol}, tmp_path / "b")["report"].read_text()
+    assert "`p`: your policy driving agent 0, the others as each case has." in md.splitlines()
+    assert "your policy" not in report.write_report(payload, tmp_path / "c")["report"].read_text()
+
+
 def test_report_says_how_the_games_were_solved(payload, tmp_path):
     """The header names the bench's resolved row order; a payload from before it was
     recorded was vectorised."""

@@ -355,12 +355,26 @@ def bench(
         typer.Option(help="Also write a Markdown report with figures into this folder."),
     ] = None,
     row_solves: RowSolvesOption = "auto",
+    policy: Annotated[
+        str | None,
+        typer.Option(
+            help="Also run your policy as a row: 'module:name' or 'file.py:name', a callable "
+            "obs -> [accel, yaw_rate] (NavEnv's observation) or a class making one."
+        ),
+    ] = None,
+    policy_agent: Annotated[int, typer.Option(help="The agent your policy drives.")] = 0,
+    policy_others: Annotated[
+        str, typer.Option(help="How the other agents plan beside your policy.")
+    ] = "ipg",
+    policy_label: Annotated[str, typer.Option(help="Your policy's row in the table.")] = "policy",
 ) -> None:
     """Run methods over narrow-way cases and print the paper's Table I.
 
     With --json, every finished run is also appended to JSON.runs.jsonl (first line: the
     settings); after an interruption the same command with --resume continues from there and
-    gives the same final numbers."""
+    gives the same final numbers. With --policy, your policy drives one agent of every case
+    beside the methods (the others plan with --policy-others); its row's AET is measured
+    against centralized, as the others' are."""
     _setup()
     from ipgsim import experiments, scenarios
     from ipgsim.dataset import versions
@@ -379,6 +393,31 @@ def bench(
         raise UsageError("--methods lists a method twice")
     if resume and json_out is None:
         raise UsageError("--resume needs --json (the runs log next to it is what it continues)")
+    given_policy = [
+        opt
+        for opt, v, default in (
+            ("--policy-agent", policy_agent, 0),
+            ("--policy-others", policy_others, "ipg"),
+            ("--policy-label", policy_label, "policy"),
+        )
+        if v != default
+    ]
+    if policy is None and given_policy:
+        raise UsageError(f"{given_policy[0]} needs --policy")
+    if policy is not None:
+        label = policy_label.strip()
+        if not label or "," in label or label != policy_label:
+            raise UsageError(
+                f"--policy-label must be a name without commas or spaces around it, not "
+                f"{policy_label!r}"
+            )
+        if label in scenarios.PLANNER_NAMES:
+            raise UsageError(f"--policy-label {label!r} is the name of a method; choose another")
+        if policy_others not in scenarios.PLANNER_NAMES:
+            raise UsageError(
+                f"unknown --policy-others {policy_others!r}; valid: "
+                f"{', '.join(scenarios.PLANNER_NAMES)}"
+            )
     given = [opt for opt, v in (("--trials", trials), ("--seed", seed)) if v is not None]
     trials = 200 if trials is None else trials
     seed = 0 if seed is None else seed
@@ -400,6 +439,23 @@ def bench(
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
+    policy_run = None
+    if policy is not None:
+        bad_agent = [sc.name for sc in case_list if not 0 <= policy_agent < sc.n_agents]
+        if bad_agent:
+            n = next(sc.n_agents for sc in case_list if sc.name == bad_agent[0])
+            raise UsageError(
+                f"--policy-agent {policy_agent} is not an agent of case {bad_agent[0]} "
+                f"(agents 0..{n - 1})"
+            )
+        try:  # loads it here once, so that a wrong reference fails before any run
+            policy_sha = experiments.policy_digest(policy)
+        except experiments.PolicyError as e:
+            raise UsageError(str(e)) from None
+        policy_run = experiments.PolicyRun(
+            policy, str(Path.cwd()), policy_agent, policy_others, policy_label
+        )
+    rows_of = [*ms, policy_label] if policy_run else ms  # the table's rows, runs' methods
     for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):
         if v is not None and not (v > 0 and v < float("inf")):
             raise UsageError(f"{opt} must be a positive number of seconds, not {v}")
@@ -444,6 +500,11 @@ def bench(
             "row_solves": rows,
             "case_digest": _case_digest(case_list),
             **_planner_settings(planner),
+            # an edited policy file is another policy: resume refuses it (None: no policy,
+            # as in the logs from before --policy)
+            "policy": (
+                {**_policy_info(policy_run), "source_sha256": policy_sha} if policy_run else None
+            ),
         }
         done = _bench_log(runs_path, settings, resume)
         _ON_ABORT["hint"] = (
@@ -451,24 +512,38 @@ def bench(
         )
     results = []
     t0 = time.perf_counter()
-    if jobs != 1:  # run the missing runs across processes; the loop below then collects them
-        done = _bench_parallel(
-            [(sc, m) for sc in case_list for m in ms], config, limits, done, runs_path, jobs
-        )
-    with _progress() as prog:
-        task = prog.add_task("bench", total=len(case_list) * len(ms))
-        for sc in case_list:
-            for m in ms:
-                r = done.get((sc.name, m))
-                if r is None:
-                    prog.update(task, description=f"{sc.name} {m}")
-                    r = experiments.run_case(sc, m, config, limits)
-                    if runs_path:
-                        _append_run(runs_path, r)
-                results.append(r)
-                prog.advance(task)
+    try:
+        if jobs != 1:  # the missing runs across processes; the loop below then collects them
+            done = _bench_parallel(
+                [(sc, m) for sc in case_list for m in rows_of],
+                config,
+                limits,
+                done,
+                runs_path,
+                jobs,
+                policy_run,
+            )
+        with _progress() as prog:
+            task = prog.add_task("bench", total=len(case_list) * len(rows_of))
+            for sc in case_list:
+                for m in rows_of:
+                    r = done.get((sc.name, m))
+                    if r is None:
+                        prog.update(task, description=f"{sc.name} {m}")
+                        if policy_run and m == policy_run.label:
+                            r = policy_run.run(sc, config, limits)
+                        else:
+                            r = experiments.run_case(sc, m, config, limits)
+                        if runs_path:
+                            _append_run(runs_path, r)
+                    results.append(r)
+                    prog.advance(task)
+    except experiments.PolicyError as e:  # the user's code, not ipgsim's: one line, exit 1
+        hint = _ON_ABORT["hint"]
+        _print_error(f"error: {e}" + (f"; {hint}" if hint else ""))
+        raise typer.Exit(1) from None
     wall = time.perf_counter() - t0
-    tab = experiments.table(results, time_limit, ms)
+    tab = experiments.table(results, time_limit, rows_of)
     _print_table(tab, time_limit, cases == "paper")
     if json_out or report:
         payload = {
@@ -481,7 +556,8 @@ def bench(
             "terminal": terminal,
             "row_solves": rows,
             "methods": tab,
-            "by_time_limit": {f"{t:g}": experiments.table(results, t, ms) for t in limits},
+            "by_time_limit": {f"{t:g}": experiments.table(results, t, rows_of) for t in limits},
+            **({"policy": _policy_info(policy_run)} if policy_run else {}),
             "runs": [r.to_dict() for r in results],
             "wall_s": wall,
             "environment": versions(),  # outcomes agree to the bit only on a like machine
@@ -536,8 +612,21 @@ def report(
     _write_report(payload, out, payload.get("cases") == "paper")
 
 
-def _bench_parallel(pairs, config, limits, done: dict, runs_path: Path | None, jobs: int) -> dict:
-    """``bench --jobs``: the runs not in ``done``, on ``jobs`` worker processes."""
+def _policy_info(policy_run) -> dict[str, object]:
+    """How a bench's JSON and runs log describe ``--policy``."""
+    return {
+        "ref": policy_run.ref,
+        "label": policy_run.label,
+        "agent": policy_run.agent,
+        "others": policy_run.others,
+    }
+
+
+def _bench_parallel(
+    pairs, config, limits, done: dict, runs_path: Path | None, jobs: int, policy_run=None
+) -> dict:
+    """``bench --jobs``: the runs not in ``done``, on ``jobs`` worker processes (each loads
+    ``policy_run``'s policy from its reference)."""
     from ipgsim.dataset import DatasetError, open_executor, run_cases
 
     todo = [(sc, m) for sc, m in pairs if (sc.name, m) not in done]
@@ -553,7 +642,8 @@ def _bench_parallel(pairs, config, limits, done: dict, runs_path: Path | None, j
 
         try:
             with open_executor(jobs) as ex:
-                return {**done, **run_cases(todo, config, limits, ex, on_result=record)}
+                ran = run_cases(todo, config, limits, ex, on_result=record, policy=policy_run)
+                return {**done, **ran}
         except DatasetError as e:
             raise UsageError(str(e)) from None
 

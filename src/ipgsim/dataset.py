@@ -933,12 +933,18 @@ class CaseTask:
     pairs: tuple[tuple[Scenario, str], ...]
     config: SimConfig
     time_limits: tuple[float, ...]
+    policy: Any = None  # an ipgsim.experiments.PolicyRun: its label's runs are the policy's
 
 
 def run_case_task(task: CaseTask) -> list:
     from ipgsim.experiments import run_case
 
-    return [run_case(sc, m, task.config, task.time_limits) for sc, m in task.pairs]
+    def one(sc: Scenario, m: str):
+        if task.policy is not None and m == task.policy.label:
+            return task.policy.run(sc, task.config, task.time_limits)
+        return run_case(sc, m, task.config, task.time_limits)
+
+    return [one(sc, m) for sc, m in task.pairs]
 
 
 def run_cases(
@@ -947,14 +953,17 @@ def run_cases(
     time_limits: Sequence[float],
     executor: Executor | None = None,
     on_result: Callable[[Any], None] | None = None,
+    policy: Any = None,
 ) -> dict[tuple[str, str], Any]:
     """Run ``(case, method)`` pairs on ``executor`` (several per task); returns their
     :class:`ipgsim.experiments.CaseResult` by ``(case name, method)``, the same whichever
-    executor ran them. ``on_result`` sees each result as it arrives."""
+    executor ran them. ``on_result`` sees each result as it arrives. With ``policy`` (an
+    :class:`ipgsim.experiments.PolicyRun`), the pairs whose method is its label run it; each
+    worker loads it from its reference."""
     executor = executor or SerialExecutor()
     per_task = 1 if executor.workers <= 1 else max(1, len(pairs) // (4 * executor.workers))
     tasks = [
-        CaseTask(tuple(pairs[i : i + per_task]), config, tuple(time_limits))
+        CaseTask(tuple(pairs[i : i + per_task]), config, tuple(time_limits), policy)
         for i in range(0, len(pairs), per_task)
     ]
     out = {}

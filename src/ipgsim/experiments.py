@@ -12,11 +12,16 @@ to it (:func:`table`).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import importlib
+import importlib.util
 import logging
 import math
+import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -201,6 +206,120 @@ def table(
 Policy = Callable[[np.ndarray], Any]
 
 
+class PolicyError(Exception):
+    """A policy could not be loaded by reference, or failed during a run (the message is one
+    line that names the case and time; the policy's own exception is chained as the cause)."""
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return type(e).__name__ + (f": {text.splitlines()[0]}" if text else "")
+
+
+def _source_file(obj: Any) -> str | None:
+    mod = sys.modules.get(getattr(obj, "__module__", None) or "")
+    return getattr(mod, "__file__", None)
+
+
+def load_policy(ref: str, root: str | Path | None = None) -> Policy:
+    """The policy that ``ref`` names: ``"package.module:name"`` or ``"path/to/file.py:name"``
+    (``name`` may be dotted: ``module:holder.policy``). Module names and relative paths are
+    found from ``root`` (default: the working folder) as well as on ``sys.path``, and a file
+    can import the modules beside it, as a script can. A class is
+    instantiated with no arguments, afresh on every call, so that each case gets a policy of
+    its own; any other callable (a function, an object with ``__call__``) is the policy
+    itself. Raises :class:`PolicyError` with one line saying what is wrong."""
+    root_dir = Path(root) if root is not None else Path.cwd()
+    where, sep, name = str(ref).rpartition(":")
+    if not sep or not where.strip() or not name.strip():
+        raise PolicyError(
+            f"policy {ref!r} is not 'module:name' or 'file.py:name' (e.g. 'my_policies:to_goal')"
+        )
+    if where.endswith(".py") or "/" in where:
+        path = (root_dir / where).resolve()
+        if not path.is_file():
+            raise PolicyError(f"policy file {where} does not exist (looked for {path})")
+        # one module per file, whatever name it is loaded under: loading again reuses it
+        mod_name = "_ipgsim_policy_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
+        module = sys.modules.get(mod_name)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(mod_name, path)
+            if spec is None or spec.loader is None:
+                raise PolicyError(f"policy file {where} cannot be imported as Python")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[mod_name] = module  # before running it: dataclasses look it up
+            if str(path.parent) not in sys.path:  # its neighbours import, as for a script
+                sys.path.append(str(path.parent))
+            try:
+                spec.loader.exec_module(module)
+            except Exception as e:
+                del sys.modules[mod_name]
+                raise PolicyError(f"importing policy file {where} failed: {_one_line(e)}") from e
+    else:
+        if str(root_dir.resolve()) not in sys.path:  # as `python -m` finds the working folder
+            sys.path.append(str(root_dir.resolve()))
+        try:
+            module = importlib.import_module(where)
+        except ModuleNotFoundError as e:
+            if e.name and (where == e.name or where.startswith(e.name + ".")):
+                raise PolicyError(
+                    f"cannot import policy module {where!r}: no module {e.name!r} on the "
+                    f"path or in {root_dir}"
+                ) from e
+            raise PolicyError(f"importing policy module {where!r} failed: {e}") from e
+        except Exception as e:
+            raise PolicyError(f"importing policy module {where!r} failed: {_one_line(e)}") from e
+    obj: Any = module
+    for part in name.split("."):
+        if not hasattr(obj, part):
+            raise PolicyError(f"{where} has no {name!r} (policy {ref!r})")
+        obj = getattr(obj, part)
+    if isinstance(obj, type):
+        try:
+            obj = obj()
+        except Exception as e:
+            raise PolicyError(
+                f"making a policy from class {name} ({ref!r}) with no arguments failed: "
+                f"{_one_line(e)}"
+            ) from e
+    if not callable(obj):
+        raise PolicyError(
+            f"{ref!r} is a {type(obj).__name__}, not a policy (a callable obs -> [accel, "
+            "yaw_rate], or a class whose instances are)"
+        )
+    return obj
+
+
+def policy_digest(ref: str, root: str | Path | None = None) -> str | None:
+    """sha256 of the source file that defines the policy ``ref`` names (None where there is
+    none, e.g. a built-in), so that a resumed bench can tell an edited policy."""
+    obj = load_policy(ref, root)
+    src = _source_file(obj) or _source_file(type(obj))
+    if src is None or not Path(src).is_file():
+        return None
+    return hashlib.sha256(Path(src).read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class PolicyRun:
+    """A policy by reference (see :func:`load_policy`) and how it takes part in a bench: it
+    drives ``agent``, the others plan with ``others``, and its runs are the method
+    ``label``. Small and picklable, so worker processes load the policy themselves."""
+
+    ref: str
+    root: str
+    agent: int = 0
+    others: str | None = "ipg"
+    label: str = "policy"
+
+    def run(self, scenario: Scenario, config: SimConfig, time_limits: Sequence[float]):
+        """One case with a freshly loaded policy: :func:`run_policy_case`'s CaseResult."""
+        policy = load_policy(self.ref, self.root)
+        return run_policy_case(
+            scenario, policy, self.agent, self.others, config, time_limits, self.label
+        )[0]
+
+
 def run_policy_case(
     scenario: Scenario,
     policy: Policy,
@@ -223,11 +342,13 @@ def run_policy_case(
     largest of ``time_limits``); once your agent has arrived (within ``arrive_tol`` of its
     goal) it brakes to a stop there, as an arrived agent of :class:`ipgsim.env.ParallelNavEnv`
     does, and the policy is no longer called (``brake_on_arrival=False``: it is, to the end).
+    A policy that raises, or returns anything but two finite numbers, ends the run with a
+    :class:`PolicyError` naming the case and the time.
     """
     from ipgsim.env import observation
     from ipgsim.metrics import goal_distances
     from ipgsim.planners import brake_accel
-    from ipgsim.sim import ClosedLoop
+    from ipgsim.sim import ClosedLoop, external_control
 
     if others is not None:
         scenario = scenario.with_method(others)
@@ -245,7 +366,15 @@ def run_policy_case(
         if arrived and brake_on_arrival:
             u = np.array([brake_accel(loop.x[agent, 3], p, ts), 0.0])
         else:
-            u = policy(observation(loop.x, goals, loop.vis[agent], agent))
+            when = f"at t = {loop.k * ts:.1f} s of case {scenario.name}"
+            try:
+                u = policy(observation(loop.x, goals, loop.vis[agent], agent))
+            except Exception as e:
+                raise PolicyError(f"policy {label!r} raised {_one_line(e)} {when}") from e
+            try:
+                u = external_control(u, f"policy {label!r}")
+            except ValueError as e:
+                raise PolicyError(f"{e} {when}") from None
         loop.step({agent: u})
     ep = loop.episode()
     ep.wall_s = time.perf_counter() - t0

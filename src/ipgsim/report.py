@@ -311,6 +311,19 @@ def _machine_md(env: Any) -> list[str]:
     return ["", f"Run on {cpu}; {soft}. Knife-edge cases can change outcome on another CPU."]
 
 
+def _policy_md(policy: Any) -> list[str]:
+    """The line saying what a policy row is (``bench --policy``, ``evaluate_policy``)."""
+    if not isinstance(policy, Mapping) or "label" not in policy:
+        return []
+    ref = f" (`{policy['ref']}`)" if policy.get("ref") else ""
+    others = policy.get("others")
+    beside = f"the others planning with `{others}`" if others else "the others as each case has"
+    return [
+        "",
+        f"`{policy['label']}`: your policy{ref} driving agent {policy.get('agent', 0)}, {beside}.",
+    ]
+
+
 def write_report(
     payload: Mapping[str, Any],
     out: str | Path,
@@ -346,6 +359,7 @@ def write_report(
         f"{payload.get('terminal', 'constraint')}; a step's games solved "
         f"{_ROWS_MD.get(payload.get('row_solves', 'vmap'), payload.get('row_solves'))}.",
         *_machine_md(payload.get("environment")),
+        *_policy_md(payload.get("policy")),
         "",
         "Success: the sum of the agents' distances to their goals drops below 1.0 m. "
         "Collision: two bodies, or a body and an obstacle or the boundary, overlap by more than "

@@ -160,6 +160,21 @@ class Episode:
         return o
 
 
+def external_control(value: Any, who: str = "the agent") -> np.ndarray:
+    """An outside control ``[accel m/s^2, yaw_rate rad/s]`` as a ``(2,)`` float array, or a
+    ValueError naming ``who`` when it is not two finite numbers."""
+    try:
+        u = np.asarray(value, float)
+    except (TypeError, ValueError):
+        u = None
+    if u is None or u.shape != (2,):
+        shape = "" if u is None else f", not an array of shape {u.shape}"
+        raise ValueError(f"the control of {who} must be 2 numbers [accel, yaw_rate]{shape}")
+    if not np.isfinite(u).all():
+        raise ValueError(f"the control of {who} must be finite numbers, not {u}")
+    return u
+
+
 class ClosedLoop:
     """One closed-loop run, a step at a time: what :func:`run` does, and what the
     environments of :mod:`ipgsim.env` drive.
@@ -303,21 +318,7 @@ class ClosedLoop:
         missing = [i for i in self.external if i not in given]
         if missing:
             raise ValueError(f"no control given for external agent(s) {missing}")
-        out = {}
-        for i in self.external:
-            try:
-                ui = np.asarray(given[i], float)
-            except (TypeError, ValueError):
-                ui = None
-            if ui is None or ui.shape != (2,):
-                shape = "" if ui is None else f", not an array of shape {ui.shape}"
-                raise ValueError(
-                    f"the control of {self._name(i)} must be 2 numbers [accel, yaw_rate]{shape}"
-                )
-            if not np.isfinite(ui).all():
-                raise ValueError(f"the control of {self._name(i)} must be finite numbers, not {ui}")
-            out[i] = ui
-        return out
+        return {i: external_control(given[i], self._name(i)) for i in self.external}
 
     @property
     def finished(self) -> bool:

@@ -1,0 +1,255 @@
+"""Your policy as a row of Table I from the command line: ``ipgsim bench --policy REF``.
+
+A policy is named by reference (``module:name`` or ``file.py:name``) so that every worker
+process loads it itself; the checks below compare the CLI's rows with
+:func:`ipgsim.experiments.evaluate_policy` run in this process on the same cases, and the
+rows of one worker with those of two."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from ipgsim import cli, experiments
+from ipgsim.experiments import PolicyError, load_policy, policy_digest
+from ipgsim.scenarios import random_narrow_way
+from ipgsim.sim import SimConfig
+
+IPGSIM = Path(sys.executable).with_name("ipgsim")
+
+POLICIES = '''
+import numpy as np
+from policy_helpers import GAIN  # a module beside this file, as a script would import it
+
+
+def to_goal(obs):
+    """Steer at the goal, at up to 1 m/s, blind to everything else."""
+    px, py, th, v, gx, gy = obs[:6]
+    err = (np.arctan2(gy - py, gx - px) - th + np.pi) % (2 * np.pi) - np.pi
+    speed = min(1.0, float(np.hypot(gx - px, gy - py)))
+    return [np.clip(GAIN * (speed - v), -1, 1), np.clip(GAIN * err, -1, 1)]
+
+
+class Counting:
+    made = 0
+
+    def __init__(self):
+        Counting.made += 1
+        self.calls = 0
+
+    def __call__(self, obs):
+        self.calls += 1
+        return to_goal(obs)
+
+
+class Zoo:
+    go = staticmethod(to_goal)
+
+
+NOT_A_POLICY = 3
+
+
+class NeedsArgs:
+    def __init__(self, gain):
+        self.gain = gain
+
+
+def broken(obs):
+    if obs[3] > 0.2:  # once it is moving
+        raise KeyError("lost\\nmore lines")
+    return [1.0, 0.0]
+
+
+def wrong_shape(obs):
+    return [1.0, 0.0, 0.0]
+'''
+
+
+@pytest.fixture
+def policy_dir(tmp_path: Path) -> Path:
+    d = tmp_path / "mine"
+    d.mkdir()
+    (d / "policy_helpers.py").write_text("GAIN = 2.0\n")
+    (d / "pols.py").write_text(textwrap.dedent(POLICIES))
+    # a message of two lines: the error shows its first
+    (d / "raises_on_import.py").write_text("raise RuntimeError('no licence\\nsee the log')\n")
+    return d
+
+
+def test_a_policy_is_found_by_module_or_file_and_a_class_made_afresh(policy_dir, monkeypatch):
+    monkeypatch.syspath_prepend(str(policy_dir))  # only so that this process can look inside
+    by_file = load_policy("pols.py:to_goal", policy_dir)
+    by_module = load_policy("pols:to_goal", policy_dir)
+    obs = [0.0, 0.0, 0.0, 0.0, 1.0, 1.0]
+    assert by_file(obs) == pytest.approx(by_module(obs))
+    # by hand: 45 degrees to the goal, at rest, goal farther than 1 m: full throttle and turn
+    assert by_module(obs) == pytest.approx([1.0, 1.0])
+    made = sys.modules["pols"].Counting.made
+    a, b = load_policy("pols:Counting", policy_dir), load_policy("pols:Counting", policy_dir)
+    assert a is not b and type(a).made == made + 2 and a.calls == 0
+    assert load_policy("pols:Zoo.go", policy_dir) is by_module  # a dotted name
+    # the file's one module is reused whatever the working folder: not imported twice
+    assert load_policy(str(policy_dir / "pols.py") + ":to_goal", "/") is by_file
+    digest = policy_digest("pols.py:to_goal", policy_dir)
+    assert digest is not None and len(digest) == 64
+    assert policy_digest("pols:Counting", policy_dir) == policy_digest("pols:to_goal", policy_dir)
+
+
+@pytest.mark.parametrize(
+    ("ref", "says"),
+    [
+        ("pols", "policy 'pols' is not 'module:name' or 'file.py:name'"),
+        (":to_goal", "is not 'module:name'"),
+        ("no_such_module:f", "cannot import policy module 'no_such_module': no module"),
+        ("nofile.py:f", "policy file nofile.py does not exist"),
+        ("pols:nothing", "pols has no 'nothing' (policy 'pols:nothing')"),
+        ("pols:NOT_A_POLICY", "'pols:NOT_A_POLICY' is a int, not a policy"),
+        ("pols:NeedsArgs", "making a policy from class NeedsArgs"),
+        ("raises_on_import:f", "module 'raises_on_import' failed: RuntimeError: no licence"),
+        ("raises_on_import.py:f", "file raises_on_import.py failed: RuntimeError: no licence"),
+    ],
+)
+def test_a_wrong_reference_is_one_line(policy_dir, ref, says):
+    with pytest.raises(PolicyError) as e:
+        load_policy(ref, policy_dir)
+    assert says in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_policy_that_fails_during_a_run_is_named_with_case_and_time(policy_dir):
+    sc = random_narrow_way(1, 0)[0]
+    config = SimConfig(max_time=2.0)
+    with pytest.raises(PolicyError, match=r"^policy 'mine' raised KeyError: 'lost\\nmore") as e:
+        experiments.run_policy_case(
+            sc, load_policy("pols.py:broken", policy_dir), config=config, label="mine"
+        )
+    assert f"s of case {sc.name}" in str(e.value) and isinstance(e.value.__cause__, KeyError)
+    with pytest.raises(PolicyError, match=r"must be 2 numbers \[accel, yaw_rate\], not an array"):
+        experiments.run_policy_case(
+            sc, load_policy("pols.py:wrong_shape", policy_dir), config=config
+        )
+
+
+def _bench(cwd: Path, json_out: Path, *extra: str, cache: Path) -> tuple[int, str]:
+    p = subprocess.run(
+        [
+            str(IPGSIM),
+            *("bench", "--cases", "random", "--trials", "2", "--seed", "3"),
+            *("--methods", "centralized", "--time-limit", "3", "--max-time", "3"),
+            *("--policy", "pols.py:Counting", "--policy-label", "mine", "--json", str(json_out)),
+            *extra,
+        ],
+        cwd=cwd,
+        env={**os.environ, "IPGSIM_CACHE": str(cache)},
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    return p.returncode, p.stderr
+
+
+def _runs(path: Path) -> list[dict]:
+    runs = json.loads(path.read_text())["runs"]
+    for r in runs:
+        r.pop("wall_s")
+    return runs
+
+
+def test_bench_policy_row_is_evaluate_policys_on_any_number_of_workers(
+    policy_dir, tmp_path, jax_cache, monkeypatch
+):
+    """The CLI's policy row (run from the policy's folder, by a relative file reference) is
+    the one evaluate_policy gives in this process, run for run, with one worker process or
+    two (each loading the policy itself); the JSON says which policy it was."""
+    one, two = tmp_path / "one.json", tmp_path / "two.json"
+    code, err = _bench(policy_dir, one, cache=jax_cache)
+    assert code == 0, err
+    code, err = _bench(policy_dir, two, "--jobs", "2", cache=jax_cache)
+    assert code == 0, err
+    assert _runs(one) == _runs(two)
+    d = json.loads(one.read_text())
+    assert d["policy"] == {"ref": "pols.py:Counting", "label": "mine", "agent": 0, "others": "ipg"}
+    assert list(d["methods"]) == ["centralized", "mine"]
+
+    monkeypatch.syspath_prepend(str(policy_dir))
+    cases = random_narrow_way(2, 3)
+    want = experiments.evaluate_policy(
+        load_policy("pols:Counting", policy_dir), cases, time_limit=3.0, label="mine"
+    )
+    for r in want["runs"]:
+        r.pop("wall_s")
+    order = {(r["case"], r["method"]): r for r in want["runs"]}
+    assert _runs(one) == [order[(r["case"], r["method"])] for r in _runs(one)]
+    for k in ("success", "deadlock", "collision", "aet_s"):
+        assert d["methods"]["mine"][k] == want["methods"]["mine"][k]
+
+
+def test_bench_policy_options_are_checked_before_any_run(policy_dir, monkeypatch, capsys):
+    monkeypatch.chdir(policy_dir)
+    monkeypatch.setenv("IPGSIM_CACHE", "")
+    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    base = [
+        "bench",
+        "--cases",
+        "random",
+        "--trials",
+        "1",
+        "--methods",
+        "ignore",
+        "--json",
+        "r.json",
+    ]
+    for extra, says in [
+        (["--policy-agent", "1"], "error: --policy-agent needs --policy"),
+        (["--policy", "pols:nothing"], "error: pols has no 'nothing'"),
+        (["--policy", "pols:to_goal", "--policy-agent", "2"], "--policy-agent 2 is not an agent"),
+        (["--policy", "pols:to_goal", "--policy-label", "ipg"], "'ipg' is the name of a method"),
+        (["--policy", "pols:to_goal", "--policy-label", "a,b"], "--policy-label must be a name"),
+        (["--policy", "pols:to_goal", "--policy-others", "x"], "unknown --policy-others 'x'"),
+    ]:
+        monkeypatch.setattr(sys, "argv", ["ipgsim", *base, *extra])
+        with pytest.raises(SystemExit) as e:
+            cli.main()
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+        assert not Path("r.json").exists() and not Path("r.json.runs.jsonl").exists()
+
+
+def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
+    policy_dir, monkeypatch, capsys
+):
+    """The policy's own error is the user's, not ipgsim's: one line naming the case and the
+    time, exit 1, and the runs finished before it kept for --resume. An edited policy file
+    is another policy: --resume refuses to mix their runs."""
+    monkeypatch.chdir(policy_dir)
+    monkeypatch.setenv("IPGSIM_CACHE", "")
+    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    argv = [
+        *("bench", "--cases", "random", "--trials", "2", "--methods", "ignore"),
+        *("--time-limit", "2", "--max-time", "2", "--policy", "pols.py:broken"),
+        *("--policy-others", "ignore", "--json", "r.json"),
+    ]
+    monkeypatch.setattr(sys, "argv", ["ipgsim", *argv])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    err = capsys.readouterr().err
+    assert e.value.code == 1, err
+    last = err.strip().splitlines()[-1]  # after the progress bar's last state
+    assert last.startswith("error: policy 'policy' raised KeyError: 'lost")
+    assert "of case narrow_way_s0_0000; finished runs are kept in" in last
+    assert "Traceback" not in err
+    log = Path("r.json.runs.jsonl").read_text().splitlines()
+    assert json.loads(log[0])["bench_settings"]["policy"]["ref"] == "pols.py:broken"
+    assert [json.loads(x)["method"] for x in log[1:]] == ["ignore"] and not Path("r.json").exists()
+
+    Path("pols.py").write_text(Path("pols.py").read_text() + "\n# fixed\n")
+    monkeypatch.setattr(sys, "argv", ["ipgsim", *argv, "--resume"])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "was recorded with other settings (policy" in err, err
