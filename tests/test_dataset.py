@@ -583,3 +583,74 @@ def test_a_family_name_wins_over_a_file_of_that_name(tmp_path, monkeypatch):
     (tmp_path / "narrow_way").write_text("my notes, not a scenario\n")
     spec = spec_from_options("narrow_way", 1, 0, "ipg", 1)
     assert spec.base is None and spec.scenario == "narrow_way"
+
+
+def test_a_datasets_episode_loads_back_as_the_run_that_made_it(tmp_path, monkeypatch, capsys):
+    """``load_episode`` gives the run the dataset recorded: its states and controls bit for
+    bit, the visibility the closed loop computed (recomputed from the states), the outcome
+    the episode table records; it reads the episode by case id or case name. ``ipgsim plot
+    DATASET --episode`` draws it, legend without the plans a dataset does not record; wrong
+    picks are one line, exit 2, and leave no file."""
+    from ipgsim import cli, viz
+    from ipgsim.dataset import load_episode
+    from ipgsim.sim import run
+
+    spec = DatasetSpec(
+        "narrow_way", count=3, seed=2, methods=("ipg", "ignore"), batch=2, time_limit=1.5
+    )
+    out = tmp_path / "ds"
+    generate(spec, out)
+    episodes, _ = load_dataset(out)
+    for k, method in ((2, "ignore"), (1, "ipg")):  # the second shard's case, the first's
+        ep = load_episode(out, k, method)
+        direct = run(spec.case(k).with_method(method), dataclasses.replace(spec.sim, max_time=None))
+        assert np.array_equal(ep.states, direct.states)
+        assert np.array_equal(ep.controls, direct.controls)
+        assert np.array_equal(ep.visible, direct.visible)
+        assert ep.plans is None and ep.predictions is None and (ep.iterations == -1).all()
+        row = next(r for r in episodes.to_pylist() if r["case_id"] == k and r["method"] == method)
+        assert ep.outcome().status == row["status"] == ep.info["status"]
+        assert list(ep.scenario.planners) == [method] * 2 and ep.info["case_id"] == k
+        by_name = load_episode(out, f"narrow_way_s2_{k:04d}", method)
+        assert np.array_equal(by_name.states, ep.states)
+    assert not direct.visible.all()  # the check above compared some unseen agent too
+    labels = [h.get_label() for h in viz.legend_handles(ep)]
+    assert "past path" in labels and not any("plan" in x or "prediction" in x for x in labels)
+    for args, says in [
+        ((out, 1), "holds the methods ipg, ignore; name one"),
+        ((out, 3, "ipg"), "no episode 3 of ipg in"),
+        ((out, "narrow_way_s9_0001", "ipg"), "no episode 'narrow_way_s9_0001' in"),
+        ((out, 0, "brake"), "holds no method 'brake'"),
+        ((tmp_path, 0, "ipg"), "no manifest.json; not a dataset folder"),
+    ]:
+        with pytest.raises(DatasetError, match=re.escape(says)):
+            load_episode(*args)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("IPGSIM_CACHE", "")
+    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+
+    def plot(*args: str) -> tuple[int, str]:
+        monkeypatch.setattr(sys, "argv", ["ipgsim", "plot", *args])
+        with pytest.raises(SystemExit) as e:
+            cli.main()
+            sys.exit(0)
+        return e.value.code, capsys.readouterr().err
+
+    code, err = plot("ds", "--episode", "2", "--method", "ignore", "--agent", "1")
+    assert code == 0, err
+    assert (tmp_path / "narrow_way_s2_0002-ignore.png").stat().st_size > 10_000
+    for args, says in [
+        (["ds"], "error: ds is a dataset; pick an episode with --episode"),
+        (["ds", "--episode", "x", "--method", "ipg"], "error: no episode 'x' in ds"),
+        (["ds", "--episode", "1"], "error: ds holds the methods ipg, ignore; name one"),
+        (["nothing", "--episode", "1"], "error: --episode picks from a dataset; nothing is not"),
+    ]:
+        code, err = plot(*args)
+        assert code == 2 and err.startswith(says) and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["narrow_way_s2_0002-ignore.png"]
+    # a damaged shard is refused, not drawn
+    shard = sorted(out.glob("trajectories-*ignore*"))[0]
+    shard.write_bytes(shard.read_bytes()[:-10])
+    with pytest.raises(DatasetError, match="is missing or corrupt"):
+        load_episode(out, 0, "ignore")

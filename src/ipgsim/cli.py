@@ -1226,14 +1226,29 @@ def _parse_times(text: str, end: float) -> list[float]:
 @app.command()
 def plot(
     run_dir: Annotated[
-        Path, typer.Argument(help="A run folder written by ipgsim run, demo or sweep.")
+        Path,
+        typer.Argument(
+            help="A run folder written by ipgsim run, demo or sweep, or a dataset folder "
+            "written by ipgsim generate (with --episode)."
+        ),
     ],
     out: Annotated[
         Path | None,
         typer.Option(
             help="The file to write: .png, .pdf or .svg for panels, .gif or .mp4 for an "
-            "animation (default RUN_DIR/plot.png)."
+            "animation (default RUN_DIR/plot.png; for a dataset's episode, "
+            "CASE_NAME-METHOD.png here)."
         ),
+    ] = None,
+    episode: Annotated[
+        str | None,
+        typer.Option(
+            help="A dataset's episode: its case id (17) or case name (narrow_way_s0_0017)."
+        ),
+    ] = None,
+    method: Annotated[
+        str | None,
+        typer.Option(help="The dataset's method to draw (needed where it holds several)."),
     ] = None,
     times: Annotated[
         str | None,
@@ -1263,16 +1278,35 @@ def plot(
     force: Annotated[bool, typer.Option(help="Overwrite an existing --out file.")] = False,
 ) -> None:
     """Draw a recorded run again: panels at chosen times, one agent's planner view, or an
-    animation (past paths solid, own plans dark dotted, predictions light dotted)."""
+    animation (past paths solid, own plans dark dotted, predictions light dotted).
+
+    A dataset's episode (ipgsim generate records no plans) shows the paths, and with
+    --agent what that agent saw."""
     _setup()
-    from ipgsim import io, viz
+    from ipgsim import dataset, io, viz
 
     if prediction_colors not in ("predicted", "predictor"):
         raise UsageError(
             f"--prediction-colors must be predicted or predictor, not {prediction_colors!r}"
         )
+    is_dataset = (run_dir / dataset.MANIFEST).is_file()
+    if is_dataset and episode is None:
+        raise UsageError(
+            f"{run_dir} is a dataset; pick an episode with --episode (a case id or name)"
+        )
+    if not is_dataset:
+        for opt, v in (("--episode", episode), ("--method", method)):
+            if v is not None:
+                raise UsageError(f"{opt} picks from a dataset; {run_dir} is not a dataset folder")
+    ep = None
+    if is_dataset:
+        try:
+            ep = dataset.load_episode(run_dir, episode, method)
+        except dataset.DatasetError as e:
+            raise UsageError(str(e)) from None
     given = out is not None
-    out = out if given else run_dir / "plot.png"
+    if out is None:  # not into a dataset's folder: its files are its manifest's
+        out = Path(f"{ep.scenario.name}-{ep.info['method']}.png") if ep else run_dir / "plot.png"
     suffix = out.suffix.lower()
     if suffix not in PLOT_PANELS + PLOT_ANIMATIONS:
         raise UsageError(
@@ -1282,10 +1316,11 @@ def plot(
         raise UsageError(f"--dpi must be between 10 and 1200, not {dpi:g}")
     if suffix in PLOT_ANIMATIONS and times is not None:
         raise UsageError("--times chooses panels; an animation (.gif, .mp4) shows every step")
-    try:
-        ep = io.load_run(run_dir)
-    except io.RunFolderError as e:
-        raise UsageError(str(e)) from None
+    if ep is None:
+        try:
+            ep = io.load_run(run_dir)
+        except io.RunFolderError as e:
+            raise UsageError(str(e)) from None
     n = ep.scenario.n_agents
     if agent is not None and not 0 <= agent < n:
         raise UsageError(f"--agent must be an agent index in 0..{n - 1}, not {agent}")

@@ -37,6 +37,9 @@ byte-identical shards; they are in the manifest.
 ``case_id`` order; ``scenario`` is the case name (``<scenario>_s<S>_<k:04d>``) and ``seed``
 the ``case_seed``, so ``(scenario, method)`` joins with ``(case_name, method)``.
 
+:func:`load_dataset` reads a dataset back as two tables, :func:`load_episode` one episode as
+an :class:`~ipgsim.sim.Episode` (for :mod:`ipgsim.viz`: ``ipgsim plot DIR --episode K``).
+
 ``manifest.json``: ``format``, ``format_version``, the dataset's definition (``scenario``,
 ``family_version`` (raised when a family's seeds start giving other cases), ``options``,
 ``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``,
@@ -849,6 +852,130 @@ def load_dataset(out: str | Path, verify: bool = True) -> tuple[pa.Table, pa.Tab
     if not eps:
         return EPISODE_SCHEMA.empty_table(), io.TRAJECTORY_SCHEMA.empty_table()
     return pa.concat_tables(eps), pa.concat_tables(trs)
+
+
+def load_episode(
+    out: str | Path, case: int | str, method: str | None = None, verify: bool = True
+) -> Episode:
+    """One episode of the dataset in ``out`` as an :class:`~ipgsim.sim.Episode`, for
+    :mod:`ipgsim.viz` (``ipgsim plot DATASET --episode``) and :mod:`ipgsim.metrics`.
+
+    ``case`` is the episode's ``case_id`` (an int, or a string of digits) or its
+    ``case_name`` (``narrow_way_s0_0017``); ``method`` may be left out when the dataset has
+    one. Only that episode's shard is read (``verify``: its two files' sha256 checked
+    first). The scenario comes from the row's ``scenario_yaml``, states and controls from the
+    trajectories, the outcome rules from the dataset's simulation settings, ``failure`` from
+    the row; ``visible`` is computed again from the states by the scenario's perception, the
+    rule the run itself applied. A dataset records neither plans nor per-step solver figures:
+    ``plans`` and ``predictions`` are None, ``iterations`` is -1 and ``violation``, ``cost``
+    and ``solve_ms`` NaN throughout. ``info``: ``method``, ``seed`` (the case's), ``case_id``,
+    ``dataset`` (the folder) and ``status`` (as the episode table records it). Raises
+    :class:`DatasetError` (one line) for an unknown episode or method and for damaged files.
+    """
+    from ipgsim.metrics import OutcomeRules
+    from ipgsim.perception import visibility
+
+    out = Path(out)
+    try:
+        m = read_manifest(out)
+    except ValueError as e:
+        raise DatasetError(f"{out}: {MANIFEST} cannot be read ({e})") from None
+    if m is None:
+        raise DatasetError(f"{out}: no {MANIFEST}; not a dataset folder")
+    methods = list(m.get("methods") or [])
+    if method is None:
+        if len(methods) != 1:
+            raise DatasetError(f"{out} holds the methods {', '.join(methods)}; name one (--method)")
+        method = methods[0]
+    elif method not in methods:
+        raise DatasetError(f"{out} holds no method {method!r}; it holds {', '.join(methods)}")
+    name = str(case).strip()
+    prefix = f"{m.get('scenario')}_s{m.get('seed')}_"
+    if isinstance(case, int | np.integer) or name.isdigit():
+        k = int(name)
+    elif name.startswith(prefix) and name[len(prefix) :].isdigit():
+        k = int(name[len(prefix) :])
+    else:
+        raise DatasetError(
+            f"no episode {name!r} in {out}: give a case id (0..{m.get('count', 0) - 1}) or a "
+            f"case name such as {prefix}0000"
+        )
+    shard = next(
+        (e for e in m["shards"] if e["method"] == method and e["first"] <= k <= e["last"]), None
+    )
+    if shard is None:
+        count = int(m.get("count", 0))
+        why = (
+            f"case ids run 0..{count - 1}"
+            if not 0 <= k < count
+            else "its shard is not finished yet ('ipgsim generate ... --resume' completes it)"
+        )
+        raise DatasetError(f"no episode {k} of {method} in {out}: {why}")
+    if verify and not _verified(out, shard):
+        raise DatasetError(f"{out}: shard {shard['name']} is missing or corrupt")
+    try:
+        eps = pq.read_table(out / shard["episodes"]["file"])
+        trs = pq.read_table(out / shard["trajectories"]["file"])
+    except (OSError, pa.ArrowException) as e:
+        raise DatasetError(f"{out}: shard {shard['name']} cannot be read ({e})") from None
+    rows = [r for r in eps.to_pylist() if r["case_id"] == k]
+    if len(rows) != 1:
+        raise DatasetError(f"{out}: shard {shard['name']} holds {len(rows)} rows of case {k}")
+    row = rows[0]
+    try:
+        sc = io.scenario_from_data(yaml.safe_load(row["scenario_yaml"]))
+        rules = OutcomeRules(**m["definition"]["sim"]["rules"])
+    except (ScenarioError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
+        raise DatasetError(f"{out}: case {k} cannot be rebuilt ({e})") from None
+    mine = trs.filter(pa.compute.equal(trs.column("scenario"), row["case_name"]))
+    n, k1 = sc.n_agents, int(row["n_steps"]) + 1
+    step = mine.column("step").to_numpy()
+    agent = mine.column("agent").to_numpy()
+    cover = np.zeros((k1, n), int)
+    if len(step) and (step.min() < 0 or step.max() >= k1 or agent.min() < 0 or agent.max() >= n):
+        cover = None
+    else:
+        np.add.at(cover, (step, agent), 1)
+    if cover is None or not (cover == 1).all():
+        raise DatasetError(
+            f"{out}: the trajectories of {row['case_name']} ({method}) are not one row per step "
+            f"and agent ({k1} x {n})"
+        )
+    states = np.empty((k1, n, 4))
+    controls = np.empty((k1, n, 2))
+    for c, col in enumerate(("x", "y", "theta", "v")):
+        states[step, agent, c] = mine.column(col).to_numpy()
+    for c, col in enumerate(("accel", "yaw_rate")):
+        controls[step, agent, c] = mine.column(col).to_numpy()
+    radii = np.array([a.radius for a in sc.params])
+    wa = sc.world.arrays()  # as the closed loop computes it
+    visible = np.array(
+        [np.asarray(visibility(x, radii, wa, sc.perception)) for x in states[:-1]], bool
+    ).reshape(k1 - 1, n, n)
+    K = k1 - 1
+    return Episode(
+        scenario=sc,
+        states=states,
+        controls=controls[:-1],
+        plans=None,
+        predictions=None,
+        visible=visible,
+        iterations=np.full((K, n), -1, np.int32),
+        converged=np.zeros((K, n), bool),
+        violation=np.full((K, n), np.nan),
+        cost=np.full((K, n), np.nan),
+        fallback=np.zeros((K, n), bool),
+        solve_ms=np.full((K, n), np.nan),
+        rules=rules,
+        failure=row.get("failure"),
+        info={
+            "method": method,
+            "seed": row.get("case_seed"),
+            "case_id": k,
+            "dataset": str(out),
+            "status": row.get("status"),
+        },
+    )
 
 
 # ---------------------------------------------------------------------------------------------

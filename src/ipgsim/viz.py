@@ -384,12 +384,15 @@ def legend_handles(ep: Episode, with_planner: bool = True, ego: int | None = Non
             label += f" (s = {a.params.safety:g} m)"
         hs.append(Patch(fc=mcolors.to_rgba(agent_color(i), 0.55), ec=agent_color(i), label=label))
     g = "#555555"
+    hs.append(Line2D([], [], color=g, lw=1.6, label="past path"))
+    if ep.plans is not None:  # a dataset's episode, or a run without plans, has none to show
+        hs.append(
+            Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label="own plan (dark dotted)")
+        )
+    if ep.predictions is not None:
+        label = "predictions (light dotted)"
+        hs.append(Line2D([], [], color=light(g), lw=1.8, ls=PREDICTION_DOTS, label=label))
     hs += [
-        Line2D([], [], color=g, lw=1.6, label="past path"),
-        Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label="own plan (dark dotted)"),
-        Line2D(
-            [], [], color=light(g), lw=1.8, ls=PREDICTION_DOTS, label="predictions (light dotted)"
-        ),
         Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle (radius s/2)"),
         Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
         Line2D([], [], marker="*", ms=10, mfc=g, mec="black", mew=0.6, ls="none", label="goal"),
