@@ -1145,3 +1145,53 @@ def test_the_signal_handlers_are_given_back_when_the_command_is_done(monkeypatch
     finally:
         signal.signal(signal.SIGINT, saved[0])
         signal.signal(signal.SIGTERM, saved[1])
+
+
+def test_bench_on_another_family_draws_generates_cases_and_keeps_the_scenarios_planners(
+    monkeypatch, capsys, tmp_path
+):
+    """``bench hetero_vanilla`` runs --trials cases drawn as ``generate`` draws them (the
+    same names and agents as ``DatasetSpec.case``), counted at the scenario's own time limit
+    unless --time-limit is given; ``--methods scenario`` keeps each agent's planner (IPG +
+    vanilla), run for run what ``sim.run`` gives on the case as it is. The published cases
+    and the options of other families are refused with one line."""
+    import json
+
+    from ipgsim import experiments
+    from ipgsim.dataset import DatasetSpec
+    from ipgsim.sim import SimConfig, run
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["bench", "hetero_vanilla", "--trials", "2", "--seed", "4", "--jitter", "0.1"]
+    argv += ["--methods", "scenario,ignore", "--max-time", "1.5", "--json", "h.json"]
+    code, out, err = _main(monkeypatch, capsys, *argv)
+    assert code == 2, err  # --max-time 1.5 is shorter than the scenario's 15 s limit
+    assert "error: --max-time 1.5 is shorter than --time-limit 15" in err
+    code, out, err = _main(monkeypatch, capsys, *argv, "--time-limit", "1.5")
+    assert code == 0, err
+    assert "hetero_vanilla (time limit 1.5 s)" in out
+    d = json.loads(Path("h.json").read_text())
+    spec = DatasetSpec(
+        "hetero_vanilla", count=2, seed=4, methods=("scenario",), options=(("jitter", 0.1),)
+    )
+    cases = [spec.case(k) for k in range(2)]
+    assert d["cases"] == "random" and d["time_limit"] == 1.5 and list(d["by_time_limit"]) == ["1.5"]
+    assert [(r["case"], r["method"]) for r in d["runs"]] == [
+        (sc.name, m) for sc in cases for m in ("scenario", "ignore")
+    ]
+    assert list(cases[0].planners) == ["ipg", "vanilla"]
+    want = experiments.summarize_episode(
+        run(cases[1], SimConfig(max_time=1.5)), "scenario", (1.5,)
+    ).to_dict()
+    got = next(r for r in d["runs"] if r["case"] == cases[1].name and r["method"] == "scenario")
+    assert {k: v for k, v in got.items() if k != "wall_s"} == {
+        k: v for k, v in want.items() if k != "wall_s"
+    }
+    for extra, says in [
+        (["t_intersection", "--cases", "paper"], "error: --cases paper: the published cases are"),
+        (["narrow_way", "--cases", "random", "--agents", "3"], "error: option 'agents' does not"),
+        (["circle_swap", "--jitter", "0.1"], "error: option 'jitter' does not apply to"),
+        (["nowhere"], "error: unknown scenario family 'nowhere'"),
+    ]:
+        code, _, err = _main(monkeypatch, capsys, "bench", *extra, "--methods", "ignore")
+        assert code == 2 and err.startswith(says) and len(err.strip().splitlines()) == 1, err

@@ -317,10 +317,20 @@ def _progress() -> Progress:
 
 @app.command()
 def bench(
-    scenario: Annotated[str, typer.Argument(help="Scenario family (narrow_way).")] = "narrow_way",
+    scenario: Annotated[
+        str,
+        typer.Argument(
+            help="Scenario family (narrow_way, circle_swap, corridor), or a built-in scenario "
+            "or a scenario file (.yaml; jittered copies, --jitter)."
+        ),
+    ] = "narrow_way",
     cases: Annotated[
-        str, typer.Option(help="'paper' (the 20 published cases) or 'random'.")
-    ] = "paper",
+        str | None,
+        typer.Option(
+            help="'paper' (the 20 published narrow-way cases; narrow_way's default) or "
+            "'random' (cases drawn from the family; the default for the others)."
+        ),
+    ] = None,
     trials: Annotated[
         int | None, typer.Option(help="Random cases to draw (--cases random; default 200).")
     ] = None,
@@ -328,9 +338,24 @@ def bench(
         int | None, typer.Option(help="Seed of the random cases (--cases random; default 0).")
     ] = None,
     methods: Annotated[
-        str, typer.Option(help="Comma-separated methods.")
+        str,
+        typer.Option(
+            help="Comma-separated methods, each driving every agent; 'scenario' keeps each "
+            "agent's planner as the scenario names it (hetero_vanilla: ipg + vanilla)."
+        ),
     ] = "centralized,ipg,vanilla,brake",
-    time_limit: Annotated[float, typer.Option(help="Deadlock time limit (s).")] = 10.0,
+    time_limit: Annotated[
+        float | None,
+        typer.Option(
+            help="Deadlock time limit (s; default 10 for narrow_way, else the scenario's own)."
+        ),
+    ] = None,
+    agents: Annotated[
+        int | None, typer.Option(help="Agents (circle_swap, corridor; 2..256).")
+    ] = None,
+    jitter: Annotated[
+        float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
+    ] = None,
     terminal: Annotated[
         str,
         typer.Option(help="Planners' terminal condition: 'constraint' (x(T) = goal) or 'cost'."),
@@ -364,31 +389,38 @@ def bench(
     ] = None,
     policy_agent: Annotated[int, typer.Option(help="The agent your policy drives.")] = 0,
     policy_others: Annotated[
-        str, typer.Option(help="How the other agents plan beside your policy.")
+        str,
+        typer.Option(
+            help="How the other agents plan beside your policy ('scenario': as it names)."
+        ),
     ] = "ipg",
     policy_label: Annotated[str, typer.Option(help="Your policy's row in the table.")] = "policy",
 ) -> None:
-    """Run methods over narrow-way cases and print the paper's Table I.
+    """Run methods over narrow-way cases (or any family's) and print the paper's Table I.
 
     With --json, every finished run is also appended to JSON.runs.jsonl (first line: the
     settings); after an interruption the same command with --resume continues from there and
     gives the same final numbers. With --policy, your policy drives one agent of every case
     beside the methods (the others plan with --policy-others); its row's AET is measured
-    against centralized, as the others' are."""
+    against centralized, as the others' are. Any other family, built-in scenario or scenario
+    file runs --trials cases drawn as ipgsim generate draws them (case k of --seed S is the
+    same case in both)."""
     _setup()
     from ipgsim import experiments, scenarios
-    from ipgsim.dataset import versions
+    from ipgsim.dataset import DatasetError, spec_from_options, versions
     from ipgsim.sim import SimConfig
 
-    if scenario != "narrow_way":
-        raise UsageError(f"bench supports the narrow_way family, not {scenario!r}")
+    narrow = scenario == "narrow_way"
+    if cases is None:
+        cases = "paper" if narrow else "random"
     try:
         ms = scenarios.split_methods(methods)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    bad = [m for m in ms if m not in scenarios.PLANNER_NAMES]
+    valid = (*scenarios.PLANNER_NAMES, scenarios.AS_SCENARIO)
+    bad = [m for m in ms if m not in valid]
     if bad:
-        raise UsageError(f"unknown method {bad[0]!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
+        raise UsageError(f"unknown method {bad[0]!r}; valid: {', '.join(valid)}")
     if len(set(ms)) != len(ms):
         raise UsageError("--methods lists a method twice")
     if resume and json_out is None:
@@ -411,17 +443,26 @@ def bench(
                 f"--policy-label must be a name without commas or spaces around it, not "
                 f"{policy_label!r}"
             )
-        if label in scenarios.PLANNER_NAMES:
+        if label in (*scenarios.PLANNER_NAMES, scenarios.AS_SCENARIO):
             raise UsageError(f"--policy-label {label!r} is the name of a method; choose another")
-        if policy_others not in scenarios.PLANNER_NAMES:
+        if policy_others not in valid:
             raise UsageError(
-                f"unknown --policy-others {policy_others!r}; valid: "
-                f"{', '.join(scenarios.PLANNER_NAMES)}"
+                f"unknown --policy-others {policy_others!r}; valid: {', '.join(valid)}"
             )
-    given = [opt for opt, v in (("--trials", trials), ("--seed", seed)) if v is not None]
+    given = [
+        opt
+        for opt, v in (("--trials", trials), ("--seed", seed), ("--agents", agents))
+        + (("--jitter", jitter),)
+        if v is not None
+    ]
     trials = 200 if trials is None else trials
     seed = 0 if seed is None else seed
     if cases == "paper":
+        if not narrow:
+            raise UsageError(
+                f"--cases paper: the published cases are narrow-way cases; {scenario} runs "
+                "--cases random"
+            )
         if given:
             _print_error(
                 f"note: {' and '.join(given)} only shape{'s' * (len(given) == 1)} --cases "
@@ -434,9 +475,15 @@ def bench(
         if trials > MAX_TRIALS:  # the cases are drawn before the first run (~1 ms each)
             raise UsageError(f"--trials must be at most {MAX_TRIALS}, not {trials}")
         _check_seed(seed)
-        case_list = scenarios.random_narrow_way(trials, seed)
+        try:  # drawn as generate draws them: the family's case k of seed S
+            spec = spec_from_options(scenario, trials, seed, ms, 1, agents, jitter)
+            case_list = [spec.case(k) for k in range(trials)]
+        except DatasetError as e:
+            raise UsageError(str(e)) from None
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
+    if time_limit is None:  # the published limit; a family's cases carry their own
+        time_limit = 10.0 if narrow else max(sc.time_limit for sc in case_list)
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
     policy_run = None
@@ -473,9 +520,10 @@ def bench(
         _check_writable(json_out, "--json")
     if report is not None:
         _check_out(report, force, "--report")
-    if max_time is None:
-        max_time = max(15.0, time_limit)
-    limits = sorted({time_limit, max_time, *[t for t in (10.0, 12.5, 15.0) if t <= max_time]})
+    if max_time is None:  # the published records' limits were 10 to 15 s (README)
+        max_time = max(15.0, time_limit) if narrow else time_limit
+    published = (10.0, 12.5, 15.0) if narrow else ()
+    limits = sorted({time_limit, max_time, *[t for t in published if t <= max_time]})
     if terminal not in ("constraint", "cost"):
         raise UsageError(f"--terminal must be 'constraint' or 'cost', not {terminal!r}")
     import dataclasses
@@ -544,7 +592,7 @@ def bench(
         raise typer.Exit(1) from None
     wall = time.perf_counter() - t0
     tab = experiments.table(results, time_limit, rows_of)
-    _print_table(tab, time_limit, cases == "paper")
+    _print_table(tab, time_limit, cases == "paper", "Narrow way" if narrow else scenario)
     if json_out or report:
         payload = {
             "scenario": scenario,
@@ -648,8 +696,8 @@ def _bench_parallel(
             raise UsageError(str(e)) from None
 
 
-def _print_table(tab: dict, time_limit: float, with_paper: bool) -> None:
-    t = Table(title=f"Narrow way (time limit {time_limit:g} s)")
+def _print_table(tab: dict, time_limit: float, with_paper: bool, what: str) -> None:
+    t = Table(title=f"{what} (time limit {time_limit:g} s)")
     # runs ended by a planner that kept failing: a column only when there are any
     failures = any(row.get("solver_failure") for row in tab.values())
     cols = ("method", "success", "deadlock", "collision", *(("failure",) if failures else ()))

@@ -93,7 +93,13 @@ from ipgsim.metrics import (
     personal_space_time,
     steps_in,
 )
-from ipgsim.scenarios import PLANNER_NAMES, Scenario, ScenarioError, split_methods
+from ipgsim.scenarios import (
+    AS_SCENARIO,
+    PLANNER_NAMES,
+    Scenario,
+    ScenarioError,
+    split_methods,
+)
 from ipgsim.sim import Episode, SimConfig
 
 log = logging.getLogger(__name__)
@@ -107,7 +113,6 @@ MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets
 ENGINES = ("loop", "lockstep")
 #: The method that keeps each agent's planner as the scenario (family) names it, e.g. the
 #: IPG and vanilla agents of ``hetero_vanilla``; every other method drives all agents.
-AS_SCENARIO = "scenario"
 DATASET_METHODS = (*PLANNER_NAMES, AS_SCENARIO)
 STUCK_SPEED = 0.2  # m/s
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ipgsim.metrics import min_clearance, path_length, wilson_interval
-from ipgsim.scenarios import Scenario
+from ipgsim.scenarios import AS_SCENARIO, Scenario
 from ipgsim.sim import Episode, SimConfig, run
 
 log = logging.getLogger(__name__)
@@ -150,8 +150,9 @@ def _key(t: float) -> str:
 def run_case(
     scenario: Scenario, method: str, config: SimConfig, time_limits: Sequence[float]
 ) -> CaseResult:
-    """Run ``method`` on ``scenario`` (every agent driven by it) and summarize."""
-    ep = run(scenario.with_method(method), config)
+    """Run ``method`` on ``scenario`` (every agent driven by it; ``"scenario"``: each agent
+    by the planner its scenario names) and summarize."""
+    ep = run(scenario if method == AS_SCENARIO else scenario.with_method(method), config)
     return summarize_episode(ep, method, time_limits)
 
 
@@ -331,7 +332,7 @@ def run_policy_case(
     brake_on_arrival: bool = True,
 ) -> tuple[CaseResult, Episode]:
     """Your ``policy`` drives ``agent`` of ``scenario``; the others plan with ``others``
-    (a planner name; None: each keeps the scenario's). Returns the run's
+    (a planner name; None or ``"scenario"``: each keeps the scenario's). Returns the run's
     :class:`CaseResult` (as method ``label``) and its :class:`~ipgsim.sim.Episode`.
 
     ``policy(obs) -> [accel m/s^2, yaw_rate rad/s]`` gets the observation of
@@ -350,7 +351,7 @@ def run_policy_case(
     from ipgsim.planners import brake_accel
     from ipgsim.sim import ClosedLoop, external_control
 
-    if others is not None:
+    if others not in (None, AS_SCENARIO):
         scenario = scenario.with_method(others)
     config = config or SimConfig()
     if config.max_time is None:
@@ -409,9 +410,10 @@ def evaluate_policy(
     if not cases:
         raise ValueError("cases must hold at least one scenario")
     methods = list(dict.fromkeys(["centralized", *baselines]))
+    valid = (*PLANNER_NAMES, AS_SCENARIO)
     for m in [*methods, *([others] if others is not None else [])]:
-        if m not in PLANNER_NAMES:
-            raise ValueError(f"unknown method {m!r}; valid: {', '.join(PLANNER_NAMES)}")
+        if m not in valid:
+            raise ValueError(f"unknown method {m!r}; valid: {', '.join(valid)}")
     if label in methods:
         raise ValueError(f"label {label!r} is the name of a baseline; choose another")
     for sc in cases:

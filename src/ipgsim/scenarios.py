@@ -59,6 +59,8 @@ from ipgsim.perception import PerceptionConfig
 from ipgsim.world import Circle, Polygon, World, is_convex_simple, plain, plain_floats
 
 PLANNER_NAMES = ("ipg", "centralized", "vanilla", "brake", "ignore")
+# the method that keeps each agent's planner as its scenario names it (a heterogeneous mix)
+AS_SCENARIO = "scenario"
 
 
 def split_methods(text: str) -> list[str]:
