@@ -154,6 +154,9 @@ def test_report_says_what_a_policy_row_is(payload, tmp_path):
     md = report.write_report({**payload, "policy": pol}, tmp_path / "b")["report"].read_text()
     assert "`p`: your policy driving agent 0, the others as each case has." in md.splitlines()
     assert "your policy" not in report.write_report(payload, tmp_path / "c")["report"].read_text()
+    mixed = {**payload, "methods": {**payload["methods"], "scenario": payload["methods"]["ipg"]}}
+    md = report.write_report(mixed, tmp_path / "d")["report"].read_text()
+    assert "`scenario`: every agent driven by the planner its scenario names." in md.splitlines()
 
 
 def test_report_says_how_the_games_were_solved(payload, tmp_path):

@@ -360,6 +360,11 @@ def write_report(
         f"{_ROWS_MD.get(payload.get('row_solves', 'vmap'), payload.get('row_solves'))}.",
         *_machine_md(payload.get("environment")),
         *_policy_md(payload.get("policy")),
+        *(
+            ["", "`scenario`: every agent driven by the planner its scenario names."]
+            if "scenario" in table
+            else []
+        ),
         "",
         "Success: the sum of the agents' distances to their goals drops below 1.0 m. "
         "Collision: two bodies, or a body and an obstacle or the boundary, overlap by more than "
