@@ -24,7 +24,10 @@ from ipgsim.sim import SimConfig
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 
 POLICIES = '''
+import functools
+
 import numpy as np
+import policy_helpers
 from policy_helpers import GAIN  # a module beside this file, as a script would import it
 
 
@@ -52,6 +55,10 @@ class Zoo:
     go = staticmethod(to_goal)
 
 
+alias = policy_helpers.steer  # defined in the neighbour
+partial = functools.partial(policy_helpers.steer)  # defined nowhere but functools
+
+
 NOT_A_POLICY = 3
 
 
@@ -66,16 +73,42 @@ def broken(obs):
     return [1.0, 0.0]
 
 
+class Flaky:
+    """Fails in the second case (narrow_way_s0_0001) once it is moving."""
+
+    def reset(self, scenario):
+        self.bad = scenario.name.endswith("0001")
+
+    def __call__(self, obs):
+        if self.bad and obs[3] > 0.2:
+            raise KeyError("lost\\nmore lines")
+        return to_goal(obs)
+
+
+class BadReset:
+    def reset(self, scenario):
+        raise RuntimeError("no map of " + scenario.name)
+
+    def __call__(self, obs):
+        return [0.0, 0.0]
+
+
+def strings(obs):
+    return ["1", "0"]
+
+
 def wrong_shape(obs):
     return [1.0, 0.0, 0.0]
 '''
 
 
 @pytest.fixture
-def policy_dir(tmp_path: Path) -> Path:
+def policy_dir(tmp_path: Path, monkeypatch) -> Path:
+    for name in ("pols", "policy_helpers", "raises_on_import"):  # another test's folder's
+        monkeypatch.delitem(sys.modules, name, raising=False)
     d = tmp_path / "mine"
     d.mkdir()
-    (d / "policy_helpers.py").write_text("GAIN = 2.0\n")
+    (d / "policy_helpers.py").write_text("GAIN = 2.0\n\n\ndef steer(obs):\n    return [0.5, 0.0]\n")
     (d / "pols.py").write_text(textwrap.dedent(POLICIES))
     # a message of two lines: the error shows its first
     (d / "raises_on_import.py").write_text("raise RuntimeError('no licence\\nsee the log')\n")
@@ -101,6 +134,25 @@ def test_a_policy_is_found_by_module_or_file_and_a_class_made_afresh(policy_dir,
     assert policy_digest("pols:Counting", policy_dir) == policy_digest("pols:to_goal", policy_dir)
 
 
+def test_the_digest_covers_the_named_file_and_the_defining_one(policy_dir, monkeypatch):
+    """An edit to the file a reference names changes the digest, whatever defines the
+    object (a neighbour's function, a functools.partial); an edit to the neighbour that
+    defines it too."""
+    monkeypatch.syspath_prepend(str(policy_dir))
+    refs = ("pols.py:alias", "pols.py:partial", "pols:alias")
+    before = {r: policy_digest(r, policy_dir) for r in refs}
+    assert None not in before.values()
+    pols = policy_dir / "pols.py"
+    pols.write_text(pols.read_text() + "\n# edited\n")
+    after = {r: policy_digest(r, policy_dir) for r in refs}
+    assert all(after[r] != before[r] for r in refs)
+    helpers = policy_dir / "policy_helpers.py"
+    helpers.write_text(helpers.read_text() + "\n# edited\n")
+    again = {r: policy_digest(r, policy_dir) for r in refs}
+    assert again["pols.py:alias"] != after["pols.py:alias"]
+    assert again["pols:alias"] != after["pols:alias"]
+
+
 @pytest.mark.parametrize(
     ("ref", "says"),
     [
@@ -109,7 +161,7 @@ def test_a_policy_is_found_by_module_or_file_and_a_class_made_afresh(policy_dir,
         ("no_such_module:f", "cannot import policy module 'no_such_module': no module"),
         ("nofile.py:f", "policy file nofile.py does not exist"),
         ("pols:nothing", "pols has no 'nothing' (policy 'pols:nothing')"),
-        ("pols:NOT_A_POLICY", "'pols:NOT_A_POLICY' is a int, not a policy"),
+        ("pols:NOT_A_POLICY", "'pols:NOT_A_POLICY' is of type int, not a policy"),
         ("pols:NeedsArgs", "making a policy from class NeedsArgs"),
         ("raises_on_import:f", "module 'raises_on_import' failed: RuntimeError: no licence"),
         ("raises_on_import.py:f", "file raises_on_import.py failed: RuntimeError: no licence"),
@@ -133,6 +185,10 @@ def test_a_policy_that_fails_during_a_run_is_named_with_case_and_time(policy_dir
         experiments.run_policy_case(
             sc, load_policy("pols.py:wrong_shape", policy_dir), config=config
         )
+    with pytest.raises(PolicyError, match=r"must be 2 numbers, not \['1', '0'\] at t = 0.0 s"):
+        experiments.run_policy_case(sc, load_policy("pols.py:strings", policy_dir), config=config)
+    with pytest.raises(PolicyError, match=f"reset raised RuntimeError: no map of {sc.name} before"):
+        experiments.run_policy_case(sc, load_policy("pols.py:BadReset", policy_dir), config=config)
 
 
 def _bench(cwd: Path, json_out: Path, *extra: str, cache: Path) -> tuple[int, str]:
@@ -173,7 +229,11 @@ def test_bench_policy_row_is_evaluate_policys_on_any_number_of_workers(
     assert code == 0, err
     assert _runs(one) == _runs(two)
     d = json.loads(one.read_text())
-    assert d["policy"] == {"ref": "pols.py:Counting", "label": "mine", "agent": 0, "others": "ipg"}
+    sha = policy_digest("pols.py:Counting", policy_dir)
+    assert d["policy"] == {
+        **{"ref": "pols.py:Counting", "label": "mine", "agent": 0, "others": "ipg"},
+        "source_sha256": sha,
+    }
     assert list(d["methods"]) == ["centralized", "mine"]
 
     monkeypatch.syspath_prepend(str(policy_dir))
@@ -210,6 +270,7 @@ def test_bench_policy_options_are_checked_before_any_run(policy_dir, monkeypatch
         (["--policy", "pols:to_goal", "--policy-agent", "2"], "--policy-agent 2 is not an agent"),
         (["--policy", "pols:to_goal", "--policy-label", "ipg"], "'ipg' is the name of a method"),
         (["--policy", "pols:to_goal", "--policy-label", "a,b"], "--policy-label must be a name"),
+        (["--policy", "pols:to_goal", "--policy-label", "a|b"], "--policy-label must be a name"),
         (["--policy", "pols:to_goal", "--policy-others", "x"], "unknown --policy-others 'x'"),
     ]:
         monkeypatch.setattr(sys, "argv", ["ipgsim", *base, *extra])
@@ -224,14 +285,15 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     policy_dir, monkeypatch, capsys
 ):
     """The policy's own error is the user's, not ipgsim's: one line naming the case and the
-    time, exit 1, and the runs finished before it kept for --resume. An edited policy file
-    is another policy: --resume refuses to mix their runs."""
+    time, exit 1, and the runs finished before it kept for --resume. Once the policy's file
+    is fixed, --resume runs the policy's runs again (they were another policy's) and keeps
+    the baselines'; the JSON records which source the rows came from."""
     monkeypatch.chdir(policy_dir)
     monkeypatch.setenv("IPGSIM_CACHE", "")
     monkeypatch.setattr(cli, "_exit_now", sys.exit)
     argv = [
         *("bench", "--cases", "random", "--trials", "2", "--methods", "ignore"),
-        *("--time-limit", "2", "--max-time", "2", "--policy", "pols.py:broken"),
+        *("--time-limit", "2", "--max-time", "2", "--policy", "pols.py:Flaky"),
         *("--policy-others", "ignore", "--json", "r.json"),
     ]
     monkeypatch.setattr(sys, "argv", ["ipgsim", *argv])
@@ -241,15 +303,31 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     assert e.value.code == 1, err
     last = err.strip().splitlines()[-1]  # after the progress bar's last state
     assert last.startswith("error: policy 'policy' raised KeyError: 'lost")
-    assert "of case narrow_way_s0_0000; finished runs are kept in" in last
+    assert "of case narrow_way_s0_0001; finished runs are kept in" in last
     assert "Traceback" not in err
     log = Path("r.json.runs.jsonl").read_text().splitlines()
-    assert json.loads(log[0])["bench_settings"]["policy"]["ref"] == "pols.py:broken"
-    assert [json.loads(x)["method"] for x in log[1:]] == ["ignore"] and not Path("r.json").exists()
+    assert json.loads(log[0])["bench_settings"]["policy"]["ref"] == "pols.py:Flaky"
+    assert [json.loads(x)["method"] for x in log[1:]] == ["ignore", "policy", "ignore"]
+    assert not Path("r.json").exists()
 
-    Path("pols.py").write_text(Path("pols.py").read_text() + "\n# fixed\n")
+    text = Path("pols.py").read_text()
+    fixed = text.replace("self.bad = scenario", "self.bad = False and scenario")
+    Path("pols.py").write_text(fixed)
     monkeypatch.setattr(sys, "argv", ["ipgsim", *argv, "--resume"])
     with pytest.raises(SystemExit) as e:
         cli.main()
+        sys.exit(0)
     err = capsys.readouterr().err
-    assert e.value.code == 2 and "was recorded with other settings (policy" in err, err
+    assert e.value.code == 0, err
+    assert (
+        "note: --resume: r.json.runs.jsonl recorded 1 runs of policy with its source files "
+        "changed; they run again, the other 2 runs are kept"
+    ) in err
+    d = json.loads(Path("r.json").read_text())
+    assert [(r["case"][-4:], r["method"]) for r in d["runs"]] == [
+        ("0000", "ignore"),
+        ("0000", "policy"),
+        ("0001", "ignore"),
+        ("0001", "policy"),
+    ]
+    assert d["policy"]["source_sha256"] == policy_digest("pols.py:Flaky", policy_dir)

@@ -622,6 +622,8 @@ def test_a_datasets_episode_loads_back_as_the_run_that_made_it(tmp_path, monkeyp
         ((out, "narrow_way_s9_0001", "ipg"), "no episode 'narrow_way_s9_0001' in"),
         ((out, 0, "brake"), "holds no method 'brake'"),
         ((tmp_path, 0, "ipg"), "no manifest.json; not a dataset folder"),
+        ((out, "\u00b2", "ipg"), "no episode '\u00b2' in"),  # a digit to str.isdigit only
+        ((out, True, "ipg"), "an episode is a case id or name, not True"),
     ]:
         with pytest.raises(DatasetError, match=re.escape(says)):
             load_episode(*args)
@@ -644,7 +646,8 @@ def test_a_datasets_episode_loads_back_as_the_run_that_made_it(tmp_path, monkeyp
         (["ds"], "error: ds is a dataset; pick an episode with --episode"),
         (["ds", "--episode", "x", "--method", "ipg"], "error: no episode 'x' in ds"),
         (["ds", "--episode", "1"], "error: ds holds the methods ipg, ignore; name one"),
-        (["nothing", "--episode", "1"], "error: --episode picks from a dataset; nothing is not"),
+        (["nothing", "--episode", "1"], "error: nothing: no such folder"),
+        ([".", "--episode", "1"], "error: --episode picks from a dataset; . is not a dataset"),
     ]:
         code, err = plot(*args)
         assert code == 2 and err.startswith(says) and len(err.strip().splitlines()) == 1, err

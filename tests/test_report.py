@@ -151,7 +151,9 @@ def test_report_says_what_a_policy_row_is(payload, tmp_path):
         "`vanilla`." in md.splitlines()
     )
     pol = {"label": "p", "agent": 0, "others": None}  # evaluate_policy's: no reference
-    md = report.write_report({**payload, "policy": pol}, tmp_path / "b")["report"].read_text()
+    own = {**payload, "policy": pol, "scenario": "3 cases of your own", "cases": "custom"}
+    md = report.write_report(own, tmp_path / "b")["report"].read_text()
+    assert md.startswith("# ipgsim bench: 3 cases of your own\n")
     assert "`p`: your policy driving agent 0, the others as each case has." in md.splitlines()
     assert "your policy" not in report.write_report(payload, tmp_path / "c")["report"].read_text()
     mixed = {**payload, "methods": {**payload["methods"], "scenario": payload["methods"]["ipg"]}}

@@ -437,14 +437,15 @@ def bench(
     if policy is None and given_policy:
         raise UsageError(f"{given_policy[0]} needs --policy")
     if policy is not None:
-        label = policy_label.strip()
-        if not label or "," in label or label != policy_label:
+        if not experiments.LABEL_PATTERN.fullmatch(policy_label):
             raise UsageError(
-                f"--policy-label must be a name without commas or spaces around it, not "
-                f"{policy_label!r}"
+                f"--policy-label must be a name of letters, digits and _ . + - (starting with "
+                f"a letter or digit), not {policy_label!r}"
             )
-        if label in (*scenarios.PLANNER_NAMES, scenarios.AS_SCENARIO):
-            raise UsageError(f"--policy-label {label!r} is the name of a method; choose another")
+        if policy_label in (*scenarios.PLANNER_NAMES, scenarios.AS_SCENARIO):
+            raise UsageError(
+                f"--policy-label {policy_label!r} is the name of a method; choose another"
+            )
         if policy_others not in valid:
             raise UsageError(
                 f"unknown --policy-others {policy_others!r}; valid: {', '.join(valid)}"
@@ -548,11 +549,8 @@ def bench(
             "row_solves": rows,
             "case_digest": _case_digest(case_list),
             **_planner_settings(planner),
-            # an edited policy file is another policy: resume refuses it (None: no policy,
-            # as in the logs from before --policy)
-            "policy": (
-                {**_policy_info(policy_run), "source_sha256": policy_sha} if policy_run else None
-            ),
+            # compared apart: another policy (an edited file) re-runs only the policy's runs
+            "policy": _policy_info(policy_run, policy_sha) if policy_run else None,
         }
         done = _bench_log(runs_path, settings, resume)
         _ON_ABORT["hint"] = (
@@ -605,7 +603,7 @@ def bench(
             "row_solves": rows,
             "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, rows_of) for t in limits},
-            **({"policy": _policy_info(policy_run)} if policy_run else {}),
+            **({"policy": _policy_info(policy_run, policy_sha)} if policy_run else {}),
             "runs": [r.to_dict() for r in results],
             "wall_s": wall,
             "environment": versions(),  # outcomes agree to the bit only on a like machine
@@ -660,14 +658,29 @@ def report(
     _write_report(payload, out, payload.get("cases") == "paper")
 
 
-def _policy_info(policy_run) -> dict[str, object]:
-    """How a bench's JSON and runs log describe ``--policy``."""
+def _policy_info(policy_run, sha: str | None) -> dict[str, object]:
+    """How a bench's JSON and runs log describe ``--policy`` (``sha``: its source files')."""
     return {
         "ref": policy_run.ref,
         "label": policy_run.label,
         "agent": policy_run.agent,
         "others": policy_run.others,
+        "source_sha256": sha,
     }
+
+
+# what makes two --policy runs the same runs: not the reference's spelling of the path
+_POLICY_IDENTITY = ("name", "label", "agent", "others", "source_sha256")
+
+
+def _policy_identity(info: object) -> dict[str, object] | None:
+    if not isinstance(info, dict):
+        return None
+    return {**{k: info.get(k) for k in _POLICY_IDENTITY}, "name": _ref_name(info.get("ref"))}
+
+
+def _ref_name(ref: object) -> str:
+    return str(ref).rpartition(":")[2]
 
 
 def _bench_parallel(
@@ -811,7 +824,7 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     diff = [
         f"{k} {_show(old.get(k))}, not {_show(v)}"
         for k, v in settings.items()
-        if old.get(k) != v and (logged or not k.startswith("planner."))
+        if k != "policy" and old.get(k) != v and (logged or not k.startswith("planner."))
     ]
     if not logged and any(k.startswith("planner.") for k in settings):
         diff.append("no planner settings (an earlier ipgsim, whose defaults have changed since)")
@@ -823,7 +836,23 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     if cut:  # appends must start on a fresh line
         io.write_text(runs_path, "\n".join(kept) + "\n")
         _print_error(f"note: dropped a partly written last line of {runs_path}")
-    return {(r.case, r.method): r for r in records[1:]}
+    done = {(r.case, r.method): r for r in records[1:]}
+    mine, theirs = _policy_identity(settings.get("policy")), _policy_identity(old.get("policy"))
+    if mine is not None and mine != theirs:  # the baselines' runs stand; the policy's do not
+        stale = [key for key in done if key[1] == mine["label"]]
+        for key in stale:
+            del done[key]
+        if stale:
+            what = (
+                "its source files changed"
+                if theirs and {**theirs, "source_sha256": None} == {**mine, "source_sha256": None}
+                else "another policy"
+            )
+            _print_error(
+                f"note: --resume: {runs_path} recorded {len(stale)} runs of {mine['label']} "
+                f"with {what}; they run again, the other {len(done)} runs are kept"
+            )
+    return done
 
 
 def _show(v) -> str:
@@ -1344,6 +1373,8 @@ def plot(
         )
     if not is_dataset:
         for opt, v in (("--episode", episode), ("--method", method)):
+            if v is not None and not run_dir.is_dir():
+                raise UsageError(f"{run_dir}: no such folder")
             if v is not None:
                 raise UsageError(f"{opt} picks from a dataset; {run_dir} is not a dataset folder")
     ep = None

@@ -896,10 +896,17 @@ def load_episode(
         raise DatasetError(f"{out} holds no method {method!r}; it holds {', '.join(methods)}")
     name = str(case).strip()
     prefix = f"{m.get('scenario')}_s{m.get('seed')}_"
-    if isinstance(case, int | np.integer) or name.isdigit():
+    tail = name[len(prefix) :]
+
+    def digits(text: str) -> bool:  # "²".isdigit() is True, and int() refuses it
+        return text.isascii() and text.isdigit()
+
+    if isinstance(case, bool):
+        raise DatasetError(f"an episode is a case id or name, not {case!r}")
+    if isinstance(case, int | np.integer) or digits(name):
         k = int(name)
-    elif name.startswith(prefix) and name[len(prefix) :].isdigit():
-        k = int(name[len(prefix) :])
+    elif name.startswith(prefix) and digits(tail):
+        k = int(tail)
     else:
         raise DatasetError(
             f"no episode {name!r} in {out}: give a case id (0..{m.get('count', 0) - 1}) or a "

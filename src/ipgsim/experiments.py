@@ -17,6 +17,7 @@ import importlib
 import importlib.util
 import logging
 import math
+import re
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -207,6 +208,10 @@ def table(
 Policy = Callable[[np.ndarray], Any]
 
 
+# a policy's row label: it names a table row, a Markdown cell and a runs-log method
+LABEL_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
 class PolicyError(Exception):
     """A policy could not be loaded by reference, or failed during a run (the message is one
     line that names the case and time; the policy's own exception is chained as the cause)."""
@@ -225,8 +230,9 @@ def _source_file(obj: Any) -> str | None:
 def load_policy(ref: str, root: str | Path | None = None) -> Policy:
     """The policy that ``ref`` names: ``"package.module:name"`` or ``"path/to/file.py:name"``
     (``name`` may be dotted: ``module:holder.policy``). Module names and relative paths are
-    found from ``root`` (default: the working folder) as well as on ``sys.path``, and a file
-    can import the modules beside it, as a script can. A class is
+    found from ``root`` (default: the working folder) before ``sys.path``, and a file can
+    import the modules beside it, as a script can; a file is run again once it has changed
+    (a module is imported as Python imports it: once). A class is
     instantiated with no arguments, afresh on every call, so that each case gets a policy of
     its own; any other callable (a function, an object with ``__call__``) is the policy
     itself. Raises :class:`PolicyError` with one line saying what is wrong."""
@@ -236,12 +242,11 @@ def load_policy(ref: str, root: str | Path | None = None) -> Policy:
         raise PolicyError(
             f"policy {ref!r} is not 'module:name' or 'file.py:name' (e.g. 'my_policies:to_goal')"
         )
-    if where.endswith(".py") or "/" in where:
-        path = (root_dir / where).resolve()
+    path = _policy_file(where, root_dir)
+    if path is not None:
         if not path.is_file():
             raise PolicyError(f"policy file {where} does not exist (looked for {path})")
-        # one module per file, whatever name it is loaded under: loading again reuses it
-        mod_name = "_ipgsim_policy_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
+        mod_name = _file_module(path)
         module = sys.modules.get(mod_name)
         if module is None:
             spec = importlib.util.spec_from_file_location(mod_name, path)
@@ -249,16 +254,16 @@ def load_policy(ref: str, root: str | Path | None = None) -> Policy:
                 raise PolicyError(f"policy file {where} cannot be imported as Python")
             module = importlib.util.module_from_spec(spec)
             sys.modules[mod_name] = module  # before running it: dataclasses look it up
-            if str(path.parent) not in sys.path:  # its neighbours import, as for a script
-                sys.path.append(str(path.parent))
+            if str(path.parent) not in sys.path:  # first, as `python file.py` puts it
+                sys.path.insert(0, str(path.parent))
             try:
                 spec.loader.exec_module(module)
             except Exception as e:
                 del sys.modules[mod_name]
                 raise PolicyError(f"importing policy file {where} failed: {_one_line(e)}") from e
     else:
-        if str(root_dir.resolve()) not in sys.path:  # as `python -m` finds the working folder
-            sys.path.append(str(root_dir.resolve()))
+        if str(root_dir.resolve()) not in sys.path:  # first, as `python -m` puts it
+            sys.path.insert(0, str(root_dir.resolve()))
         try:
             module = importlib.import_module(where)
         except ModuleNotFoundError as e:
@@ -285,20 +290,49 @@ def load_policy(ref: str, root: str | Path | None = None) -> Policy:
             ) from e
     if not callable(obj):
         raise PolicyError(
-            f"{ref!r} is a {type(obj).__name__}, not a policy (a callable obs -> [accel, "
-            "yaw_rate], or a class whose instances are)"
+            f"{ref!r} is of type {type(obj).__name__}, not a policy (a callable obs -> "
+            "[accel, yaw_rate], or a class whose instances are)"
         )
     return obj
 
 
 def policy_digest(ref: str, root: str | Path | None = None) -> str | None:
-    """sha256 of the source file that defines the policy ``ref`` names (None where there is
-    none, e.g. a built-in), so that a resumed bench can tell an edited policy."""
+    """sha256 over the source files of the policy ``ref`` names: the file or module ``ref``
+    names and, where another, the one that defines the object (a name bound to a function
+    of a neighbouring module); None where there is none. A resumed bench tells an edited
+    policy by it. Modules the policy imports besides are not covered."""
     obj = load_policy(ref, root)
-    src = _source_file(obj) or _source_file(type(obj))
-    if src is None or not Path(src).is_file():
+    named = sys.modules.get(_module_name(ref, root))
+    files = [getattr(named, "__file__", None), _source_file(obj) or _source_file(type(obj))]
+    files = list(dict.fromkeys(f for f in files if f and Path(f).is_file()))
+    if not files:
         return None
-    return hashlib.sha256(Path(src).read_bytes()).hexdigest()
+    h = hashlib.sha256()
+    for f in files:
+        h.update(Path(f).read_bytes())
+    return h.hexdigest()
+
+
+def _policy_file(where: str, root_dir: Path) -> Path | None:
+    """The file a reference's module part names (``x.py``, ``dir/x``), None for a module."""
+    if where.endswith(".py") or "/" in where:
+        return (root_dir / Path(where).expanduser()).resolve()
+    return None
+
+
+def _file_module(path: Path) -> str:
+    # one module per file and contents, whatever reference names it: loading again reuses
+    # it, and an edited file (in a notebook's long session, say) is run afresh
+    where = hashlib.sha1(str(path).encode()).hexdigest()[:12]
+    what = hashlib.sha1(path.read_bytes()).hexdigest()[:12] if path.is_file() else "none"
+    return f"_ipgsim_policy_{where}_{what}"
+
+
+def _module_name(ref: str, root: str | Path | None) -> str:
+    """The ``sys.modules`` name under which :func:`load_policy` imported ``ref``'s module."""
+    where = str(ref).rpartition(":")[0]
+    path = _policy_file(where, Path(root) if root is not None else Path.cwd())
+    return where if path is None else _file_module(path)
 
 
 @dataclass(frozen=True)
@@ -358,7 +392,12 @@ def run_policy_case(
         config = dataclasses.replace(config, max_time=max(time_limits))
     loop = ClosedLoop(scenario, config, external=[agent])
     if hasattr(policy, "reset"):
-        policy.reset(scenario)
+        try:
+            policy.reset(scenario)
+        except Exception as e:
+            raise PolicyError(
+                f"policy {label!r}: reset raised {_one_line(e)} before case {scenario.name}"
+            ) from e
     goals, p, ts = scenario.goals, scenario.params[agent], scenario.ts
     arrived = False
     t0 = time.perf_counter()
@@ -414,6 +453,11 @@ def evaluate_policy(
     for m in [*methods, *([others] if others is not None else [])]:
         if m not in valid:
             raise ValueError(f"unknown method {m!r}; valid: {', '.join(valid)}")
+    if not isinstance(label, str) or not LABEL_PATTERN.fullmatch(label):
+        raise ValueError(
+            f"label must be a name of letters, digits and _ . + - (starting with a letter or "
+            f"digit), not {label!r}"
+        )
     if label in methods:
         raise ValueError(f"label {label!r} is the name of a baseline; choose another")
     for sc in cases:

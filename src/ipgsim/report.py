@@ -338,7 +338,9 @@ def write_report(
     t = float(payload["time_limit"])
     table = payload["methods"]
     n_cases = len({r["case"] for r in payload["runs"]})
-    what = f"{payload.get('scenario', '?')}, {payload.get('cases', '?')} cases"
+    what = str(payload.get("scenario", "?"))
+    if payload.get("cases") != "custom":  # evaluate_policy's own cases name themselves
+        what += f", {payload.get('cases', '?')} cases"
     if payload.get("cases") == "random":
         what += f" (seed {payload.get('seed')})"
     files = {

@@ -8,6 +8,7 @@ bounds, the state advances with the unicycle step, and everything is recorded in
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -164,12 +165,18 @@ def external_control(value: Any, who: str = "the agent") -> np.ndarray:
     """An outside control ``[accel m/s^2, yaw_rate rad/s]`` as a ``(2,)`` float array, or a
     ValueError naming ``who`` when it is not two finite numbers."""
     try:
-        u = np.asarray(value, float)
-    except (TypeError, ValueError):
+        u = np.asarray(value)
+    except (TypeError, ValueError):  # ragged
         u = None
     if u is None or u.shape != (2,):
         shape = "" if u is None else f", not an array of shape {u.shape}"
         raise ValueError(f"the control of {who} must be 2 numbers [accel, yaw_rate]{shape}")
+    if u.dtype.kind == "O":  # numbers of mixed types; None would become NaN below
+        with contextlib.suppress(TypeError, ValueError):
+            u = u.astype(float)
+    if u.dtype.kind not in "iuf":  # strings and booleans are not accelerations
+        raise ValueError(f"the control of {who} must be 2 numbers, not {list(value)!r}")
+    u = u.astype(float)
     if not np.isfinite(u).all():
         raise ValueError(f"the control of {who} must be finite numbers, not {u}")
     return u
