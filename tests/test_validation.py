@@ -988,6 +988,9 @@ def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp
     (demo / "summary.json").write_text(json.dumps(summary))
     (demo / "snapshot.png").write_text("old")
     assert cli._an_earlier_demo(demo)
+    (demo / "plot.png").write_text("old")  # `ipgsim plot ipgsim-demo`'s default output
+    (demo / "plot.gif").write_text("old")
+    assert cli._an_earlier_demo(demo)
     del info["command"]  # an `ipgsim run narrow_way --out ipgsim-demo` of the user's
     (demo / "summary.json").write_text(json.dumps(summary))
     assert not cli._an_earlier_demo(demo)
@@ -1002,7 +1005,11 @@ def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp
     (demo / "summary.json").write_text("{not json")
     assert not cli._an_earlier_demo(demo)
     code, _, err = _main(monkeypatch, capsys, "demo")
-    assert code == 2 and "exists and is not empty; pass --force" in err
+    assert code == 2 and err.startswith(
+        "error: the default output folder ipgsim-demo exists and is not empty; pass --force"
+    )
+    code, _, err = _main(monkeypatch, capsys, "demo", "--out", "ipgsim-demo")
+    assert code == 2 and err.startswith("error: --out ipgsim-demo exists and is not empty")
 
 
 def test_demo_twice_and_a_one_shard_dataset_end_to_end(monkeypatch, capsys, tmp_path):

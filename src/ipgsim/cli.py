@@ -976,7 +976,9 @@ def generate(
 
 @app.command()
 def demo(
-    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("ipgsim-demo"),
+    out: Annotated[
+        Path | None, typer.Option(help="Output directory (default ./ipgsim-demo).")
+    ] = None,
     force: Annotated[
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
@@ -985,7 +987,9 @@ def demo(
 
     The trajectory data go in the formats of `ipgsim run`."""
     t0 = time.perf_counter()
-    _check_out(out, force or _an_earlier_demo(out))
+    given = out is not None
+    out = out if given else Path("ipgsim-demo")
+    _check_out(out, force or _an_earlier_demo(out), given=given)
     _setup()
     from ipgsim import scenarios
     from ipgsim.sim import run
@@ -1007,12 +1011,14 @@ def demo(
 
 
 def _an_earlier_demo(out: Path) -> bool:
-    """Whether ``out`` holds only what an earlier ``ipgsim demo`` wrote: a demo run again
-    replaces it (with the same result) instead of asking for ``--force``."""
+    """Whether ``out`` holds only what an earlier ``ipgsim demo`` wrote (and ``ipgsim plot``
+    drew of it by default, ``plot.*``): a demo run again replaces it (with the same result)
+    instead of asking for ``--force``."""
     if not out.is_dir():
         return False
+    plots = {f"plot{suffix}" for suffix in PLOT_PANELS + PLOT_ANIMATIONS}
     names = {p.name for p in out.iterdir()}
-    if not names or not names <= set(RUN_FILES) or "summary.json" not in names:
+    if not names or not names <= set(RUN_FILES) | plots or "summary.json" not in names:
         return False
     try:
         run = json.loads((out / "summary.json").read_text())["run"]
@@ -1452,7 +1458,7 @@ def list_scenarios() -> None:
 
 
 def _mb(n: int) -> str:
-    return f"{n / 1e6:.1f} MB"
+    return f"{n / 2**20:.1f} MiB"  # the unit of IPGSIM_CACHE_MAX_MB
 
 
 @app.command()
@@ -1497,8 +1503,7 @@ def cache(
     console.print(f"compilation cache: {path} ({where})", soft_wrap=True, highlight=False)
     console.print(
         f"  compiled functions: {use.compiled_entries} ({_mb(use.compiled_bytes)}; at most "
-        f"{_mb(executors.cache_max_bytes())}, IPGSIM_CACHE_MAX_MB="
-        f"{executors.cache_max_bytes() // 2**20})\n"
+        f"{executors.cache_max_bytes() // 2**20} MiB, IPGSIM_CACHE_MAX_MB)\n"
         f"  stored traces:      {use.traced_entries} ({_mb(use.traced_bytes)})\n"
         f"  total:              {_mb(use.compiled_bytes + use.traced_bytes)}"
         + ("" if path.exists() else " (not created yet)"),
