@@ -31,6 +31,7 @@ is valid on its own.
 from __future__ import annotations
 
 import difflib
+import hashlib
 import json
 import math
 import typing
@@ -1049,8 +1050,10 @@ class NarrowWaySampler:
         if self.safety_range[0] < 0:
             raise ValueError(f"safety_range must be >= 0 (m), not {self.safety_range}")
 
-    def sample(self, rng: np.random.Generator, name: str = "narrow_way_random") -> Scenario:
-        """A random case (see the class docstring) drawn from ``rng``, named ``name``."""
+    def sample(self, rng: np.random.Generator, name: str | None = None) -> Scenario:
+        """A random case (see the class docstring) drawn from ``rng``, named ``name``
+        (default ``narrow_way_<8 hex digits>``, from the case's starts, goals and safety
+        parameters: two cases have one name only when they are the same case)."""
         world = narrow_way_world()
         agents: list[AgentSpec] = []
         for _ in range(2):
@@ -1063,6 +1066,9 @@ class NarrowWaySampler:
             s = round(float(rng.uniform(*self.safety_range)), 1)
             params = AgentParams(goal=(goal[0], goal[1], thg, 0.0), radius=self.radius, safety=s)
             agents.append(AgentSpec(params, (start[0], start[1], th0, 0.0), "ipg"))
+        if name is None:  # e.g. an environment's new case at every reset: told apart by name
+            drawn = repr([(a.start, a.params.goal, a.params.safety) for a in agents])
+            name = "narrow_way_" + hashlib.sha256(drawn.encode()).hexdigest()[:8]
         return Scenario(
             name=name,
             world=world,
