@@ -214,6 +214,21 @@ def _quiet_dask(record: logging.LogRecord) -> bool:
     return record.levelno >= logging.WARNING or not record.name.startswith(("distributed", "dask"))
 
 
+# bench and generate draw their cases alike, so they describe them alike
+FAMILY_HELP = (
+    "Scenario family (narrow_way, circle_swap, corridor), or a built-in scenario or a "
+    "scenario file (.yaml; jittered copies, --jitter)."
+)
+METHODS_HELP = (
+    "Comma-separated methods, each driving every agent; 'scenario' keeps each agent's planner "
+    "as the scenario names it (e.g. hetero_vanilla's ipg + vanilla)."
+)
+AgentsOption = Annotated[int | None, typer.Option(help="Agents (circle_swap, corridor; 2..256).")]
+JitterOption = Annotated[
+    float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
+]
+
+
 RowSolvesOption = Annotated[
     str,
     typer.Option(
@@ -317,13 +332,7 @@ def _progress() -> Progress:
 
 @app.command()
 def bench(
-    scenario: Annotated[
-        str,
-        typer.Argument(
-            help="Scenario family (narrow_way, circle_swap, corridor), or a built-in scenario "
-            "or a scenario file (.yaml; jittered copies, --jitter)."
-        ),
-    ] = "narrow_way",
+    scenario: Annotated[str, typer.Argument(help=FAMILY_HELP)] = "narrow_way",
     cases: Annotated[
         str | None,
         typer.Option(
@@ -337,25 +346,15 @@ def bench(
     seed: Annotated[
         int | None, typer.Option(help="Seed of the random cases (--cases random; default 0).")
     ] = None,
-    methods: Annotated[
-        str,
-        typer.Option(
-            help="Comma-separated methods, each driving every agent; 'scenario' keeps each "
-            "agent's planner as the scenario names it (hetero_vanilla: ipg + vanilla)."
-        ),
-    ] = "centralized,ipg,vanilla,brake",
+    methods: Annotated[str, typer.Option(help=METHODS_HELP)] = "centralized,ipg,vanilla,brake",
     time_limit: Annotated[
         float | None,
         typer.Option(
             help="Deadlock time limit (s; default 10 for narrow_way, else the scenario's own)."
         ),
     ] = None,
-    agents: Annotated[
-        int | None, typer.Option(help="Agents (circle_swap, corridor; 2..256).")
-    ] = None,
-    jitter: Annotated[
-        float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
-    ] = None,
+    agents: AgentsOption = None,
+    jitter: JitterOption = None,
     terminal: Annotated[
         str,
         typer.Option(help="Planners' terminal condition: 'constraint' (x(T) = goal) or 'cost'."),
@@ -873,25 +872,13 @@ def _append_run(runs_path: Path, r) -> None:
 
 @app.command()
 def generate(
-    scenario: Annotated[
-        str,
-        typer.Argument(
-            help="Scenario family (narrow_way, circle_swap, corridor), or a built-in scenario "
-            "or a scenario file (.yaml; jittered copies, --jitter)."
-        ),
-    ],
+    scenario: Annotated[str, typer.Argument(help=FAMILY_HELP)],
     out: Annotated[Path, typer.Option(help="Dataset folder (shards + manifest.json).")],
     count: Annotated[int, typer.Option(help="Cases to draw.")] = 16,
     seed: Annotated[
         int, typer.Option(help="Seed; case k draws from child k of SeedSequence(seed).")
     ] = 0,
-    methods: Annotated[
-        str,
-        typer.Option(
-            help="Comma-separated methods, each driving every agent; 'scenario' keeps each "
-            "agent's planner as the scenario names it (e.g. hetero_vanilla's ipg + vanilla)."
-        ),
-    ] = "ipg",
+    methods: Annotated[str, typer.Option(help=METHODS_HELP)] = "ipg",
     batch: Annotated[int, typer.Option(help="Cases per shard (and per task).")] = 16,
     jobs: Annotated[
         int | None, typer.Option(help="Worker processes (--dask local: workers; default 1 / CPUs).")
@@ -905,12 +892,8 @@ def generate(
     ] = 10.0,
     resume: Annotated[bool, typer.Option(help="Complete an interrupted dataset in --out.")] = False,
     force: Annotated[bool, typer.Option(help="Replace a dataset already in --out.")] = False,
-    agents: Annotated[
-        int | None, typer.Option(help="Agents (circle_swap, corridor; 2..256).")
-    ] = None,
-    jitter: Annotated[
-        float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
-    ] = None,
+    agents: AgentsOption = None,
+    jitter: JitterOption = None,
     time_limit: Annotated[
         float | None, typer.Option(help="Run and judge each case this long (s).")
     ] = None,
