@@ -310,6 +310,22 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     assert [json.loads(x)["method"] for x in log[1:]] == ["ignore", "policy", "ignore"]
     assert not Path("r.json").exists()
 
+    # On a copy of the log: once resumed with another policy, the log is that policy's (its
+    # header names it, the stale runs are gone), so a second resume keeps what the first ran.
+    copy = Path("copy.jsonl")
+    copy.write_text(Path("r.json.runs.jsonl").read_text())
+    settings = json.loads(copy.read_text().splitlines()[0])["bench_settings"]
+    settings.pop("ipgsim")
+    settings["policy"] = {**settings["policy"], "source_sha256": "another"}
+    first = cli._bench_log(copy, settings, True)
+    assert sorted(m for _, m in first) == ["ignore", "ignore"]
+    assert "recorded 1 runs of policy with its source files changed" in capsys.readouterr().err
+    lines = copy.read_text().splitlines()
+    assert json.loads(lines[0])["bench_settings"]["policy"]["source_sha256"] == "another"
+    assert [json.loads(x)["method"] for x in lines[1:]] == ["ignore", "ignore"]
+    assert cli._bench_log(copy, settings, True).keys() == first.keys()
+    assert capsys.readouterr().err == ""
+
     text = Path("pols.py").read_text()
     fixed = text.replace("self.bad = scenario", "self.bad = False and scenario")
     Path("pols.py").write_text(fixed)

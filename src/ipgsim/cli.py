@@ -841,6 +841,11 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
         stale = [key for key in done if key[1] == mine["label"]]
         for key in stale:
             del done[key]
+        # the log goes on as this policy's: its header names it, the stale runs leave it
+        lines = [header] + [
+            line for line, r in zip(kept[1:], records[1:], strict=True) if r.method != mine["label"]
+        ]
+        io.write_text(runs_path, "\n".join(lines) + "\n")
         if stale:
             what = (
                 "its source files changed"
