@@ -154,11 +154,16 @@ def test_report_says_what_a_policy_row_is(payload, tmp_path):
     own = {**payload, "policy": pol, "scenario": "3 cases of your own", "cases": "custom"}
     md = report.write_report(own, tmp_path / "b")["report"].read_text()
     assert md.startswith("# ipgsim bench: 3 cases of your own\n")
-    assert "`p`: your policy driving agent 0, the others as each case has." in md.splitlines()
+    assert "`p`: your policy driving agent 0, the others as each case names." in md.splitlines()
     assert "your policy" not in report.write_report(payload, tmp_path / "c")["report"].read_text()
     mixed = {**payload, "methods": {**payload["methods"], "scenario": payload["methods"]["ipg"]}}
     md = report.write_report(mixed, tmp_path / "d")["report"].read_text()
     assert "`scenario`: every agent driven by the planner its scenario names." in md.splitlines()
+    mixed = {**mixed, "scenario_planners": ["ipg + vanilla"], "cases": "random", "seed": 3}
+    mixed["options"] = {"jitter": 0.1}
+    md = report.write_report(mixed, tmp_path / "e")["report"].read_text()
+    assert "`scenario`: every agent driven by the planner its scenario names (ipg + vanilla)." in md
+    assert md.splitlines()[0].endswith(", random cases (seed 3, jitter 0.1)")
 
 
 def test_report_says_how_the_games_were_solved(payload, tmp_path):

@@ -1173,7 +1173,7 @@ def test_bench_on_another_family_draws_generates_cases_and_keeps_the_scenarios_p
     argv += ["--methods", "scenario,ignore", "--max-time", "1.5", "--json", "h.json"]
     code, out, err = _main(monkeypatch, capsys, *argv)
     assert code == 2, err  # --max-time 1.5 is shorter than the scenario's 15 s limit
-    assert "error: --max-time 1.5 is shorter than --time-limit 15" in err
+    assert "error: --max-time 1.5 is shorter than the scenario's time limit 15 s" in err
     code, out, err = _main(monkeypatch, capsys, *argv, "--time-limit", "1.5")
     assert code == 0, err
     assert "hetero_vanilla (time limit 1.5 s)" in out
@@ -1187,6 +1187,7 @@ def test_bench_on_another_family_draws_generates_cases_and_keeps_the_scenarios_p
         (sc.name, m) for sc in cases for m in ("scenario", "ignore")
     ]
     assert list(cases[0].planners) == ["ipg", "vanilla"]
+    assert d["options"] == {"jitter": 0.1} and d["scenario_planners"] == ["ipg + vanilla"]
     want = experiments.summarize_episode(
         run(cases[1], SimConfig(max_time=1.5)), "scenario", (1.5,)
     ).to_dict()
@@ -1195,10 +1196,38 @@ def test_bench_on_another_family_draws_generates_cases_and_keeps_the_scenarios_p
         k: v for k, v in want.items() if k != "wall_s"
     }
     for extra, says in [
+        (["circle_swap", "--time-limit", "0.05", "--json", "t.json"], "error: --time-limit 0.05"),
+        (["circle_swap", "--max-time", "5"], "shorter than the scenario's time limit 22 s"),
+        (["narrow_way", "--agents", "3"], "error: --agents does not apply to the published"),
         (["t_intersection", "--cases", "paper"], "error: --cases paper: the published cases are"),
         (["narrow_way", "--cases", "random", "--agents", "3"], "error: option 'agents' does not"),
         (["circle_swap", "--jitter", "0.1"], "error: option 'jitter' does not apply to"),
         (["nowhere"], "error: unknown scenario family 'nowhere'"),
     ]:
         code, _, err = _main(monkeypatch, capsys, "bench", *extra, "--methods", "ignore")
-        assert code == 2 and err.startswith(says) and len(err.strip().splitlines()) == 1, err
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+    assert not Path("t.json").exists() and not Path("t.json.runs.jsonl").exists()
+
+
+def test_resume_names_other_cases_and_a_scenario_files_perception_counts(tmp_path):
+    """A runs log of other cases is refused in words, not digests; a scenario file whose
+    perception changed draws other cases (the log's digest keeps it), while the default
+    perception leaves the digest of the logs written before it counted (the narrow way's)."""
+    import dataclasses
+
+    from ipgsim.perception import PerceptionConfig
+    from ipgsim.scenarios import load_scenario, paper_cases
+
+    log = tmp_path / "r.json.runs.jsonl"
+    settings = {"scenario": "t_intersection", "case_digest": "a"}
+    assert cli._bench_log(log, settings, False) == {}
+    with pytest.raises(cli.UsageError) as e:
+        cli._bench_log(log, {**settings, "case_digest": "b"}, True)
+    assert f"recorded with other settings ({cli.CASES_DIFFER})" in str(e.value)
+    sc = load_scenario("t_intersection")
+    blind = dataclasses.replace(sc, perception=PerceptionConfig(sensing_range=0.5))
+    assert cli._case_digest([sc]) != cli._case_digest([blind])
+    old_key = repr([(c.name, c.agents, c.world, c.ts, c.horizon) for c in paper_cases()])
+    import hashlib
+
+    assert cli._case_digest(paper_cases()) == hashlib.sha256(old_key.encode()).hexdigest()[:16]

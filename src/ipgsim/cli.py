@@ -225,7 +225,11 @@ METHODS_HELP = (
 )
 AgentsOption = Annotated[int | None, typer.Option(help="Agents (circle_swap, corridor; 2..256).")]
 JitterOption = Annotated[
-    float | None, typer.Option(help="Start jitter, m and rad (built-in scenarios; 0.15).")
+    float | None,
+    typer.Option(
+        help="Start jitter, m and rad, of the copies of a built-in scenario or a scenario "
+        "file (default 0.15; not for the families narrow_way, circle_swap, corridor)."
+    ),
 ]
 
 
@@ -341,7 +345,10 @@ def bench(
         ),
     ] = None,
     trials: Annotated[
-        int | None, typer.Option(help="Random cases to draw (--cases random; default 200).")
+        int | None,
+        typer.Option(
+            help="Random cases to draw (--cases random; default 200 for narrow_way, else 20)."
+        ),
     ] = None,
     seed: Annotated[
         int | None, typer.Option(help="Seed of the random cases (--cases random; default 0).")
@@ -363,7 +370,8 @@ def bench(
         float | None,
         typer.Option(
             help="Record runs this long (s; at least --time-limit), to report longer limits "
-            "too (default: 15 s, or --time-limit where that is longer)."
+            "too (default for narrow_way: 15 s, or --time-limit where that is longer; else "
+            "the time limit)."
         ),
     ] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
@@ -407,6 +415,7 @@ def bench(
     _setup()
     from ipgsim import experiments, scenarios
     from ipgsim.dataset import DatasetError, spec_from_options, versions
+    from ipgsim.metrics import steps_in
     from ipgsim.sim import SimConfig
 
     narrow = scenario == "narrow_way"
@@ -449,20 +458,19 @@ def bench(
             raise UsageError(
                 f"unknown --policy-others {policy_others!r}; valid: {', '.join(valid)}"
             )
-    given = [
-        opt
-        for opt, v in (("--trials", trials), ("--seed", seed), ("--agents", agents))
-        + (("--jitter", jitter),)
-        if v is not None
-    ]
-    trials = 200 if trials is None else trials
+    given = [opt for opt, v in (("--trials", trials), ("--seed", seed)) if v is not None]
+    trials = (200 if narrow else 20) if trials is None else trials
     seed = 0 if seed is None else seed
+    spec = None
     if cases == "paper":
         if not narrow:
             raise UsageError(
                 f"--cases paper: the published cases are narrow-way cases; {scenario} runs "
                 "--cases random"
             )
+        for opt, v in (("--agents", agents), ("--jitter", jitter)):
+            if v is not None:
+                raise UsageError(f"{opt} does not apply to the published cases")
         if given:
             _print_error(
                 f"note: {' and '.join(given)} only shape{'s' * (len(given) == 1)} --cases "
@@ -482,8 +490,12 @@ def bench(
             raise UsageError(str(e)) from None
     else:
         raise UsageError(f"--cases must be 'paper' or 'random', not {cases!r}")
+    limit_given = time_limit is not None
     if time_limit is None:  # the published limit; a family's cases carry their own
         time_limit = 10.0 if narrow else max(sc.time_limit for sc in case_list)
+    ts = min(sc.ts for sc in case_list)
+    if 0 < time_limit < float("inf") and steps_in(time_limit, ts) < 1:
+        raise UsageError(f"--time-limit {time_limit:g} s is shorter than one step ({ts:g} s)")
     if jobs < 1:
         raise UsageError("--jobs must be at least 1")
     policy_run = None
@@ -507,9 +519,12 @@ def bench(
         if v is not None and not (v > 0 and v < float("inf")):
             raise UsageError(f"{opt} must be a positive number of seconds, not {v}")
     if max_time is not None and max_time < time_limit:
+        limit = f"--time-limit {time_limit:g}"
+        if not limit_given:
+            limit = f"the scenario's time limit {time_limit:g} s (--time-limit sets another)"
         raise UsageError(
-            f"--max-time {max_time:g} is shorter than --time-limit {time_limit:g}: runs are "
-            "recorded at least to the time limit"
+            f"--max-time {max_time:g} is shorter than {limit}: runs are recorded at least to "
+            "the time limit"
         )
     if json_out is not None:
         _check_names(json_out, "--json")
@@ -532,7 +547,11 @@ def bench(
     config = SimConfig(max_time=max_time, planner=planner)
     from ipgsim.planners import row_mode
 
-    rows = row_mode(planner, 2)  # how the narrow way's two games are solved ('auto' resolved)
+    # how a step's games are solved ('auto' resolved): IPG solves one game per agent
+    rows = row_mode(planner, max(sc.n_agents for sc in case_list))
+    options = {k: v for k, v in (("agents", agents), ("jitter", jitter)) if v is not None}
+    if spec is not None and spec.base is not None:  # a file: as it names itself, not its path
+        scenario = str(Path(scenario))
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
     if runs_path:
@@ -547,6 +566,7 @@ def bench(
             "terminal": terminal,
             "row_solves": rows,
             "case_digest": _case_digest(case_list),
+            "options": options or None,  # None: as in the logs from before the options
             **_planner_settings(planner),
             # compared apart: another policy (an edited file) re-runs only the policy's runs
             "policy": _policy_info(policy_run, policy_sha) if policy_run else None,
@@ -600,6 +620,14 @@ def bench(
             "max_time": max_time,
             "terminal": terminal,
             "row_solves": rows,
+            **({"options": options} if options else {}),
+            # a scenario file's text: the result says which cases it ran, file or no file
+            **({"scenario_text": spec.base} if spec is not None and spec.base else {}),
+            **(
+                {"scenario_planners": sorted({" + ".join(sc.planners) for sc in case_list})}
+                if scenarios.AS_SCENARIO in ms
+                else {}
+            ),
             "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, rows_of) for t in limits},
             **({"policy": _policy_info(policy_run, policy_sha)} if policy_run else {}),
@@ -769,10 +797,21 @@ def _planner_settings(planner) -> dict[str, object]:
     return json.loads(json.dumps(flat, default=str))
 
 
+CASES_DIFFER = "other cases (an edited scenario file, or other --agents or --jitter)"
+
+
 def _case_digest(case_list) -> str:
     import hashlib
 
-    text = repr([(sc.name, sc.agents, sc.world, sc.ts, sc.horizon) for sc in case_list])
+    from ipgsim.perception import PerceptionConfig
+
+    def key(sc) -> tuple:
+        k = (sc.name, sc.agents, sc.world, sc.ts, sc.horizon)
+        # a scenario file's perception too; left out where it is the default, so that the
+        # logs written before it was in the key (the narrow way's) still resume
+        return k if sc.perception == PerceptionConfig() else (*k, sc.perception)
+
+    text = repr([key(sc) for sc in case_list])
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -821,7 +860,7 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     old = {"row_solves": "vmap", **old}  # logs from before the option were vmapped
     logged = any(k.startswith("planner.") for k in old)  # earlier logs lack the planner's
     diff = [
-        f"{k} {_show(old.get(k))}, not {_show(v)}"
+        CASES_DIFFER if k == "case_digest" else f"{k} {_show(old.get(k))}, not {_show(v)}"
         for k, v in settings.items()
         if k != "policy" and old.get(k) != v and (logged or not k.startswith("planner."))
     ]

@@ -311,13 +311,25 @@ def _machine_md(env: Any) -> list[str]:
     return ["", f"Run on {cpu}; {soft}. Knife-edge cases can change outcome on another CPU."]
 
 
+def _scenario_row_md(table: Mapping[str, Any], planners: Any) -> list[str]:
+    """The line saying what a ``scenario`` row is (``--methods scenario``)."""
+    if "scenario" not in table:
+        return []
+    mixes = f" ({'; '.join(map(str, planners))})" if isinstance(planners, list) and planners else ""
+    return ["", f"`scenario`: every agent driven by the planner its scenario names{mixes}."]
+
+
 def _policy_md(policy: Any) -> list[str]:
     """The line saying what a policy row is (``bench --policy``, ``evaluate_policy``)."""
     if not isinstance(policy, Mapping) or "label" not in policy:
         return []
     ref = f" (`{policy['ref']}`)" if policy.get("ref") else ""
     others = policy.get("others")
-    beside = f"the others planning with `{others}`" if others else "the others as each case has"
+    beside = (
+        f"the others planning with `{others}`"
+        if others not in (None, "scenario")
+        else "the others as each case names"
+    )
     return [
         "",
         f"`{policy['label']}`: your policy{ref} driving agent {policy.get('agent', 0)}, {beside}.",
@@ -342,7 +354,9 @@ def write_report(
     if payload.get("cases") != "custom":  # evaluate_policy's own cases name themselves
         what += f", {payload.get('cases', '?')} cases"
     if payload.get("cases") == "random":
-        what += f" (seed {payload.get('seed')})"
+        opts = payload.get("options") or {}
+        shown = "".join(f", {k} {v:g}" for k, v in opts.items() if isinstance(v, int | float))
+        what += f" (seed {payload.get('seed')}{shown})"
     files = {
         "outcomes": outcome_figure(table, f"{what}: outcomes at {t:g} s", out / "outcomes.png"),
         "extra_time": extra_time_figure(
@@ -362,11 +376,7 @@ def write_report(
         f"{_ROWS_MD.get(payload.get('row_solves', 'vmap'), payload.get('row_solves'))}.",
         *_machine_md(payload.get("environment")),
         *_policy_md(payload.get("policy")),
-        *(
-            ["", "`scenario`: every agent driven by the planner its scenario names."]
-            if "scenario" in table
-            else []
-        ),
+        *_scenario_row_md(table, payload.get("scenario_planners")),
         "",
         "Success: the sum of the agents' distances to their goals drops below 1.0 m. "
         "Collision: two bodies, or a body and an obstacle or the boundary, overlap by more than "
