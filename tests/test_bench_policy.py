@@ -97,6 +97,22 @@ def strings(obs):
     return ["1", "0"]
 
 
+def half_bool(obs):
+    return [True, 1.0]
+
+
+class Tensor:  # converts as a tensor with requires_grad does: it refuses
+    def __array__(self, *args, **kwargs):
+        raise RuntimeError("Can't call numpy() on Tensor that requires grad")
+
+    def __len__(self):
+        return 2
+
+
+def tensor(obs):
+    return Tensor()
+
+
 def wrong_shape(obs):
     return [1.0, 0.0, 0.0]
 '''
@@ -106,6 +122,7 @@ def wrong_shape(obs):
 def policy_dir(tmp_path: Path, monkeypatch) -> Path:
     for name in ("pols", "policy_helpers", "raises_on_import"):  # another test's folder's
         monkeypatch.delitem(sys.modules, name, raising=False)
+    monkeypatch.setattr(sys, "path", list(sys.path))  # whatever a test adds goes again
     d = tmp_path / "mine"
     d.mkdir()
     (d / "policy_helpers.py").write_text("GAIN = 2.0\n\n\ndef steer(obs):\n    return [0.5, 0.0]\n")
@@ -132,6 +149,29 @@ def test_a_policy_is_found_by_module_or_file_and_a_class_made_afresh(policy_dir,
     digest = policy_digest("pols.py:to_goal", policy_dir)
     assert digest is not None and len(digest) == 64
     assert policy_digest("pols:Counting", policy_dir) == policy_digest("pols:to_goal", policy_dir)
+
+
+def test_a_policy_edited_during_a_bench_stops_it_and_the_import_path_is_left_alone(
+    policy_dir,
+):
+    """A PolicyRun carries the digest its bench started with: a source changed since (the
+    next case would run other code than the rows so far) is a PolicyError, not a row of
+    another policy. Loading leaves sys.path as it was (a user's random.py in that folder
+    must not shadow the standard library later), and the file's own imports still work."""
+    before = list(sys.path)
+    sha = policy_digest("pols.py:to_goal", policy_dir)
+    assert sys.path == before
+    run = experiments.PolicyRun("pols.py:to_goal", str(policy_dir), sha=sha, others="ignore")
+    sc = random_narrow_way(1, 0)[0]
+    assert run.run(sc, SimConfig(max_time=0.3), (0.3,)).method == "policy"
+    pols = policy_dir / "pols.py"
+    pols.write_text(pols.read_text() + "\n# edited mid-bench\n")
+    with pytest.raises(PolicyError, match=f"changed since the bench started, before {sc.name}"):
+        run.run(sc, SimConfig(max_time=0.3), (0.3,))
+    assert sys.path == before
+    policy = load_policy("pols.py:to_goal", policy_dir)
+    with pytest.raises(ValueError, match="label 'scenario' is the name of a method"):
+        experiments.evaluate_policy(policy, [sc], label="scenario")
 
 
 def test_the_digest_covers_the_named_file_and_the_defining_one(policy_dir, monkeypatch):
@@ -187,6 +227,10 @@ def test_a_policy_that_fails_during_a_run_is_named_with_case_and_time(policy_dir
         )
     with pytest.raises(PolicyError, match=r"must be 2 numbers, not \['1', '0'\] at t = 0.0 s"):
         experiments.run_policy_case(sc, load_policy("pols.py:strings", policy_dir), config=config)
+    with pytest.raises(PolicyError, match=r"must be 2 numbers, not \[1.0, 1.0\]"):
+        experiments.run_policy_case(sc, load_policy("pols.py:half_bool", policy_dir), config=config)
+    with pytest.raises(PolicyError, match="its control: RuntimeError: Can't call numpy"):
+        experiments.run_policy_case(sc, load_policy("pols.py:tensor", policy_dir), config=config)
     with pytest.raises(PolicyError, match=f"reset raised RuntimeError: no map of {sc.name} before"):
         experiments.run_policy_case(sc, load_policy("pols.py:BadReset", policy_dir), config=config)
 
@@ -319,12 +363,22 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     settings["policy"] = {**settings["policy"], "source_sha256": "another"}
     first = cli._bench_log(copy, settings, True)
     assert sorted(m for _, m in first) == ["ignore", "ignore"]
-    assert "recorded 1 runs of policy with its source files changed" in capsys.readouterr().err
+    assert "recorded 1 run of policy with its source files changed" in capsys.readouterr().err
     lines = copy.read_text().splitlines()
     assert json.loads(lines[0])["bench_settings"]["policy"]["source_sha256"] == "another"
     assert [json.loads(x)["method"] for x in lines[1:]] == ["ignore", "ignore"]
     assert cli._bench_log(copy, settings, True).keys() == first.keys()
     assert capsys.readouterr().err == ""
+    # a policy row under another label: the old label's runs leave the log too
+    relabel = copy.with_name("relabel.jsonl")
+    relabel.write_text(Path("r.json.runs.jsonl").read_text())
+    renamed = {**settings, "policy": {**settings["policy"], "label": "mine"}}
+    assert sorted(m for _, m in cli._bench_log(relabel, renamed, True)) == ["ignore", "ignore"]
+    assert "recorded 1 run of policy with another policy" in capsys.readouterr().err
+    assert [json.loads(x)["method"] for x in relabel.read_text().splitlines()[1:]] == [
+        "ignore",
+        "ignore",
+    ]
 
     text = Path("pols.py").read_text()
     fixed = text.replace("self.bad = scenario", "self.bad = False and scenario")
@@ -336,7 +390,7 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     err = capsys.readouterr().err
     assert e.value.code == 0, err
     assert (
-        "note: --resume: r.json.runs.jsonl recorded 1 runs of policy with its source files "
+        "note: --resume: r.json.runs.jsonl recorded 1 run of policy with its source files "
         "changed; they run again, the other 2 runs are kept"
     ) in err
     d = json.loads(Path("r.json").read_text())

@@ -652,6 +652,15 @@ def test_a_datasets_episode_loads_back_as_the_run_that_made_it(tmp_path, monkeyp
         code, err = plot(*args)
         assert code == 2 and err.startswith(says) and len(err.strip().splitlines()) == 1, err
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["narrow_way_s2_0002-ignore.png"]
+    # a manifest whose shards lack their fields is refused in one line, not a KeyError
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    m = json.loads((out / "manifest.json").read_text())
+    for e in m["shards"]:
+        del e["episodes"]
+    (damaged / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="manifest.json is damaged .its shards lack 'episodes'"):
+        load_episode(damaged, 0, "ipg")
     # a damaged shard is refused, not drawn
     shard = sorted(out.glob("trajectories-*ignore*"))[0]
     shard.write_bytes(shard.read_bytes()[:-10])

@@ -243,7 +243,7 @@ def test_sampled_cases_follow_the_seed():
     assert not np.array_equal(a, c) and env.scenario != sc3
     # each sampled case has a name of its own (from its draw), so episodes can be told apart
     assert info["scenario"] == env.scenario.name != sc3.name
-    assert sc3.name.startswith("narrow_way_") and len(sc3.name) == len("narrow_way_") + 8
+    assert sc3.name.startswith("narrow_way_") and len(sc3.name) == len("narrow_way_") + 12
     assert env.unwrapped.episode().scenario == env.scenario
     penv = ParallelNavEnv(sampler.sample)
     penv.reset(seed=3)

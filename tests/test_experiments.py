@@ -107,7 +107,7 @@ def test_evaluate_policy_makes_a_table_i_row_beside_the_baselines():
     ):
         with pytest.raises(ValueError, match=says):
             experiments.evaluate_policy(lambda o: pytest.fail("a run started"), cases, **kw)
-    with pytest.raises(ValueError, match="label 'ipg' is the name of a baseline"):
+    with pytest.raises(ValueError, match="label 'ipg' is the name of a method"):
         experiments.evaluate_policy(to_goal, cases, baselines=("ipg",), label="ipg")
     with pytest.raises(ValueError, match=r"config.max_time \(6 s\) is shorter than time_limit"):
         experiments.evaluate_policy(to_goal, cases, time_limit=8, config=SimConfig(max_time=6))

@@ -445,15 +445,10 @@ def bench(
     if policy is None and given_policy:
         raise UsageError(f"{given_policy[0]} needs --policy")
     if policy is not None:
-        if not experiments.LABEL_PATTERN.fullmatch(policy_label):
-            raise UsageError(
-                f"--policy-label must be a name of letters, digits and _ . + - (starting with "
-                f"a letter or digit), not {policy_label!r}"
-            )
-        if policy_label in (*scenarios.PLANNER_NAMES, scenarios.AS_SCENARIO):
-            raise UsageError(
-                f"--policy-label {policy_label!r} is the name of a method; choose another"
-            )
+        try:
+            experiments.check_label(policy_label, "--policy-label")
+        except ValueError as e:
+            raise UsageError(str(e)) from None
         if policy_others not in valid:
             raise UsageError(
                 f"unknown --policy-others {policy_others!r}; valid: {', '.join(valid)}"
@@ -512,7 +507,7 @@ def bench(
         except experiments.PolicyError as e:
             raise UsageError(str(e)) from None
         policy_run = experiments.PolicyRun(
-            policy, str(Path.cwd()), policy_agent, policy_others, policy_label
+            policy, str(Path.cwd()), policy_agent, policy_others, policy_label, policy_sha
         )
     rows_of = [*ms, policy_label] if policy_run else ms  # the table's rows, runs' methods
     for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):
@@ -551,7 +546,7 @@ def bench(
     rows = row_mode(planner, max(sc.n_agents for sc in case_list))
     options = {k: v for k, v in (("agents", agents), ("jitter", jitter)) if v is not None}
     if spec is not None and spec.base is not None:  # a file: as it names itself, not its path
-        scenario = str(Path(scenario))
+        scenario = spec.scenario
     runs_path = json_out.with_name(json_out.name + ".runs.jsonl") if json_out else None
     done: dict[tuple[str, str], experiments.CaseResult] = {}
     if runs_path:
@@ -877,12 +872,13 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     done = {(r.case, r.method): r for r in records[1:]}
     mine, theirs = _policy_identity(settings.get("policy")), _policy_identity(old.get("policy"))
     if mine is not None and mine != theirs:  # the baselines' runs stand; the policy's do not
-        stale = [key for key in done if key[1] == mine["label"]]
+        labels = {mine["label"], *([theirs["label"]] if theirs else [])}
+        stale = [key for key in done if key[1] in labels]
         for key in stale:
             del done[key]
         # the log goes on as this policy's: its header names it, the stale runs leave it
         lines = [header] + [
-            line for line, r in zip(kept[1:], records[1:], strict=True) if r.method != mine["label"]
+            line for line, r in zip(kept[1:], records[1:], strict=True) if r.method not in labels
         ]
         io.write_text(runs_path, "\n".join(lines) + "\n")
         if stale:
@@ -892,10 +888,15 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
                 else "another policy"
             )
             _print_error(
-                f"note: --resume: {runs_path} recorded {len(stale)} runs of {mine['label']} "
-                f"with {what}; they run again, the other {len(done)} runs are kept"
+                f"note: --resume: {runs_path} recorded {_runs(len(stale))} of "
+                f"{theirs['label'] if theirs else mine['label']} with {what}; they run again, "
+                f"the other {_runs(len(done))} are kept"
             )
     return done
+
+
+def _runs(n: int) -> str:
+    return f"{n} run{'s' * (n != 1)}"
 
 
 def _show(v) -> str:
@@ -1410,16 +1411,8 @@ def plot(
                 raise UsageError(f"{run_dir}: no such folder")
             if v is not None:
                 raise UsageError(f"{opt} picks from a dataset; {run_dir} is not a dataset folder")
-    ep = None
-    if is_dataset:
-        try:
-            ep = dataset.load_episode(run_dir, episode, method)
-        except dataset.DatasetError as e:
-            raise UsageError(str(e)) from None
     given = out is not None
-    if out is None:  # not into a dataset's folder: its files are its manifest's
-        out = Path(f"{ep.scenario.name}-{ep.info['method']}.png") if ep else run_dir / "plot.png"
-    suffix = out.suffix.lower()
+    suffix = out.suffix.lower() if given else ".png"  # the cheap checks before any reading
     if suffix not in PLOT_PANELS + PLOT_ANIMATIONS:
         raise UsageError(
             f"--out {out}: the suffix must be one of {', '.join(PLOT_PANELS + PLOT_ANIMATIONS)}"
@@ -1428,6 +1421,14 @@ def plot(
         raise UsageError(f"--dpi must be between 10 and 1200, not {dpi:g}")
     if suffix in PLOT_ANIMATIONS and times is not None:
         raise UsageError("--times chooses panels; an animation (.gif, .mp4) shows every step")
+    ep = None
+    if is_dataset:
+        try:
+            ep = dataset.load_episode(run_dir, episode, method)
+        except dataset.DatasetError as e:
+            raise UsageError(str(e)) from None
+    if out is None:  # not into a dataset's folder: its files are its manifest's
+        out = Path(f"{ep.scenario.name}-{ep.info['method']}.png") if ep else run_dir / "plot.png"
     if ep is None:
         try:
             ep = io.load_run(run_dir)

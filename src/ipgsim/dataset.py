@@ -73,10 +73,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import yaml
 
@@ -104,6 +105,9 @@ from ipgsim.sim import Episode, SimConfig
 
 log = logging.getLogger(__name__)
 
+if TYPE_CHECKING:  # experiments imports this module's executors lazily, and back
+    from ipgsim.experiments import PolicyRun
+
 FORMAT = "ipgsim-dataset"
 # 2 (2026-12-18): the episode table gained ``jerk_mean`` and ``personal_space_time``; a
 # dataset of another format is not resumed (its shards have other columns).
@@ -111,8 +115,9 @@ FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets (seeds)
 ENGINES = ("loop", "lockstep")
-#: The method that keeps each agent's planner as the scenario (family) names it, e.g. the
-#: IPG and vanilla agents of ``hetero_vanilla``; every other method drives all agents.
+#: The methods of a dataset: each planner driving all agents, and ``AS_SCENARIO``, which
+#: keeps each agent's planner as the scenario (family) names it (``hetero_vanilla``: IPG and
+#: vanilla).
 DATASET_METHODS = (*PLANNER_NAMES, AS_SCENARIO)
 STUCK_SPEED = 0.2  # m/s
 
@@ -912,9 +917,13 @@ def load_episode(
             f"no episode {name!r} in {out}: give a case id (0..{m.get('count', 0) - 1}) or a "
             f"case name such as {prefix}0000"
         )
-    shard = next(
-        (e for e in m["shards"] if e["method"] == method and e["first"] <= k <= e["last"]), None
-    )
+    try:
+        found = [e for e in m["shards"] if e["method"] == method and e["first"] <= k <= e["last"]]
+        for e in found:  # what is read of it below
+            _ = (e["name"], e["episodes"]["file"], e["trajectories"]["file"])
+    except (KeyError, TypeError) as e:
+        raise DatasetError(f"{out}: {MANIFEST} is damaged (its shards lack {e})") from None
+    shard = found[0] if found else None
     if shard is None:
         count = int(m.get("count", 0))
         why = (
@@ -939,7 +948,7 @@ def load_episode(
         rules = OutcomeRules(**m["definition"]["sim"]["rules"])
     except (ScenarioError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
         raise DatasetError(f"{out}: case {k} cannot be rebuilt ({e})") from None
-    mine = trs.filter(pa.compute.equal(trs.column("scenario"), row["case_name"]))
+    mine = trs.filter(pc.equal(trs.column("scenario"), row["case_name"]))
     n, k1 = sc.n_agents, int(row["n_steps"]) + 1
     step = mine.column("step").to_numpy()
     agent = mine.column("agent").to_numpy()
@@ -1072,7 +1081,7 @@ class CaseTask:
     pairs: tuple[tuple[Scenario, str], ...]
     config: SimConfig
     time_limits: tuple[float, ...]
-    policy: Any = None  # an ipgsim.experiments.PolicyRun: its label's runs are the policy's
+    policy: PolicyRun | None = None  # its label's runs are the policy's
 
 
 def run_case_task(task: CaseTask) -> list:
@@ -1092,7 +1101,7 @@ def run_cases(
     time_limits: Sequence[float],
     executor: Executor | None = None,
     on_result: Callable[[Any], None] | None = None,
-    policy: Any = None,
+    policy: PolicyRun | None = None,
 ) -> dict[tuple[str, str], Any]:
     """Run ``(case, method)`` pairs on ``executor`` (several per task); returns their
     :class:`ipgsim.experiments.CaseResult` by ``(case name, method)``, the same whichever

@@ -11,6 +11,7 @@ to it (:func:`table`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import importlib
@@ -20,7 +21,7 @@ import math
 import re
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ipgsim.metrics import min_clearance, path_length, wilson_interval
-from ipgsim.scenarios import AS_SCENARIO, Scenario
+from ipgsim.scenarios import AS_SCENARIO, PLANNER_NAMES, Scenario
 from ipgsim.sim import Episode, SimConfig, run
 
 log = logging.getLogger(__name__)
@@ -212,6 +213,18 @@ Policy = Callable[[np.ndarray], Any]
 LABEL_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 
 
+def check_label(label: Any, what: str = "label") -> None:
+    """A policy's row label, or a ValueError whose message starts with ``what``: a name of
+    letters, digits and ``_ . + -``, and not a method's."""
+    if not isinstance(label, str) or not LABEL_PATTERN.fullmatch(label):
+        raise ValueError(
+            f"{what} must be a name of letters, digits and _ . + - (starting with a letter or "
+            f"digit), not {label!r}"
+        )
+    if label in (*PLANNER_NAMES, AS_SCENARIO):
+        raise ValueError(f"{what} {label!r} is the name of a method; choose another")
+
+
 class PolicyError(Exception):
     """A policy could not be loaded by reference, or failed during a run (the message is one
     line that names the case and time; the policy's own exception is chained as the cause)."""
@@ -254,18 +267,16 @@ def load_policy(ref: str, root: str | Path | None = None) -> Policy:
                 raise PolicyError(f"policy file {where} cannot be imported as Python")
             module = importlib.util.module_from_spec(spec)
             sys.modules[mod_name] = module  # before running it: dataclasses look it up
-            if str(path.parent) not in sys.path:  # first, as `python file.py` puts it
-                sys.path.insert(0, str(path.parent))
             try:
-                spec.loader.exec_module(module)
+                with _first_on_path(path.parent):  # as `python file.py` puts it
+                    spec.loader.exec_module(module)
             except Exception as e:
                 del sys.modules[mod_name]
                 raise PolicyError(f"importing policy file {where} failed: {_one_line(e)}") from e
     else:
-        if str(root_dir.resolve()) not in sys.path:  # first, as `python -m` puts it
-            sys.path.insert(0, str(root_dir.resolve()))
         try:
-            module = importlib.import_module(where)
+            with _first_on_path(root_dir.resolve()):  # as `python -m` puts it
+                module = importlib.import_module(where)
         except ModuleNotFoundError as e:
             if e.name and (where == e.name or where.startswith(e.name + ".")):
                 raise PolicyError(
@@ -296,12 +307,32 @@ def load_policy(ref: str, root: str | Path | None = None) -> Policy:
     return obj
 
 
+@contextlib.contextmanager
+def _first_on_path(folder: Path) -> Iterator[None]:
+    """``folder`` first on ``sys.path`` while a policy's module is imported (its imports at
+    the top find their neighbours), and not after: a user's ``random.py`` there must not
+    shadow the standard library for the rest of the process."""
+    entry = str(folder)
+    added = entry not in sys.path
+    if added:
+        sys.path.insert(0, entry)
+    try:
+        yield
+    finally:
+        if added:
+            with contextlib.suppress(ValueError):
+                sys.path.remove(entry)
+
+
 def policy_digest(ref: str, root: str | Path | None = None) -> str | None:
     """sha256 over the source files of the policy ``ref`` names: the file or module ``ref``
     names and, where another, the one that defines the object (a name bound to a function
     of a neighbouring module); None where there is none. A resumed bench tells an edited
     policy by it. Modules the policy imports besides are not covered."""
-    obj = load_policy(ref, root)
+    return _digest(load_policy(ref, root), ref, root)
+
+
+def _digest(obj: Any, ref: str, root: str | Path | None) -> str | None:
     named = sys.modules.get(_module_name(ref, root))
     files = [getattr(named, "__file__", None), _source_file(obj) or _source_file(type(obj))]
     files = list(dict.fromkeys(f for f in files if f and Path(f).is_file()))
@@ -346,10 +377,21 @@ class PolicyRun:
     agent: int = 0
     others: str | None = "ipg"
     label: str = "policy"
+    sha: str | None = None  # policy_digest at the bench's start; None: not checked
 
-    def run(self, scenario: Scenario, config: SimConfig, time_limits: Sequence[float]):
-        """One case with a freshly loaded policy: :func:`run_policy_case`'s CaseResult."""
+    def run(
+        self, scenario: Scenario, config: SimConfig, time_limits: Sequence[float]
+    ) -> CaseResult:
+        """One case with a freshly loaded policy: :func:`run_policy_case`'s CaseResult. A
+        source that no longer has the digest ``sha`` is a :class:`PolicyError`: the rows of
+        one bench are one policy's."""
         policy = load_policy(self.ref, self.root)
+        if self.sha is not None and _digest(policy, self.ref, self.root) != self.sha:
+            raise PolicyError(
+                f"the source of policy {self.label!r} ({self.ref}) changed since the bench "
+                f"started, before {scenario.name}; rerun it (--resume keeps the other "
+                "methods' runs)"
+            )
         return run_policy_case(
             scenario, policy, self.agent, self.others, config, time_limits, self.label
         )[0]
@@ -413,8 +455,9 @@ def run_policy_case(
                 raise PolicyError(f"policy {label!r} raised {_one_line(e)} {when}") from e
             try:
                 u = external_control(u, f"policy {label!r}")
-            except ValueError as e:
-                raise PolicyError(f"{e} {when}") from None
+            except Exception as e:  # a tensor's own conversion may raise anything
+                text = str(e) if isinstance(e, ValueError) else f"its control: {_one_line(e)}"
+                raise PolicyError(f"{text} {when}") from e
         loop.step({agent: u})
     ep = loop.episode()
     ep.wall_s = time.perf_counter() - t0
@@ -443,7 +486,7 @@ def evaluate_policy(
     ``agent``, ``others``). ``progress(done, total)`` is called after each run. Settings
     are checked before the first run.
     """
-    from ipgsim.scenarios import PLANNER_NAMES, paper_cases
+    from ipgsim.scenarios import paper_cases
 
     cases = list(cases)
     if not cases:
@@ -453,13 +496,7 @@ def evaluate_policy(
     for m in [*methods, *([others] if others is not None else [])]:
         if m not in valid:
             raise ValueError(f"unknown method {m!r}; valid: {', '.join(valid)}")
-    if not isinstance(label, str) or not LABEL_PATTERN.fullmatch(label):
-        raise ValueError(
-            f"label must be a name of letters, digits and _ . + - (starting with a letter or "
-            f"digit), not {label!r}"
-        )
-    if label in methods:
-        raise ValueError(f"label {label!r} is the name of a baseline; choose another")
+    check_label(label)
     for sc in cases:
         if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
             raise TypeError(f"agent must be an agent index, not {agent!r}")

@@ -1052,8 +1052,9 @@ class NarrowWaySampler:
 
     def sample(self, rng: np.random.Generator, name: str | None = None) -> Scenario:
         """A random case (see the class docstring) drawn from ``rng``, named ``name``
-        (default ``narrow_way_<8 hex digits>``, from the case's starts, goals and safety
-        parameters: two cases have one name only when they are the same case)."""
+        (default ``narrow_way_<12 hex digits>``, a hash of the case's starts, goals and
+        safety parameters: the same case always gets the same name, and two cases the same
+        one by chance about once in 10^14 pairs)."""
         world = narrow_way_world()
         agents: list[AgentSpec] = []
         for _ in range(2):
@@ -1068,7 +1069,7 @@ class NarrowWaySampler:
             agents.append(AgentSpec(params, (start[0], start[1], th0, 0.0), "ipg"))
         if name is None:  # e.g. an environment's new case at every reset: told apart by name
             drawn = repr([(a.start, a.params.goal, a.params.safety) for a in agents])
-            name = "narrow_way_" + hashlib.sha256(drawn.encode()).hexdigest()[:8]
+            name = "narrow_way_" + hashlib.sha256(drawn.encode()).hexdigest()[:12]
         return Scenario(
             name=name,
             world=world,

@@ -174,8 +174,9 @@ def external_control(value: Any, who: str = "the agent") -> np.ndarray:
     if u.dtype.kind == "O":  # numbers of mixed types; None would become NaN below
         with contextlib.suppress(TypeError, ValueError):
             u = u.astype(float)
-    if u.dtype.kind not in "iuf":  # strings and booleans are not accelerations
-        raise ValueError(f"the control of {who} must be 2 numbers, not {list(value)!r}")
+    mixed = isinstance(value, list | tuple) and any(isinstance(x, bool | np.bool_) for x in value)
+    if u.dtype.kind not in "iuf" or mixed:  # strings and booleans are not accelerations
+        raise ValueError(f"the control of {who} must be 2 numbers, not {u.tolist()!r}")
     u = u.astype(float)
     if not np.isfinite(u).all():
         raise ValueError(f"the control of {who} must be finite numbers, not {u}")
