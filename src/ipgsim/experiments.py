@@ -230,6 +230,11 @@ class PolicyError(Exception):
     line that names the case and time; the policy's own exception is chained as the cause)."""
 
 
+def _when(k: int, ts: float, scenario: Scenario) -> str:
+    """Where a policy failed, for its error (built only then: the loop is a hot path)."""
+    return f"at t = {k * ts:.1f} s of case {scenario.name}"
+
+
 def _one_line(e: BaseException) -> str:
     text = str(e).strip()
     return type(e).__name__ + (f": {text.splitlines()[0]}" if text else "")
@@ -448,16 +453,17 @@ def run_policy_case(
         if arrived and brake_on_arrival:
             u = np.array([brake_accel(loop.x[agent, 3], p, ts), 0.0])
         else:
-            when = f"at t = {loop.k * ts:.1f} s of case {scenario.name}"
             try:
                 u = policy(observation(loop.x, goals, loop.vis[agent], agent))
             except Exception as e:
-                raise PolicyError(f"policy {label!r} raised {_one_line(e)} {when}") from e
+                raise PolicyError(
+                    f"policy {label!r} raised {_one_line(e)} {_when(loop.k, ts, scenario)}"
+                ) from e
             try:
                 u = external_control(u, f"policy {label!r}")
             except Exception as e:  # a tensor's own conversion may raise anything
                 text = str(e) if isinstance(e, ValueError) else f"its control: {_one_line(e)}"
-                raise PolicyError(f"{text} {when}") from e
+                raise PolicyError(f"{text} {_when(loop.k, ts, scenario)}") from e
         loop.step({agent: u})
     ep = loop.episode()
     ep.wall_s = time.perf_counter() - t0
