@@ -252,3 +252,72 @@ def test_the_wrong_kind_of_part_is_refused_where_it_is_given():
     ):
         with pytest.raises(TypeError, match=message):
             make()
+
+
+def test_numpy_numbers_and_booleans_are_a_files_values():
+    """A sampler's draws (NumPy integers, booleans, arrays) are taken as the plain values a
+    file would hold, in a dict and in a scenario built in code; booleans stay no number."""
+    data = {
+        "horizon": np.int64(40),
+        "perception": {"enabled": np.bool_(True), "occlusion": np.False_},
+        "world": {"boundary": np.array([-5, -5, 5, 5])},
+        "agents": [
+            {"start": [-3, 0, 0, 0], "goal": (3, 0, 0, 0)},
+            {"start": [3, 1, 3.14, np.float32(0)], "goal": [-3, 1, 3.14, 0]},
+        ],
+    }
+    sc = scenario_from_dict(data)
+    assert sc.horizon == 40 and sc.perception.occlusion is False
+    check_scenario(R(sc, perception=R(sc.perception, enabled=np.bool_(False))))
+    with pytest.raises(ScenarioError, match="horizon: expected a whole number, got boolean"):
+        scenario_from_dict({**data, "horizon": np.bool_(True)})
+    with pytest.raises(ScenarioError, match="horizon: expected a whole number, got number 40.5"):
+        scenario_from_dict({**data, "horizon": np.float64(40.5)})
+
+
+def test_a_family_refuses_a_count_it_would_round():
+    """3.5 agents is no 3-agent case: the family refuses it (and text), NumPy's 5 is 5."""
+    from ipgsim.dataset import spec_from_options
+    from ipgsim.families import get_family
+
+    with pytest.raises(DatasetError, match="whole number of agents in 2..256, not 3.5"):
+        spec_from_options("circle_swap", 2, 0, "ipg", 4, agents=3.5).validate()
+    with pytest.raises(DatasetError, match="even number of agents in 2..256, not 6.9"):
+        spec_from_options("corridor", 2, 0, "ipg", 4, agents=6.9).validate()
+    with pytest.raises(DatasetError, match="not 'x'"):
+        DatasetSpec("circle_swap", 3, options=(("agents", "x"),)).validate()
+    with pytest.raises(ScenarioError, match="not '5'"):
+        get_family("circle_swap").case(0, 0, agents="5")
+    assert get_family("circle_swap").case(0, 0, agents=np.int64(5)).n_agents == 5
+
+
+def test_text_where_a_number_belongs_is_named():
+    """Text for a number fails with the setting's name, not a bare float() or '<' error."""
+    from ipgsim.env import NavEnv
+
+    with pytest.raises(ValueError, match="collision_tol must be a finite distance"):
+        OutcomeRules(collision_tol="0.1")
+    with pytest.raises(ValueError, match="arrive_tol must be a finite distance"):
+        OutcomeRules(arrive_tol=True)
+    assert OutcomeRules(collision_tol=np.float32(0.25)).collision_tol == 0.25
+    with pytest.raises(DatasetError, match="--time-limit must be a positive number"):
+        DatasetSpec("narrow_way", 3, time_limit="2").validate()
+    with pytest.raises(ValueError, match="max_consecutive_faults must be a whole number >= 1"):
+        SimConfig(max_consecutive_faults="3")
+    assert SimConfig(max_consecutive_faults=np.int64(3)).max_consecutive_faults == 3
+    with pytest.raises(ValueError, match="collision_penalty must be a finite number, not 'x'"):
+        NavEnv("hetero_vanilla", collision_penalty="x")
+    with pytest.raises(ValueError, match="time_limit must be a positive number of seconds"):
+        metrics.check_time_limit("10")
+
+
+def test_evaluate_policy_names_its_bad_arguments():
+    def still(obs):
+        return [0.0, 0.0]
+
+    with pytest.raises(TypeError, match="cases must be Scenario objects.*not str 'narrow_way'"):
+        experiments.evaluate_policy(still, ["narrow_way"])
+    case = load_scenario("hetero_vanilla")
+    for bad in (0, math.nan, "5"):
+        with pytest.raises(ValueError, match="^time_limit must be a positive number"):
+            experiments.evaluate_policy(still, [case], time_limit=bad)

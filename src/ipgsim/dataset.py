@@ -86,6 +86,7 @@ from ipgsim.executors import Executor, SerialExecutor, default_cache, worker_env
 from ipgsim.families import Family, case_seed, family_names, file_family, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import (
+    is_number,
     min_clearance,
     obstacle_clearance,
     overlaps,
@@ -262,7 +263,7 @@ class DatasetSpec:
                 f"--engine must be one of auto, {', '.join(ENGINES)}, not {self.engine!r}"
             )
         if self.time_limit is not None and not (
-            math.isfinite(self.time_limit) and self.time_limit > 0
+            is_number(self.time_limit) and math.isfinite(self.time_limit) and self.time_limit > 0
         ):
             raise DatasetError("--time-limit must be a positive number of seconds")
         try:

@@ -67,10 +67,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ipgsim.io import MAX_SEED
-from ipgsim.metrics import OutcomeRules, goal_distances, overlaps, steps_in
+from ipgsim.metrics import OutcomeRules, goal_distances, is_number, overlaps, steps_in
 from ipgsim.planners import brake_accel
 from ipgsim.scenarios import Scenario, load_scenario
 from ipgsim.sim import ClosedLoop, SimConfig
+from ipgsim.world import plain
 
 ScenarioSource = Scenario | str | os.PathLike | Callable[[np.random.Generator], Scenario]
 
@@ -205,11 +206,10 @@ def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mo
     if limit is not None and steps_in(limit, first.ts) < 1:  # it becomes the case's limit
         raise ValueError(f"max_time {limit:g} s is shorter than one step ({first.ts:g} s)")
     env.render_mode = render_mode
-    env.collision_penalty = float(collision_penalty)
-    env.arrival_bonus = float(arrival_bonus)
-    for name in ("collision_penalty", "arrival_bonus"):
-        if not math.isfinite(getattr(env, name)):
-            raise ValueError(f"{name} must be a finite number, not {getattr(env, name)}")
+    for name, v in (("collision_penalty", collision_penalty), ("arrival_bonus", arrival_bonus)):
+        if not is_number(v) or not math.isfinite(float(plain(v))):
+            raise ValueError(f"{name} must be a finite number, not {plain(v)!r}")
+        setattr(env, name, float(plain(v)))
     return first
 
 

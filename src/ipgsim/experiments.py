@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ipgsim.metrics import min_clearance, path_length, wilson_interval
+from ipgsim.metrics import check_time_limit, min_clearance, path_length, wilson_interval
 from ipgsim.scenarios import AS_SCENARIO, PLANNER_NAMES, Scenario
 from ipgsim.sim import Episode, SimConfig, run
 
@@ -497,6 +497,13 @@ def evaluate_policy(
     cases = list(cases)
     if not cases:
         raise ValueError("cases must hold at least one scenario")
+    for sc in cases:
+        if not isinstance(sc, Scenario):
+            raise TypeError(
+                f"cases must be Scenario objects (scenarios.load_scenario(name) makes one), "
+                f"not {type(sc).__name__} {sc!r}"
+            )
+    time_limit = check_time_limit(time_limit)
     methods = list(dict.fromkeys(["centralized", *baselines]))
     valid = (*PLANNER_NAMES, AS_SCENARIO)
     for m in [*methods, *([others] if others is not None else [])]:

@@ -205,13 +205,21 @@ def _narrow_way(rng, name, **_):
     return NarrowWaySampler().sample(rng, name=name)
 
 
+def _agents(agents: object, default: int) -> object:
+    """The agent count asked for (NumPy's integers as Python's); anything else is passed on
+    as it is, for the family to refuse (3.5 is not 3 agents)."""
+    if agents is None:
+        return default
+    return int(agents) if isinstance(agents, np.integer) else agents
+
+
 def _circle(rng, name, agents: int | None = None, **_):
-    n = 8 if agents is None else int(agents)
+    n = _agents(agents, 8)
     return _redraw(lambda: circle_swap(n, rng, name), name)
 
 
 def _corridor(rng, name, agents: int | None = None, **_):
-    n = 6 if agents is None else int(agents)
+    n = _agents(agents, 6)
     return _redraw(lambda: corridor(n, rng, name), name)
 
 

@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 
 from ipgsim.scenarios import Scenario
-from ipgsim.world import World
+from ipgsim.world import World, plain
 
 SuccessRule = Literal["sum", "each"]
 
@@ -39,9 +39,10 @@ class OutcomeRules:
         if self.success_rule not in ("sum", "each"):
             raise ValueError(f"success_rule must be 'sum' or 'each', not {self.success_rule!r}")
         for name in ("success_tol", "collision_tol", "arrive_tol"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite distance >= 0 (m), not {v}")
+            v = plain(getattr(self, name))
+            if not (is_number(v) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite distance >= 0 (m), not {v!r}")
+            object.__setattr__(self, name, float(v))
 
 
 def goal_distances(states: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -170,11 +171,16 @@ def steps_in(seconds: float, ts: float) -> int:
     return int(math.floor(seconds / ts + 1e-9))
 
 
+def is_number(v: object) -> bool:
+    """A real number (NumPy's too), not a boolean and not text that looks like one."""
+    v = plain(v)
+    return not isinstance(v, bool | np.bool_) and isinstance(v, int | float)
+
+
 def check_time_limit(time_limit: float, what: str = "time_limit") -> float:
     """``time_limit`` as a float, refused unless a finite number of seconds > 0."""
-    t = float(time_limit)
-    if not (math.isfinite(t) and t > 0):
-        raise ValueError(f"{what} must be a positive number of seconds, not {time_limit}")
+    if not is_number(time_limit) or not (math.isfinite(t := float(plain(time_limit))) and t > 0):
+        raise ValueError(f"{what} must be a positive number of seconds, not {plain(time_limit)!r}")
     return t
 
 

@@ -800,7 +800,21 @@ def _problems_of(e: ValidationError) -> list[Problem]:
     return out
 
 
+def _native(x: Any) -> Any:
+    """``x`` with NumPy scalars and arrays as the Python numbers, booleans and lists they hold
+    (a sampler's draws, ``np.int64(40)``, ``np.bool_(True)``), so that the strict checks take
+    them as a file's values; anything else is left as it is, to be checked."""
+    if isinstance(x, dict):
+        return {k: _native(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_native(v) for v in x]
+    if isinstance(x, np.ndarray | np.generic) and x.dtype.kind in "biuf":
+        return x.tolist()
+    return x
+
+
 def _validate(data: Any) -> tuple[ScenarioModel | None, list[Problem]]:
+    data = _native(data)
     if not isinstance(data, dict):
         return None, [
             Problem("", f"a scenario must be a mapping (key: value, ...), got {_got(data)}")

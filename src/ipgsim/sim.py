@@ -79,11 +79,13 @@ class SimConfig:
             if isinstance(t, bool) or not isinstance(t, int | float):
                 raise TypeError(f"max_time must be a number of seconds, not {self.max_time!r}")
             object.__setattr__(self, "max_time", check_time_limit(t, "max_time"))
-        if isinstance(self.max_consecutive_faults, bool) or self.max_consecutive_faults < 1:
+        n = plain(self.max_consecutive_faults)
+        if isinstance(n, bool | np.bool_) or not isinstance(n, int) or n < 1:
             raise ValueError(
                 f"max_consecutive_faults must be a whole number >= 1, not "
-                f"{self.max_consecutive_faults}"
+                f"{self.max_consecutive_faults!r}"
             )
+        object.__setattr__(self, "max_consecutive_faults", n)
 
 
 @dataclass
