@@ -466,6 +466,30 @@ def test_force_replaces_a_dataset_whose_manifest_is_unreadable(reference, tmp_pa
         assert len(list(out.glob("*.parquet"))) == 2
 
 
+def test_a_folder_where_the_dataset_writes_a_file_is_refused_before_any_work(reference, tmp_path):
+    """A folder named like the manifest or a planned shard is found by the first check, with
+    --resume and --force too (not as an OS error once the shards before it are computed);
+    a folder named like a shard outside the plan is left alone by --force."""
+    import shutil
+
+    from ipgsim.dataset import MANIFEST, check_out
+
+    first = SPEC.shards()[1].files["trajectories"]
+    for name in (MANIFEST, first):
+        out = tmp_path / f"blocked-{name}"
+        shutil.copytree(reference, out)
+        (out / name).unlink()
+        (out / name).mkdir()
+        for kw in ({}, {"resume": True}, {"force": True}):
+            with pytest.raises(DatasetError, match=rf"{re.escape(name)} is a folder .*move it"):
+                check_out(SPEC, out, **kw)
+    out = tmp_path / "stray-folder"
+    shutil.copytree(reference, out)
+    (out / "episodes-mine.parquet").mkdir()
+    m = generate(dataclasses.replace(SPEC, count=1), out, force=True)
+    assert m["complete"] and (out / "episodes-mine.parquet").is_dir()
+
+
 def test_a_dataset_of_an_older_sampler_is_not_resumed_with_the_new_one(tmp_path):
     """Manifests from before family versions were recorded hold version-1 cases: the
     narrow-way sampler is at version 2 (the same seed gives other cases), so such a dataset

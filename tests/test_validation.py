@@ -651,6 +651,13 @@ def test_bad_options_create_nothing(monkeypatch, capsys, tmp_path):
             "error: circle_swap needs a whole number of agents in 2..256, not 100000",
         ),
         (["generate", "narrow_way", "--jobs", "0", "--out", "g"], "error: --jobs must be"),
+        # tens of thousands of JAX processes would exhaust the memory before any result
+        (["bench", "--jobs", "100000", "--json", "b.json"], "error: --jobs 100000 is more than"),
+        (["generate", "narrow_way", "--jobs", "100000", "--out", "g"], "error: --jobs 100000 is"),
+        (
+            ["generate", "narrow_way", "--dask", "local", "--jobs", "100000", "--out", "g"],
+            "error: --jobs 100000 is more than",
+        ),
         (
             ["run", "narrow_way", "--out", "x" * 300],
             "error: --out: the name xxxxxxxxxxxxxxxxxxxx... is too long (300 characters; at most",
@@ -1231,3 +1238,20 @@ def test_resume_names_other_cases_and_a_scenario_files_perception_counts(tmp_pat
     import hashlib
 
     assert cli._case_digest(paper_cases()) == hashlib.sha256(old_key.encode()).hexdigest()[:16]
+
+
+def test_a_full_disk_names_the_output_being_written(monkeypatch, capsys, tmp_path):
+    """A write to an open file fails with no file name: the line names the output instead
+    (exit 1, the environment's fault, not "internal error")."""
+    import errno
+
+    from ipgsim import io
+
+    def full(path, text):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(io, "write_text", full)
+    code, out, err = _main(monkeypatch, capsys, "schema", "--out", "s.json")
+    assert code == 1 and err == "error: No space left on device (writing s.json)\n", err
+    assert list(tmp_path.iterdir()) == []

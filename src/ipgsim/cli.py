@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import fnmatch
 import gc
 import json
@@ -70,6 +71,8 @@ class UsageError(Exception):
 
 
 _ON_ABORT: dict[str, str | None] = {"hint": None}  # what main() says after Ctrl-C
+# and "out": the output path last checked, which main() names when the disk fills up
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 # What a run / a report / a sweep writes into its folder: with --force these replace an
 # earlier run's, and those this run does not write (an animation, a sweep value) go
@@ -107,6 +110,7 @@ def _check_writable(path: Path, option: str) -> None:
     staged next to ``path``, so its nearest existing parent is tried with an empty folder,
     removed at once."""
     _check_names(path, option)
+    _ON_ABORT["out"] = str(path)
     parent = path.absolute().parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -415,6 +419,7 @@ def bench(
     _setup()
     from ipgsim import experiments, scenarios
     from ipgsim.dataset import DatasetError, spec_from_options, versions
+    from ipgsim.executors import check_jobs
     from ipgsim.metrics import steps_in
     from ipgsim.sim import SimConfig
 
@@ -491,8 +496,10 @@ def bench(
     ts = min(sc.ts for sc in case_list)
     if 0 < time_limit < float("inf") and steps_in(time_limit, ts) < 1:
         raise UsageError(f"--time-limit {time_limit:g} s is shorter than one step ({ts:g} s)")
-    if jobs < 1:
-        raise UsageError("--jobs must be at least 1")
+    try:
+        check_jobs(jobs)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     policy_run = None
     if policy is not None:
         bad_agent = [sc.name for sc in case_list if not 0 <= policy_agent < sc.n_agents]
@@ -723,8 +730,8 @@ def _bench_parallel(
                 _append_run(runs_path, r)
             prog.advance(task)
 
-        try:
-            with open_executor(jobs) as ex:
+        try:  # no more workers than runs left: each is a process that compiles on its own
+            with open_executor(max(1, min(jobs, len(todo)))) as ex:
                 ran = run_cases(todo, config, limits, ex, on_result=record, policy=policy_run)
                 return {**done, **ran}
         except DatasetError as e:
@@ -978,6 +985,14 @@ def generate(
 
         where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
         # a scheduler nobody answers at is refused only after --dask-timeout
+        if jobs is not None and (not dask or dask == "local"):
+            from ipgsim.executors import check_jobs
+
+            try:
+                check_jobs(jobs)
+            except ValueError as e:
+                raise UsageError(str(e)) from None
+            jobs = min(jobs, len(spec.shards()))  # no idle worker processes
         with err.status(f"{where}...") if dask else contextlib.nullcontext():
             ex = dataset.open_executor(jobs, dask, dask_timeout)
         with ex, _progress() as prog:
@@ -1761,6 +1776,7 @@ def main() -> None:
 
 
 def _main(debug: bool) -> None:
+    _ON_ABORT.update(hint=None, out=None)  # nothing carried over from an earlier command
     try:
         _check_raw_paths(sys.argv[1:])
         # without standalone mode, typer *returns* the code of an Exit (Ctrl-C: 130)
@@ -1802,6 +1818,8 @@ def _main(debug: bool) -> None:
             raise
         if isinstance(e, OSError) and e.strerror:  # the environment, not a bug: no "internal"
             where = f": {e.filename}" if e.filename else ""
+            if not e.filename and e.errno in _FULL and _ON_ABORT.get("out"):
+                where = f" (writing {_ON_ABORT['out']})"  # a write to an open file names none
             _print_error(f"error: {e.strerror}{where}")
             sys.exit(1)
         first = str(e).strip().splitlines()[0] if str(e).strip() else ""

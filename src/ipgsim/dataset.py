@@ -82,7 +82,13 @@ import pyarrow.parquet as pq
 import yaml
 
 from ipgsim import io
-from ipgsim.executors import Executor, SerialExecutor, default_cache, worker_env
+from ipgsim.executors import (
+    Executor,
+    SerialExecutor,
+    check_jobs,
+    default_cache,
+    worker_env,
+)
 from ipgsim.families import Family, case_seed, family_names, file_family, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import (
@@ -608,6 +614,14 @@ def check_out(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out} exists and is not a folder")
+    if out.is_dir():  # found now, not as an OS error once the shards before it are computed
+        names = [MANIFEST, *sorted(_planned_files(spec.shards()))]
+        blocked = [out / n for n in names if (out / n).exists() and not (out / n).is_file()]
+        if blocked:
+            raise DatasetError(
+                f"{blocked[0]} is a folder (or another non-file) where the dataset writes a "
+                "file; move it away"
+            )
     try:
         old = read_manifest(out)
     except (OSError, ValueError) as e:
@@ -813,7 +827,8 @@ def _remove_dataset(out: Path, manifest: dict[str, Any]) -> None:
                 (out / f).unlink(missing_ok=True)
     for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
         for p in out.glob(pattern):
-            p.unlink()
+            if p.is_file():  # a folder so named is not a shard
+                p.unlink()
     (out / MANIFEST).unlink(missing_ok=True)
 
 
@@ -825,7 +840,7 @@ def _remove_shards(out: Path, which: Callable[[str], bool]) -> None:
     """Delete the files in ``out`` named like shards for which ``which(name)`` holds."""
     for pattern in ("episodes-*.parquet", "trajectories-*.parquet"):
         for p in out.glob(pattern):
-            if which(p.name):
+            if which(p.name) and p.is_file():
                 p.unlink()
 
 
@@ -1057,8 +1072,11 @@ def open_executor(
     settings (so it shares their compilation cache entries)."""
     from ipgsim.executors import make_executor, worker_setup
 
-    if jobs is not None and jobs < 1:
-        raise DatasetError("--jobs must be at least 1")
+    if jobs is not None and (not dask or dask == "local"):
+        try:
+            check_jobs(jobs)
+        except ValueError as e:
+            raise DatasetError(str(e)) from None
     if dask is not None and not dask.strip():  # an unset shell variable, not "no Dask"
         raise DatasetError("--dask needs 'local' or a scheduler address tcp://host:port")
     if not (math.isfinite(dask_timeout) and dask_timeout > 0):

@@ -571,6 +571,28 @@ class DaskExecutor(Executor):
                 self._cluster.close()
 
 
+JOBS_PER_CPU = 4  # more local workers than this only queue, and each is a JAX process
+
+
+def max_jobs() -> int:
+    """The most worker processes a local executor (pool, ``--dask local``) starts:
+    :data:`JOBS_PER_CPU` per CPU of this machine. Each worker is a Python process with JAX
+    of its own and one thread, so more workers than CPUs only wait their turn, and tens of
+    thousands of them exhaust the machine's memory before the first result."""
+    return JOBS_PER_CPU * (os.cpu_count() or 1)
+
+
+def check_jobs(jobs: int, option: str = "--jobs") -> None:
+    """Refuse a number of local workers below 1 or above :func:`max_jobs`."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"{option} must be at least 1, not {jobs!r}")
+    if jobs > max_jobs():
+        raise ValueError(
+            f"{option} {jobs} is more than {max_jobs()} ({JOBS_PER_CPU} per CPU of this "
+            f"machine's {os.cpu_count() or 1}): every worker is a process of its own"
+        )
+
+
 def make_executor(
     jobs: int = 1,
     dask: str | None = None,
@@ -580,8 +602,8 @@ def make_executor(
     """``dask`` given: a :class:`DaskExecutor` (``"local"`` with ``jobs`` workers, or a
     scheduler address, waited for at most ``dask_timeout`` seconds); else
     :class:`SerialExecutor` for ``jobs = 1`` and :class:`PoolExecutor` for more."""
-    if jobs < 1:
-        raise ValueError("--jobs must be at least 1")
+    if not dask or dask == "local":  # a remote scheduler's workers are its own
+        check_jobs(jobs)
     if dask:
         return DaskExecutor(dask, max(jobs, 1), cache, dask_timeout)
     if jobs == 1:
