@@ -121,6 +121,7 @@ def test_report_files(payload, tmp_path):
     )
     md = files["report"].read_text()
     assert "| ipg | 3 | 0 | 0 | +0.350 |" in md
+    assert "| centralized | 2 | 1 | 0 | (baseline) |" in md  # what AET is measured against
     assert "| vanilla | 0 | 2 | 1 |" in md  # a collides, b (11 s) and c deadlock at 10 s
     assert "20 / 0 / 0, +0.395" in md  # the paper's figures beside ours
     assert "### 15 s" in md and "| a | success 6.0 s | success 6.5 s | **collision** 3.0 s |" in md
@@ -308,3 +309,12 @@ def test_extra_time_legend_when_the_first_method_has_no_success(payload, tmp_pat
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         report.write_report(first_empty, tmp_path / "rep")
+
+
+def test_the_printed_table_marks_centralized_as_the_baseline(payload, capsys):
+    """In bench's table "-" means no success to measure: centralized is the baseline."""
+    cli._print_table(payload["methods"], 10.0, False, "Narrow way")
+    out = capsys.readouterr().out
+    rows = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith("│")}
+    assert "baseline" in rows["centralized"] and "+0.350" in rows["ipg"]
+    assert rows["vanilla"].split("│")[-2].strip() == "-"  # no success at 10 s

@@ -749,7 +749,9 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool, what: str) -> N
         t.add_column("paper", justify="right", style="dim")
     for m, row in tab.items():
         n = row["trials"]
-        aet = "-" if row["aet_s"] is None or m == "centralized" else f"{row['aet_s']:+.3f}"
+        # "-": no success to measure; centralized is what AET is measured against
+        aet = "-" if row["aet_s"] is None else f"{row['aet_s']:+.3f}"
+        aet = "baseline" if m == "centralized" else aet
         cells = [
             m,
             f"{row['success']}/{n}",

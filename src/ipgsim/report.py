@@ -260,7 +260,8 @@ def _table_md(
             str(row["success"]),
             str(row["deadlock"]),
             str(row["collision"]),
-            _fmt_aet(row.get("aet_s")),
+            # AET is measured against centralized: its own +0.000 is no extra time
+            "(baseline)" if m == "centralized" else _fmt_aet(row.get("aet_s")),
             f"{row.get('success_rate', math.nan):.2f} [{lo:.2f}, {hi:.2f}]",
         ]
         if paper:
