@@ -1,4 +1,5 @@
-"""Your policy as a row of Table I from the command line: ``ipgsim bench --policy REF``.
+"""Your policy as a row of Table I from the command line, ``ipgsim bench --policy REF``, and
+as a dataset, ``ipgsim generate --policy REF``.
 
 A policy is named by reference (``module:name`` or ``file.py:name``) so that every worker
 process loads it itself; the checks below compare the CLI's rows with
@@ -14,6 +15,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pyarrow.compute as pc
 import pytest
 
 from ipgsim import cli, experiments
@@ -401,3 +403,135 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
         ("0001", "policy"),
     ]
     assert d["policy"]["source_sha256"] == policy_digest("pols.py:Flaky", policy_dir)
+
+
+# ---------------------------------------------------------------------------------------------
+# ipgsim generate --policy: your policy's episodes as a dataset
+
+
+def _generate(argv: list[str], monkeypatch, capsys) -> tuple[int, str]:
+    monkeypatch.setattr(sys, "argv", ["ipgsim", "generate", "narrow_way", *argv])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+        sys.exit(0)
+    return e.value.code, capsys.readouterr().err
+
+
+def _shas(out: Path) -> dict[str, str]:
+    m = json.loads((out / "manifest.json").read_text())
+    return {e["name"]: e["episodes"]["sha256"] + e["trajectories"]["sha256"] for e in m["shards"]}
+
+
+def test_generate_policy_episodes_are_run_policy_cases_on_any_number_of_workers(
+    policy_dir, tmp_path, monkeypatch, capsys, jax_cache
+):
+    """A dataset with --policy holds the policy's episodes as a method of their own: each
+    episode is the run_policy_case of the dataset's case (the policy on agent 1, the other
+    agent planning as --policy-others says), the trajectories name the policy's agent
+    ``external``, load_episode gives it back as such, and two worker processes write the same
+    bytes as one."""
+    from ipgsim.dataset import DatasetSpec, load_dataset, load_episode
+
+    monkeypatch.chdir(policy_dir)
+    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    argv = [
+        *("--count", "2", "--batch", "1", "--time-limit", "2", "--methods", "ignore"),
+        *("--policy", "pols.py:to_goal", "--policy-agent", "1", "--policy-others", "ignore"),
+        *("--policy-label", "mine"),
+    ]
+    code, err = _generate([*argv, "--out", "one"], monkeypatch, capsys)
+    assert code == 0, err
+    m = json.loads(Path("one/manifest.json").read_text())
+    sha = policy_digest("pols.py:to_goal", policy_dir)
+    assert m["methods"] == ["ignore", "mine"] and m["definition"]["methods"] == ["ignore"]
+    assert m["policy"] == {
+        **{"ref": "pols.py:to_goal", "label": "mine", "agent": 1, "others": "ignore"},
+        "source_sha256": sha,
+    }
+    assert sorted(e["name"] for e in m["shards"]) == [
+        f"narrow_way-{k}-s0-0000{i}-0000{i}" for k in ("ignore", "mine") for i in (0, 1)
+    ]
+    episodes, trajectories = load_dataset("one")
+    rows = {(r["case_id"], r["method"]): r for r in episodes.to_pylist()}
+    spec = DatasetSpec("narrow_way", 2, time_limit=2.0)
+    policy = load_policy("pols.py:to_goal", policy_dir)
+    for k in (0, 1):
+        _, want = experiments.run_policy_case(
+            spec.case(k), policy, 1, "ignore", SimConfig(record_plans=False), (2.0,), "mine"
+        )
+        row = rows[(k, "mine")]
+        assert row["status"] == want.outcome().status and row["n_steps"] == want.n_steps
+        got = load_episode("one", k, "mine")
+        assert got.info["external"] == [1] and got.planner_of(1) == "external"
+        assert (got.states == want.states).all() and (got.controls == want.controls).all()
+    mine = trajectories.filter(pc.equal(trajectories.column("method"), "mine"))
+    pairs = zip(mine.column("agent").to_pylist(), mine.column("planner").to_pylist(), strict=True)
+    assert set(pairs) == {(0, "ignore"), (1, "external")}
+    assert load_episode("one", 0, "ignore").info.get("external") is None
+
+    p = subprocess.run(
+        [str(IPGSIM), "generate", "narrow_way", *argv, "--out", "two", "--jobs", "2"],
+        cwd=policy_dir,
+        env={**os.environ, "IPGSIM_CACHE": str(jax_cache)},
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert p.returncode == 0, p.stderr
+    assert _shas(Path("two")) == _shas(Path("one"))
+
+
+def test_generate_policy_failure_is_one_line_and_an_edited_policy_is_run_again(
+    policy_dir, monkeypatch, capsys
+):
+    """A policy that raises stops generate with one line naming the case (exit 1) and keeps
+    the finished shards; once its file is fixed, --resume computes the policy's shards again
+    (they were another source's) and keeps the other methods'. Bad --policy options are one
+    line and exit 2 before any output."""
+    monkeypatch.chdir(policy_dir)
+    monkeypatch.setenv("IPGSIM_CACHE", "")
+    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    argv = [
+        *("--count", "2", "--batch", "1", "--time-limit", "2", "--methods", "ignore"),
+        *("--policy", "pols.py:Flaky", "--policy-others", "ignore", "--out", "ds"),
+    ]
+    code, err = _generate(argv, monkeypatch, capsys)
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("error: policy 'policy' raised KeyError: 'lost")
+    assert "of case narrow_way_s0_0001; finished shards are kept in ds" in last
+    assert "Traceback" not in err
+    before = _shas(Path("ds"))
+    assert "narrow_way-policy-s0-00000-00000" in before
+    assert "narrow_way-policy-s0-00001-00001" not in before
+
+    text = Path("pols.py").read_text()
+    Path("pols.py").write_text(text.replace("self.bad = scenario", "self.bad = False and scenario"))
+    code, err = _generate([*argv, "--resume"], monkeypatch, capsys)
+    assert code == 0, err
+    assert (
+        "note: --resume: the source of policy 'policy' changed since ds was started; its "
+        "shards are computed again, the other methods' are kept"
+    ) in err
+    after = _shas(Path("ds"))
+    assert len(after) == 4 and len(list(Path("ds").glob("*.parquet"))) == 8
+    for name, sha in before.items():
+        if "-ignore-" in name:
+            assert after[name] == sha  # kept as they were
+    m = json.loads(Path("ds/manifest.json").read_text())
+    assert m["policy"]["source_sha256"] == policy_digest("pols.py:Flaky", policy_dir)
+    assert m["complete"]
+    # without the policy, the dataset is another one
+    code, err = _generate([*argv[:8], "--out", "ds", "--resume"], monkeypatch, capsys)
+    assert code == 2 and "ds holds a different dataset (policy: 'Flaky' as 'policy'" in err
+
+    for extra, says in [
+        (["--policy-agent", "1"], "error: --policy-agent needs --policy"),
+        (["--policy", "pols:nothing"], "error: pols has no 'nothing'"),
+        (["--policy", "pols:to_goal", "--policy-agent", "2"], "--policy-agent 2 is not an agent"),
+        (["--policy", "pols:to_goal", "--policy-label", "ipg"], "'ipg' is the name of a method"),
+        (["--policy", "pols:to_goal", "--policy-others", "x"], "unknown --policy-others 'x'"),
+    ]:
+        code, err = _generate(["--count", "1", "--out", "bad", *extra], monkeypatch, capsys)
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+        assert not Path("bad").exists()

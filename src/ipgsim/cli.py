@@ -255,6 +255,20 @@ ObstacleAgentsOption = Annotated[
     ),
 ]
 
+PolicyOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Your policy: 'module:name' or 'file.py:name', a callable obs -> [accel, "
+        "yaw_rate] (NavEnv's observation) or a class making one."
+    ),
+]
+PolicyAgentOption = Annotated[int, typer.Option(help="The agent your policy drives.")]
+PolicyOthersOption = Annotated[
+    str,
+    typer.Option(help="How the other agents plan beside your policy ('scenario': as it names)."),
+]
+
+
 NeighborsOption = Annotated[
     str,
     typer.Option(
@@ -391,20 +405,9 @@ def bench(
         typer.Option(help="Also write a Markdown report with figures into this folder."),
     ] = None,
     row_solves: RowSolvesOption = "auto",
-    policy: Annotated[
-        str | None,
-        typer.Option(
-            help="Also run your policy as a row: 'module:name' or 'file.py:name', a callable "
-            "obs -> [accel, yaw_rate] (NavEnv's observation) or a class making one."
-        ),
-    ] = None,
-    policy_agent: Annotated[int, typer.Option(help="The agent your policy drives.")] = 0,
-    policy_others: Annotated[
-        str,
-        typer.Option(
-            help="How the other agents plan beside your policy ('scenario': as it names)."
-        ),
-    ] = "ipg",
+    policy: PolicyOption = None,
+    policy_agent: PolicyAgentOption = 0,
+    policy_others: PolicyOthersOption = "ipg",
     policy_label: Annotated[str, typer.Option(help="Your policy's row in the table.")] = "policy",
 ) -> None:
     """Run methods over narrow-way cases (or any family's) and print the paper's Table I.
@@ -438,26 +441,7 @@ def bench(
         raise UsageError("--methods lists a method twice")
     if resume and json_out is None:
         raise UsageError("--resume needs --json (the runs log next to it is what it continues)")
-    given_policy = [
-        opt
-        for opt, v, default in (
-            ("--policy-agent", policy_agent, 0),
-            ("--policy-others", policy_others, "ipg"),
-            ("--policy-label", policy_label, "policy"),
-        )
-        if v != default
-    ]
-    if policy is None and given_policy:
-        raise UsageError(f"{given_policy[0]} needs --policy")
-    if policy is not None:
-        try:
-            experiments.check_label(policy_label, "--policy-label")
-        except ValueError as e:
-            raise UsageError(str(e)) from None
-        if policy_others not in valid:
-            raise UsageError(
-                f"unknown --policy-others {policy_others!r}; valid: {', '.join(valid)}"
-            )
+    _check_policy_options(policy, policy_agent, policy_others, policy_label)
     given = [opt for opt, v in (("--trials", trials), ("--seed", seed)) if v is not None]
     trials = (200 if narrow else 20) if trials is None else trials
     seed = 0 if seed is None else seed
@@ -509,13 +493,7 @@ def bench(
                 f"--policy-agent {policy_agent} is not an agent of case {bad_agent[0]} "
                 f"(agents 0..{n - 1})"
             )
-        try:  # loads it here once, so that a wrong reference fails before any run
-            policy_sha = experiments.policy_digest(policy)
-        except experiments.PolicyError as e:
-            raise UsageError(str(e)) from None
-        policy_run = experiments.PolicyRun(
-            policy, str(Path.cwd()), policy_agent, policy_others, policy_label, policy_sha
-        )
+        policy_run = _policy_run(policy, policy_agent, policy_others, policy_label)
     rows_of = [*ms, policy_label] if policy_run else ms  # the table's rows, runs' methods
     for opt, v in (("--time-limit", time_limit), ("--max-time", max_time)):
         if v is not None and not (v > 0 and v < float("inf")):
@@ -571,7 +549,7 @@ def bench(
             "options": options or None,  # None: as in the logs from before the options
             **_planner_settings(planner),
             # compared apart: another policy (an edited file) re-runs only the policy's runs
-            "policy": _policy_info(policy_run, policy_sha) if policy_run else None,
+            "policy": policy_run.describe() if policy_run else None,
         }
         done = _bench_log(runs_path, settings, resume)
         _ON_ABORT["hint"] = (
@@ -632,7 +610,7 @@ def bench(
             ),
             "methods": tab,
             "by_time_limit": {f"{t:g}": experiments.table(results, t, rows_of) for t in limits},
-            **({"policy": _policy_info(policy_run, policy_sha)} if policy_run else {}),
+            **({"policy": policy_run.describe()} if policy_run else {}),
             "runs": [r.to_dict() for r in results],
             "wall_s": wall,
             "environment": versions(),  # outcomes agree to the bit only on a like machine
@@ -687,29 +665,43 @@ def report(
     _write_report(payload, out, payload.get("cases") == "paper")
 
 
-def _policy_info(policy_run, sha: str | None) -> dict[str, object]:
-    """How a bench's JSON and runs log describe ``--policy`` (``sha``: its source files')."""
-    return {
-        "ref": policy_run.ref,
-        "label": policy_run.label,
-        "agent": policy_run.agent,
-        "others": policy_run.others,
-        "source_sha256": sha,
-    }
+def _check_policy_options(policy: str | None, agent: int, others: str, label: str) -> None:
+    """The --policy options' values, before any work (a UsageError: one line)."""
+    from ipgsim import experiments
+    from ipgsim.scenarios import AS_SCENARIO, PLANNER_NAMES
+
+    given = [
+        opt
+        for opt, v, default in (
+            ("--policy-agent", agent, 0),
+            ("--policy-others", others, "ipg"),
+            ("--policy-label", label, "policy"),
+        )
+        if v != default
+    ]
+    if policy is None:
+        if given:
+            raise UsageError(f"{given[0]} needs --policy")
+        return
+    try:
+        experiments.check_label(label, "--policy-label")
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    valid = (*PLANNER_NAMES, AS_SCENARIO)
+    if others not in valid:
+        raise UsageError(f"unknown --policy-others {others!r}; valid: {', '.join(valid)}")
 
 
-# what makes two --policy runs the same runs: not the reference's spelling of the path
-_POLICY_IDENTITY = ("name", "label", "agent", "others", "source_sha256")
+def _policy_run(policy: str, agent: int, others: str, label: str):
+    """The policy of --policy, loaded here once so that a wrong reference fails before any
+    run, with its source files' digest; workers load it again from the working folder."""
+    from ipgsim import experiments
 
-
-def _policy_identity(info: object) -> dict[str, object] | None:
-    if not isinstance(info, dict):
-        return None
-    return {**{k: info.get(k) for k in _POLICY_IDENTITY}, "name": _ref_name(info.get("ref"))}
-
-
-def _ref_name(ref: object) -> str:
-    return str(ref).rpartition(":")[2]
+    try:
+        sha = experiments.policy_digest(policy)
+    except experiments.PolicyError as e:
+        raise UsageError(str(e)) from None
+    return experiments.PolicyRun(policy, str(Path.cwd()), agent, others, label, sha)
 
 
 def _bench_parallel(
@@ -879,7 +871,8 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
         io.write_text(runs_path, "\n".join(kept) + "\n")
         _print_error(f"note: dropped a partly written last line of {runs_path}")
     done = {(r.case, r.method): r for r in records[1:]}
-    mine, theirs = _policy_identity(settings.get("policy")), _policy_identity(old.get("policy"))
+    mine = experiments.policy_identity(settings.get("policy"))
+    theirs = experiments.policy_identity(old.get("policy"))
     if mine is not None and mine != theirs:  # the baselines' runs stand; the policy's do not
         labels = {mine["label"], *([theirs["label"]] if theirs else [])}
         stale = [key for key in done if key[1] in labels]
@@ -932,7 +925,10 @@ def generate(
     seed: Annotated[
         int, typer.Option(help="Seed; case k draws from child k of SeedSequence(seed).")
     ] = 0,
-    methods: Annotated[str, typer.Option(help=METHODS_HELP)] = "ipg",
+    methods: Annotated[
+        str | None,
+        typer.Option(help=METHODS_HELP + " Default: ipg, or none beside --policy."),
+    ] = None,
     batch: Annotated[int, typer.Option(help="Cases per shard (and per task).")] = 16,
     jobs: Annotated[
         int | None, typer.Option(help="Worker processes (--dask local: workers; default 1 / CPUs).")
@@ -957,21 +953,54 @@ def generate(
     row_solves: RowSolvesOption = "auto",
     obstacle_agents: ObstacleAgentsOption = "0",
     neighbors: NeighborsOption = "4",
+    policy: PolicyOption = None,
+    policy_agent: PolicyAgentOption = 0,
+    policy_others: PolicyOthersOption = "ipg",
+    policy_label: Annotated[
+        str, typer.Option(help="Your policy's method name in the dataset.")
+    ] = "policy",
 ) -> None:
-    """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset)."""
+    """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset).
+
+    With --policy, your policy also drives one agent of every case (the others plan with
+    --policy-others), as the method --policy-label: its episodes are shards of their own."""
     _setup()
-    from ipgsim import dataset
+    from ipgsim import dataset, experiments
     from ipgsim.sim import SimConfig
 
     sim = SimConfig(record_plans=False, planner=_planner(row_solves, obstacle_agents, neighbors))
+    _check_policy_options(policy, policy_agent, policy_others, policy_label)
+    if methods is None:
+        methods = "" if policy is not None else "ipg"
     _check_writable(out, "--out")
     try:
-        spec = dataset.spec_from_options(
-            scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim
+        policy_run = (
+            None
+            if policy is None
+            else _policy_run(policy, policy_agent, policy_others, policy_label)
         )
-        if dataset.check_out(spec, out, resume, force) is None and resume:
+        spec = dataset.spec_from_options(
+            scenario,
+            count,
+            seed,
+            methods,
+            batch,
+            agents,
+            jitter,
+            time_limit,
+            engine,
+            sim,
+            policy_run,
+        )
+        old = dataset.check_out(spec, out, resume, force)
+        if old is None and resume:
             # a mistyped --out would otherwise start a new dataset without a word
             _print_error(f"note: --resume: {out} holds no dataset yet; starting one there")
+        for label in (old or {}).get("stale_methods") or ():
+            _print_error(
+                f"note: --resume: the source of policy {label!r} changed since {out} was "
+                "started; its shards are computed again, the other methods' are kept"
+            )
         _note_ipg_only(sim.planner, spec.methods)
         kept = f"finished shards are kept in {out}; the same command with --resume completes it"
         _ON_ABORT["hint"] = "no shard was finished yet"
@@ -1010,6 +1039,10 @@ def generate(
             )
     except dataset.DatasetError as e:
         raise UsageError(str(e)) from None
+    except experiments.PolicyError as e:  # the user's code, not ipgsim's: one line, exit 1
+        hint = _ON_ABORT["hint"]
+        _print_error(f"error: {e}" + (f"; {hint}" if hint else ""))
+        raise typer.Exit(1) from None
     n = sum(e["episodes"]["rows"] for e in manifest["shards"])
     k = len(manifest["shards"])
     console.print(

@@ -12,6 +12,9 @@
 A method drives every agent of a case; the method ``scenario`` keeps each agent's planner as
 the family names it (``hetero_vanilla``: an IPG and a vanilla agent), and the trajectories'
 ``planner`` column says which agent had which.
+With a ``policy`` (``ipgsim generate --policy REF``), your policy also drives one agent of
+every case, as a method of its own named by its label; that agent's ``planner`` is
+``external``.
 
 ``episodes-*`` (:data:`EPISODE_SCHEMA`): one row per episode (Arena-Rosnav style), ordered by
 ``case_id``: the case (``scenario`` family, ``case_id``, ``case_name``, ``dataset_seed``,
@@ -42,13 +45,14 @@ an :class:`~ipgsim.sim.Episode` (for :mod:`ipgsim.viz`: ``ipgsim plot DIR --epis
 
 ``manifest.json``: ``format``, ``format_version``, the dataset's definition (``scenario``,
 ``family_version`` (raised when a family's seeds start giving other cases), ``options``,
-``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``,
-``sim``: the full simulation settings), ``shards`` (per shard: ``method``, ``first``,
-``last``, ``episodes`` and ``trajectories`` each with ``file``, ``rows``, ``bytes`` and
-``sha256``, and ``wall_s``), ``complete``, ``versions`` (python, ipgsim, jax, jaxlib, numpy,
-pyarrow, dask/distributed when installed, the CPU and its SIMD features, the workers'
-``XLA_FLAGS``: :func:`versions`), the executor and timestamps. It is rewritten
-atomically after every finished shard.
+``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``, ``sim``: the full
+simulation settings, ``policy`` where there is one), ``methods`` (the shards' methods, the
+policy's label last), ``policy`` (its reference and digest), ``shards`` (per shard:
+``method``, ``first``, ``last``, ``episodes`` and ``trajectories`` each with ``file``,
+``rows``, ``bytes`` and ``sha256``, and ``wall_s``), ``complete``, ``versions`` (python,
+ipgsim, jax, jaxlib, numpy, pyarrow, dask/distributed when installed, the CPU and its SIMD
+features, the workers' ``XLA_FLAGS``: :func:`versions`), the executor and timestamps. It is
+rewritten atomically after every finished shard.
 
 Shards are written atomically (temporary file + ``os.replace``) by the worker that computed
 them (or, for a remote Dask scheduler, returned as bytes and written here), one task per
@@ -186,7 +190,10 @@ class DatasetSpec:
     ``base``: a scenario file's contents; the cases are then jittered copies of it
     (:func:`ipgsim.families.file_family`, option ``jitter``) and ``scenario`` is its name
     (:meth:`from_file` sets both). The text goes into the definition, so a dataset of a
-    file is the same on every machine and resumes only with the same file."""
+    file is the same on every machine and resumes only with the same file. ``policy``: your
+    policy (an :class:`ipgsim.experiments.PolicyRun`) also drives one agent of every case,
+    as the method ``policy.label``, beside ``methods`` (which may then be empty); each
+    worker loads it from its reference."""
 
     scenario: str
     count: int
@@ -198,6 +205,13 @@ class DatasetSpec:
     engine: str = "loop"
     sim: SimConfig = field(default_factory=lambda: SimConfig(record_plans=False))
     base: str | None = None
+    policy: PolicyRun | None = None
+
+    @property
+    def runs(self) -> tuple[str, ...]:
+        """The dataset's methods as its shards and episode rows name them: ``methods``, then
+        the policy's label."""
+        return (*self.methods, *([self.policy.label] if self.policy is not None else []))
 
     def __post_init__(self) -> None:
         methods = self.methods
@@ -257,13 +271,29 @@ class DatasetSpec:
                 "sim.max_time is not used by datasets (every case runs to its time limit); "
                 "set DatasetSpec.time_limit instead"
             )
-        if not self.methods:
+        if not self.methods and self.policy is None:
             raise DatasetError("--methods needs at least one method")
         bad = [m for m in self.methods if m not in DATASET_METHODS]
         if bad:
             raise DatasetError(f"unknown method {bad[0]!r}; valid: {', '.join(DATASET_METHODS)}")
         if len(set(self.methods)) != len(self.methods):
             raise DatasetError("--methods lists a method twice")
+        if self.policy is not None:
+            from ipgsim.experiments import PolicyRun, check_label
+
+            if not isinstance(self.policy, PolicyRun):
+                raise DatasetError(
+                    f"policy must be an ipgsim.experiments.PolicyRun, not {self.policy!r}"
+                )
+            try:
+                check_label(self.policy.label, "--policy-label")
+            except ValueError as e:
+                raise DatasetError(str(e)) from None
+            if self.policy.others not in (None, *DATASET_METHODS):
+                raise DatasetError(
+                    f"unknown --policy-others {self.policy.others!r}; valid: "
+                    f"{', '.join(DATASET_METHODS)}"
+                )
         if self.engine not in ENGINES:
             raise DatasetError(
                 f"--engine must be one of auto, {', '.join(ENGINES)}, not {self.engine!r}"
@@ -284,6 +314,16 @@ class DatasetSpec:
         except ScenarioError as e:
             raise DatasetError(str(e).replace("\n", "; ")) from None
 
+        agent = None if self.policy is None else self.policy.agent
+        if agent is not None and (
+            isinstance(agent, bool)
+            or not isinstance(agent, int | np.integer)
+            or not 0 <= agent < first.n_agents
+        ):
+            raise DatasetError(
+                f"--policy-agent {agent} is not an agent of the cases of {self.scenario} "
+                f"(agents 0..{first.n_agents - 1})"
+            )
         if self.time_limit is not None and steps_in(self.time_limit, first.ts) < 1:
             raise DatasetError(
                 f"--time-limit {self.time_limit:g} s is shorter than one step "
@@ -292,7 +332,10 @@ class DatasetSpec:
 
     def definition(self) -> dict[str, Any]:
         """The JSON form of everything that determines the shards' content (``base`` only
-        where there is one: the definitions of earlier datasets have no such key)."""
+        where there is one: the definitions of earlier datasets have no such key; ``policy``
+        likewise: :func:`ipgsim.experiments.policy_identity`)."""
+        from ipgsim.experiments import policy_identity
+
         return {
             "scenario": self.scenario,
             **({"base": self.base} if self.base is not None else {}),
@@ -305,6 +348,7 @@ class DatasetSpec:
             "time_limit": self.time_limit,
             "engine": self.engine,
             "sim": _plain(dataclasses.asdict(self.sim)),
+            **({"policy": policy_identity(self.policy)} if self.policy is not None else {}),
         }
 
     def case(self, k: int) -> Scenario:
@@ -319,7 +363,7 @@ class DatasetSpec:
         out = []
         for a in range(0, self.count, self.batch):
             b = min(a + self.batch, self.count)
-            out.extend(ShardTask(self, m, a, b) for m in self.methods)
+            out.extend(ShardTask(self, m, a, b) for m in self.runs)
         return out
 
 
@@ -470,10 +514,13 @@ def run_shard(task: ShardTask) -> dict[str, Any]:
     spec = task.spec
     t0 = time.perf_counter()
     cases = [spec.case(k) for k in range(task.first, task.stop)]
-    if task.method != AS_SCENARIO:
+    if task.method in DATASET_METHODS and task.method != AS_SCENARIO:
         cases = [sc.with_method(task.method) for sc in cases]
     config = replace(spec.sim, max_time=None)
-    episodes = run_episodes(cases, config, spec.engine)
+    if spec.policy is not None and task.method == spec.policy.label:  # one at a time
+        episodes = [spec.policy.episode(sc, config) for sc in cases]
+    else:
+        episodes = run_episodes(cases, config, spec.engine)
     sim_wall = time.perf_counter() - t0
     rows, trajs = [], []
     for k, ep in zip(range(task.first, task.stop), episodes, strict=True):
@@ -637,6 +684,10 @@ def check_out(
     mine, theirs = spec.definition(), _upgraded(dict(old.get("definition", {})))
     mine.pop("count", None)
     theirs.pop("count", None)
+    # an edited policy: the baselines' shards stand, the policy's are computed again
+    stale = _edited_policy(mine.get("policy"), theirs.get("policy"))
+    if stale:
+        theirs["policy"] = mine["policy"]
     diff = _differences(mine, theirs)
     if diff:
         shown = "; ".join(diff[:3]) + (f"; {len(diff) - 3} more" if len(diff) > 3 else "")
@@ -651,7 +702,18 @@ def check_out(
             f"one writes format {FORMAT_VERSION}, other columns): resume it with that "
             "version, or use another --out or --force"
         )
+    if stale:
+        old = {**old, "stale_methods": [stale]}
     return old
+
+
+def _edited_policy(mine: Any, theirs: Any) -> str | None:
+    """The policy's label where a resumed dataset's policy is the same but for its source
+    files' digest (its shards are then computed again), else None."""
+    if not (isinstance(mine, dict) and isinstance(theirs, dict)):
+        return None
+    same = {**mine, "source_sha256": None} == {**theirs, "source_sha256": None}
+    return mine.get("label") if same and mine != theirs else None
 
 
 _UNSET = object()  # a key one of two definitions does not have
@@ -675,6 +737,12 @@ def _differences(mine: Any, theirs: Any, path: str = "") -> list[str]:
                 f"base: {have[theirs is not _UNSET]} in the dataset, {have[mine is not _UNSET]} now"
             ]
         return ["base: the scenario file is not the one the dataset was drawn from"]
+    if path == "policy" and (mine is _UNSET or theirs is _UNSET):  # one side has none
+
+        def named(v: Any) -> str:
+            return "none" if v is _UNSET else f"{v.get('name')!r} as {v.get('label')!r}"
+
+        return [f"policy: {named(theirs)} in the dataset, {named(mine)} now"]
 
     def shown(v: Any) -> str:
         return "not set" if v is _UNSET else json.dumps(v)
@@ -765,27 +833,32 @@ def _generate(
     plan = spec.shards()
     done: dict[str, dict[str, Any]] = {}
     if old is not None:
-        names = {t.name for t in plan}
+        stale = set(old.get("stale_methods") or ())  # an edited policy's: computed again
+        kept = [t for t in plan if t.method not in stale]
+        names = {t.name for t in kept}
         done = {
             e["name"]: e for e in old.get("shards", []) if e["name"] in names and _verified(out, e)
         }
         # a resume with another --count splits the cases into other shards: shard files out
         # of the plan go (listed or not: one may have been written just before an
-        # interruption), or a reader of the folder would count their episodes twice
-        planned = _planned_files(plan)
+        # interruption), or a reader of the folder would count their episodes twice; so do
+        # an edited policy's, lest a reader take its old shards for the new ones
+        planned = _planned_files(kept)
         _remove_shards(out, lambda name: name not in planned)
     _remove_stale_tmp(out)
     order = {t.name: i for i, t in enumerate(plan)}
     todo = [t for t in plan if t.name not in done]
     local = getattr(executor, "shared_fs", True)
     tasks = [replace(t, out=str(out) if local else None) for t in todo]
-    total = spec.count * len(spec.methods)
+    total = spec.count * len(spec.runs)
     n_done = sum(e["last"] - e["first"] + 1 for e in done.values())
     manifest: dict[str, Any] = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "definition": spec.definition(),
-        **{k: v for k, v in spec.definition().items() if k not in ("sim", "base")},
+        **{k: v for k, v in spec.definition().items() if k not in ("sim", "base", "policy")},
+        "methods": list(spec.runs),  # the shards' methods: the policy's label too
+        **({"policy": spec.policy.describe()} if spec.policy is not None else {}),
         "shards": sorted(done.values(), key=lambda e: order[e["name"]]),
         "complete": not todo,
         "versions": versions(),
@@ -895,7 +968,8 @@ def load_episode(
     rule the run itself applied. A dataset records neither plans nor per-step solver figures:
     ``plans`` and ``predictions`` are None, ``iterations`` is -1 and ``violation``, ``cost``
     and ``solve_ms`` NaN throughout. ``info``: ``method``, ``seed`` (the case's), ``case_id``,
-    ``dataset`` (the folder) and ``status`` (as the episode table records it). Raises
+    ``dataset`` (the folder), ``status`` (as the episode table records it) and, for a
+    policy's episode, ``external`` (the agent it drove). Raises
     :class:`DatasetError` (one line) for an unknown episode or method and for damaged files.
     """
     from ipgsim.metrics import OutcomeRules
@@ -990,6 +1064,8 @@ def load_episode(
         [np.asarray(visibility(x, radii, wa, sc.perception)) for x in states[:-1]], bool
     ).reshape(k1 - 1, n, n)
     K = k1 - 1
+    pol = m.get("policy") if isinstance(m.get("policy"), dict) else None
+    pol = pol if pol and pol.get("label") == method and "agent" in pol else None
     return Episode(
         scenario=sc,
         states=states,
@@ -1011,6 +1087,7 @@ def load_episode(
             "case_id": k,
             "dataset": str(out),
             "status": row.get("status"),
+            **({"external": [int(pol["agent"])]} if pol else {}),
         },
     )
 
@@ -1030,12 +1107,16 @@ def spec_from_options(
     time_limit: float | None = None,
     engine: str = "auto",
     sim: SimConfig | None = None,
+    policy: PolicyRun | None = None,
 ) -> DatasetSpec:
     """A validated :class:`DatasetSpec` from command-line values (``methods`` comma
     separated; ``engine = "auto"`` resolved by :func:`ipgsim.batched.choose_engine`).
     ``scenario`` is a family or built-in name, or a scenario file (:meth:`DatasetSpec.from_file`:
-    a path that exists or ends in ``.yaml``, ``.yml`` or ``.json``)."""
-    if isinstance(methods, str):
+    a path that exists or ends in ``.yaml``, ``.yml`` or ``.json``). ``methods`` may be
+    empty (``""``) where a ``policy`` gives the dataset its runs."""
+    if isinstance(methods, str) and not methods.strip() and policy is not None:
+        ms: list[str] = []
+    elif isinstance(methods, str):
         try:
             ms = split_methods(methods)
         except ValueError as e:
@@ -1058,6 +1139,7 @@ def spec_from_options(
         time_limit=time_limit,
         engine=engine,
         sim=sim or SimConfig(record_plans=False),
+        policy=policy,
     )
     spec.validate()
     return spec

@@ -384,22 +384,65 @@ class PolicyRun:
     label: str = "policy"
     sha: str | None = None  # policy_digest at the bench's start; None: not checked
 
+    def describe(self) -> dict[str, Any]:
+        """How a bench's JSON and runs log and a dataset's manifest describe the policy
+        (``source_sha256``: :func:`policy_digest` at the start)."""
+        return {
+            "ref": self.ref,
+            "label": self.label,
+            "agent": self.agent,
+            "others": self.others,
+            "source_sha256": self.sha,
+        }
+
     def run(
         self, scenario: Scenario, config: SimConfig, time_limits: Sequence[float]
     ) -> CaseResult:
         """One case with a freshly loaded policy: :func:`run_policy_case`'s CaseResult. A
         source that no longer has the digest ``sha`` is a :class:`PolicyError`: the rows of
         one bench are one policy's."""
+        return self._run(scenario, config, time_limits, "bench")[0]
+
+    def episode(self, scenario: Scenario, config: SimConfig) -> Episode:
+        """One case with a freshly loaded policy, judged at the case's own time limit: its
+        :class:`~ipgsim.sim.Episode` (``ipgsim generate --policy``); checked as :meth:`run`."""
+        return self._run(scenario, config, (scenario.time_limit,), "dataset")[1]
+
+    def _run(
+        self, scenario: Scenario, config: SimConfig, time_limits: Sequence[float], what: str
+    ) -> tuple[CaseResult, Episode]:
         policy = load_policy(self.ref, self.root)
         if self.sha is not None and _digest(policy, self.ref, self.root) != self.sha:
             raise PolicyError(
-                f"the source of policy {self.label!r} ({self.ref}) changed since the bench "
+                f"the source of policy {self.label!r} ({self.ref}) changed since the {what} "
                 f"started, before {scenario.name}; rerun it (--resume keeps the other "
-                "methods' runs)"
+                "methods' " + ("runs)" if what == "bench" else "shards)")
+            )
+        if not 0 <= self.agent < scenario.n_agents:
+            raise PolicyError(
+                f"policy {self.label!r}: agent {self.agent} is not an agent of case "
+                f"{scenario.name} (agents 0..{scenario.n_agents - 1})"
             )
         return run_policy_case(
             scenario, policy, self.agent, self.others, config, time_limits, self.label
-        )[0]
+        )
+
+
+# what makes two policies' runs the same runs: not the reference's spelling of the path
+POLICY_IDENTITY = ("name", "label", "agent", "others", "source_sha256")
+
+
+def policy_identity(info: Any) -> dict[str, Any] | None:
+    """The part of :meth:`PolicyRun.describe` (or of a PolicyRun) that tells two policies'
+    runs apart: the reference's object name, not its path's spelling; None for no policy."""
+    if isinstance(info, PolicyRun):
+        info = info.describe()
+    if not isinstance(info, dict):
+        return None
+    return {
+        **{k: info.get(k) for k in POLICY_IDENTITY},
+        "name": str(info.get("ref")).rpartition(":")[2],
+    }
 
 
 def run_policy_case(
