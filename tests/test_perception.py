@@ -74,6 +74,25 @@ def test_occlusion_needs_both_tangents_blocked():
     assert bool(occluded(jnp.array([-3.0, 0.0]), jnp.array([3.0, 1.2]), jnp.array(0.4), w))
 
 
+def test_a_body_seen_through_a_gap_between_two_obstacles_stays_seen():
+    """Two posts (r = 0.5 at (3, +-0.6)) leave a slit |y| < 0.1 at x = 3. From (0, 0) to a
+    body (r = 0.4) at (6, 0): the tangent lines' angles are +-asin(0.4 / 6) = +-0.0667 rad,
+    and each passes its post's centre at |3 sin(0.0667) - 0.6 cos(0.0667)| = 0.399 < 0.5:
+    both blocked, each by another post; the centre line passes both at 0.6 > 0.5: clear.
+    The body shows through the slit, so it is seen. With the slit closed (posts at
+    (3, +-0.45), the centre line passing at 0.45 < 0.5) it is hidden."""
+
+    ego, other, r = jnp.array([0.0, 0.0]), jnp.array([6.0, 0.0]), jnp.array(0.4)
+    for y, hidden in ((0.6, False), (0.45, True)):
+        w = World(
+            (-10, -10, 10, 10), circles=(Circle((3.0, y), 0.5), Circle((3.0, -y), 0.5))
+        ).arrays()
+        t1, t2 = tangent_points(ego, other, r)
+        assert bool(line_of_sight_blocked(ego, t1, w)) and bool(line_of_sight_blocked(ego, t2, w))
+        assert bool(line_of_sight_blocked(ego, other, w)) == hidden
+        assert bool(occluded(ego, other, r, w)) == hidden, y
+
+
 def test_behind_and_range_rules():
     w = World((-10, -10, 10, 10)).arrays()
     cfg = PerceptionConfig(sensing_range=1.5)

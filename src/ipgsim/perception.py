@@ -2,8 +2,9 @@
 
 Agent ``j`` is *unseen* by ego ``i`` when
 
-* **occluded**: an obstacle blocks both tangent lines of sight from the ego's centre to ``j``'s
-  body circle (so part of ``j``'s body showing past an obstacle's edge still counts as seen);
+* **occluded**: obstacles block both tangent lines of sight from the ego's centre to ``j``'s
+  body circle (so part of ``j``'s body showing past an obstacle's edge still counts as seen)
+  and the centre line too (so does a body showing through a gap between two obstacles);
 * **behind and far**: ``j`` is behind the ego (negative projection of ``p_j - p_i`` on the
   ego's heading) and farther than ``sensing_range`` (default 1.5 m, centre to centre);
 * **ahead and beyond the front range**: not behind and farther than ``front_range``
@@ -115,9 +116,17 @@ def tangent_points(p: jax.Array, c: jax.Array, r: jax.Array) -> tuple[jax.Array,
 
 
 def occluded(p_ego: jax.Array, p_other: jax.Array, r_other: jax.Array, w: WorldArrays) -> jax.Array:
-    """Both tangent lines of sight from the ego's centre to the other's body are blocked."""
+    """Both tangent lines of sight from the ego's centre to the other's body are blocked,
+    and so is the centre line. The centre line matters where the two tangents are blocked
+    by two different obstacles with a gap between them (the narrow way's two circles seen
+    at a slant): the body shows through the gap, so it stays seen, as it would by the
+    paper's centre-line rule."""
     t1, t2 = tangent_points(p_ego, p_other, r_other)
-    return line_of_sight_blocked(p_ego, t1, w) & line_of_sight_blocked(p_ego, t2, w)
+    return (
+        line_of_sight_blocked(p_ego, t1, w)
+        & line_of_sight_blocked(p_ego, t2, w)
+        & line_of_sight_blocked(p_ego, p_other, w)
+    )
 
 
 def sees(
