@@ -432,7 +432,13 @@ def test_published_schema_is_current():
     `ipgsim schema --out docs/scenario.schema.json --force`)."""
     committed = (ROOT / "docs" / "scenario.schema.json").read_text()
     assert committed == cli.schema_text()
-    s = json.loads(committed)
+
+    def not_json(name: str):  # Python's json reads NaN and Infinity; JSON parsers do not
+        raise AssertionError(f"the schema holds {name}, which is not JSON")
+
+    s = json.loads(committed, parse_constant=not_json)
+    assert "default" not in s["$defs"]["PerceptionModel"]["properties"]["front_range"]
+    assert s["properties"]["perception"]["default"]["sensing_range"] == 1.5
     assert s["$schema"].startswith("https://json-schema.org/")
     assert s["additionalProperties"] is False and set(s["required"]) == {"world", "agents"}
     agent = s["$defs"]["AgentModel"]

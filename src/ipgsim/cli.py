@@ -1607,7 +1607,7 @@ def schema_text() -> str:
     docs/scenario.schema.json holds it)."""
     from ipgsim import scenarios
 
-    return json.dumps(scenarios.json_schema(), indent=2) + "\n"
+    return json.dumps(scenarios.json_schema(), indent=2, allow_nan=False) + "\n"
 
 
 @app.command()

@@ -278,10 +278,26 @@ def json_schema() -> dict[str, Any]:
     It describes keys, types, shapes and bounds; what it cannot say (no NaN or infinities,
     ordered bounds, convex polygons, bodies inside the boundary and clear of obstacles and of
     each other at the start) is checked by :func:`scenario_problems`."""
-    s = ScenarioModel.model_json_schema()
-    front = s["$defs"]["PerceptionModel"]["properties"]["front_range"]
-    front.pop("default", None)  # inf has no JSON spelling
+    s = _finite_only(ScenarioModel.model_json_schema())
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", **s}
+
+
+def _finite_only(node: Any) -> Any:
+    """``node`` without the entries whose value is an infinite or NaN number (the unlimited
+    ``front_range`` default, also inside ``perception``'s default): JSON has no spelling
+    for them, and a schema written with ``Infinity`` fails in JSON parsers that are not
+    Python's. A missing default reads as "see the description"."""
+    if isinstance(node, dict):
+        return {
+            k: _finite_only(v)
+            for k, v in node.items()
+            if not (isinstance(v, float) and not math.isfinite(v))
+        }
+    if isinstance(node, list):
+        return [
+            _finite_only(v) for v in node if not (isinstance(v, float) and not math.isfinite(v))
+        ]
+    return node
 
 
 @dataclass(frozen=True)
