@@ -595,7 +595,9 @@ def test_a_dataset_of_a_scenario_file(tmp_path, monkeypatch, capsys):
     assert code == 2 and "base: the scenario file is not the one the dataset was drawn" in err
     mine.write_text("name: broken\nagents: []\n")
     code, err = gen("mine.yaml", "--out", "other")
-    assert code == 2 and err.startswith("error: mine.yaml: invalid scenario")
+    # as run says it: the first problem, how many more, and what lists them
+    assert code == 2 and err.startswith("error: mine.yaml: world: required, but missing (and 1")
+    assert "'ipgsim validate mine.yaml' lists them all" in err
     assert err.count("\n") == 1  # one line
     assert not (tmp_path / "other").exists()
 

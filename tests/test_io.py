@@ -218,7 +218,7 @@ def test_load_run_refuses_what_is_not_a_run_folder(tmp_path: Path) -> None:
     with pytest.raises(io.RunFolderError, match="no such run folder"):
         io.load_run(tmp_path / "missing")
     (tmp_path / "f.txt").write_text("x")
-    with pytest.raises(io.RunFolderError, match="no such run folder"):
+    with pytest.raises(io.RunFolderError, match="f.txt is a file, not a run folder"):
         io.load_run(tmp_path / "f.txt")
     with pytest.raises(io.RunFolderError, match="no summary.json"):
         io.load_run(tmp_path)

@@ -318,3 +318,12 @@ def test_the_printed_table_marks_centralized_as_the_baseline(payload, capsys):
     rows = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith("│")}
     assert "baseline" in rows["centralized"] and "+0.350" in rows["ipg"]
     assert rows["vanilla"].split("│")[-2].strip() == "-"  # no success at 10 s
+    # without centralized there is nothing to measure AET against: "n/a" and a caption
+    tab = {m: row for m, row in payload["methods"].items() if m != "centralized"}
+    tab = {**tab, "ipg": {**tab["ipg"], "aet_s": None}}
+    cli._print_table(tab, 10.0, False, "Narrow way")
+    out = capsys.readouterr().out
+    rows = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith("│")}
+    assert rows["ipg"].split("│")[-2].strip() == "n/a"
+    assert rows["vanilla"].split("│")[-2].strip() == "-"
+    assert "AET n/a: no centralized runs to measure against" in out

@@ -1049,6 +1049,31 @@ def test_demo_twice_and_a_one_shard_dataset_end_to_end(monkeypatch, capsys, tmp_
     assert out.startswith("1 episode in 1 shard written to ds/")
 
 
+def test_a_resumed_generate_says_what_it_kept_and_what_it_computed(monkeypatch, capsys, tmp_path):
+    """A resume of a complete dataset computes nothing and says so (not "written"); a shard
+    whose file was damaged is named in a note, computed again, and counted apart from the
+    kept ones."""
+    monkeypatch.chdir(tmp_path)
+    argv = ["generate", "narrow_way", "--count", "2", "--batch", "1", "--methods", "ignore"]
+    argv += ["--time-limit", "0.3", "--out", "ds"]
+    code, out, err = _main(monkeypatch, capsys, *argv)
+    assert code == 0 and out.startswith("2 episodes in 2 shards written to ds/"), err
+    code, out, err = _main(monkeypatch, capsys, *argv, "--resume")
+    assert code == 0, err
+    assert out.strip() == "ds/ already holds all 2 episodes in 2 shards; nothing to compute"
+    shard = sorted(Path("ds").glob("episodes-*-00001-00001.parquet"))[0]
+    before = shard.read_bytes()
+    shard.write_bytes(b"damaged")
+    code, out, err = _main(monkeypatch, capsys, *argv, "--resume")
+    assert code == 0, err
+    assert (
+        "note: --resume: shard narrow_way-ignore-s0-00001-00001 is missing or does not match "
+        "its sha256; computed again"
+    ) in err
+    assert out.startswith("2 episodes in 2 shards in ds/: 1 computed now, 1 kept from before")
+    assert shard.read_bytes() == before
+
+
 def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tmp_path):
     """Ctrl-C (or a kill) during ``generate`` ends with where the finished shards are and
     that --resume completes them, as bench says of its runs; before the first shard, that
@@ -1075,6 +1100,33 @@ def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tm
         code, _, err = _main(monkeypatch, capsys, "generate", "narrow_way", "--out", str(out))
         assert code == 130
         assert err.splitlines()[-1] == hint
+
+
+def test_an_interrupted_bench_says_whether_it_kept_any_run(monkeypatch, capsys, tmp_path):
+    """Ctrl-C before bench's first run is written: no run is kept (the runs log holds only
+    its settings); after one: where they are and that --resume continues."""
+    from ipgsim import experiments
+
+    real = experiments.run_case
+
+    def interrupted_after(runs: int):
+        calls = []
+
+        def run_case(*args, **kwargs):
+            calls.append(1)
+            if len(calls) > runs:
+                raise KeyboardInterrupt
+            return real(*args, **kwargs)
+
+        return run_case
+
+    for runs, hint in ((0, "aborted; no run was finished yet"), (1, "aborted; finished runs")):
+        monkeypatch.setattr(experiments, "run_case", interrupted_after(runs))
+        out = tmp_path / f"b{runs}.json"
+        argv = ["bench", "--cases", "random", "--trials", "2", "--methods", "ignore"]
+        argv += ["--time-limit", "0.2", "--max-time", "0.2", "--json", str(out)]
+        code, _, err = _main(monkeypatch, capsys, *argv)
+        assert code == 130 and err.splitlines()[-1].startswith(hint), err
 
 
 def test_planner_options_that_no_agent_of_the_run_reads_get_a_note(capsys):

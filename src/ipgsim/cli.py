@@ -352,6 +352,29 @@ def _progress() -> Progress:
     )
 
 
+class _NoProgress:
+    """A progress display that shows nothing (the runs were all shown finishing already)."""
+
+    def __enter__(self) -> _NoProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, *args: object, **kwargs: object) -> int:
+        return 0
+
+    def update(self, *args: object, **kwargs: object) -> None:
+        return None
+
+    def advance(self, *args: object, **kwargs: object) -> None:
+        return None
+
+
+def _no_progress() -> _NoProgress:
+    return _NoProgress()
+
+
 @app.command()
 def bench(
     scenario: Annotated[str, typer.Argument(help=FAMILY_HELP)] = "narrow_way",
@@ -552,9 +575,7 @@ def bench(
             "policy": policy_run.describe() if policy_run else None,
         }
         done = _bench_log(runs_path, settings, resume)
-        _ON_ABORT["hint"] = (
-            f"finished runs are kept in {runs_path}; the same command with --resume continues"
-        )
+        _ON_ABORT["hint"] = _runs_kept(runs_path) if done else "no run was finished yet"
     results = []
     t0 = time.perf_counter()
     try:
@@ -568,7 +589,9 @@ def bench(
                 jobs,
                 policy_run,
             )
-        with _progress() as prog:
+        left = any((sc.name, m) not in done for sc in case_list for m in rows_of)
+        # after --jobs every run is done: no second progress bar running to its end at once
+        with _progress() if left else _no_progress() as prog:
             task = prog.add_task("bench", total=len(case_list) * len(rows_of))
             for sc in case_list:
                 for m in rows_of:
@@ -741,8 +764,10 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool, what: str) -> N
         t.add_column("paper", justify="right", style="dim")
     for m, row in tab.items():
         n = row["trials"]
-        # "-": no success to measure; centralized is what AET is measured against
+        # "-": no success to measure; "n/a": successes, but no centralized success on their
+        # cases to measure them against; centralized is what AET is measured against
         aet = "-" if row["aet_s"] is None else f"{row['aet_s']:+.3f}"
+        aet = "n/a" if row["aet_s"] is None and row["success"] else aet
         aet = "baseline" if m == "centralized" else aet
         cells = [
             m,
@@ -758,6 +783,8 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool, what: str) -> N
                 f"{p['success']}/{p['deadlock']}/{p['collision']} {p['aet_s']:+.3f}" if p else ""
             )
         t.add_row(*cells)
+    if "centralized" not in tab:
+        t.caption = "AET n/a: no centralized runs to measure against (add it to --methods)"
     console.print(t)
 
 
@@ -915,6 +942,11 @@ def _append_run(runs_path: Path, r) -> None:
         f.write(json.dumps(r.to_dict()) + "\n")
         f.flush()
         os.fsync(f.fileno())
+    _ON_ABORT["hint"] = _runs_kept(runs_path)
+
+
+def _runs_kept(runs_path: Path) -> str:
+    return f"finished runs are kept in {runs_path}; the same command with --resume continues"
 
 
 @app.command()
@@ -1004,11 +1036,20 @@ def generate(
         _note_ipg_only(sim.planner, spec.methods)
         kept = f"finished shards are kept in {out}; the same command with --resume completes it"
         _ON_ABORT["hint"] = "no shard was finished yet"
+        before = {"episodes": 0}  # kept from an earlier run (--resume)
 
         def started(total: int, done: int) -> None:
             prog.update(task, total=total, completed=done)
+            before["episodes"] = done
             if done:
                 _ON_ABORT["hint"] = kept
+
+        def damaged(names: list[str]) -> None:
+            more = f" (and {len(names) - 1} more)" if len(names) > 1 else ""
+            _print_error(
+                f"note: --resume: shard {names[0]}{more} is missing or does not match its "
+                "sha256; computed again"
+            )
 
         def finished(entry: dict, done: int, total: int) -> None:
             prog.update(task, completed=done)
@@ -1036,6 +1077,7 @@ def generate(
                 force=force,
                 on_start=started,
                 on_shard=finished,
+                on_damaged=damaged,
             )
     except dataset.DatasetError as e:
         raise UsageError(str(e)) from None
@@ -1045,11 +1087,18 @@ def generate(
         raise typer.Exit(1) from None
     n = sum(e["episodes"]["rows"] for e in manifest["shards"])
     k = len(manifest["shards"])
-    console.print(
-        f"{n} episode{'s' * (n != 1)} in {k} shard{'s' * (k != 1)} written to {out}/ "
-        f"({manifest['wall_s']:.1f} s)",
-        highlight=False,
-    )
+    held = f"{n} episode{'s' * (n != 1)} in {k} shard{'s' * (k != 1)}"
+    old = before["episodes"]
+    if not old:
+        line = f"{held} written to {out}/ ({manifest['wall_s']:.1f} s)"
+    elif old == n:
+        line = f"{out}/ already holds all {held}; nothing to compute"
+    else:
+        line = (
+            f"{held} in {out}/: {n - old} computed now, {old} kept from before "
+            f"({manifest['wall_s']:.1f} s)"
+        )
+    console.print(line, highlight=False)
 
 
 @app.command()
@@ -1689,17 +1738,8 @@ def _print_error(text: str) -> None:
 
 
 def _scenario_error_line(e) -> str:
-    """One line for an invalid scenario: its first problem, how many more, and the command
-    that lists them all (``ipgsim validate``, one per line)."""
-    if not e.problems:
-        return f"error: {e.summary}"
-    where = f"{e.source}: " if e.source else ""
-    line = f"error: {where}{e.problems[0]}"
-    more = len(e.problems) - 1
-    if more:
-        hint = f"; 'ipgsim validate {e.source}' lists them all" if e.source else ""
-        line += f" (and {more} more problem{'s' if more > 1 else ''}{hint})"
-    return line
+    """One line for an invalid scenario (:meth:`ScenarioError.one_line`)."""
+    return f"error: {e.one_line()}"
 
 
 class _Terminated(BaseException):

@@ -96,7 +96,7 @@ from ipgsim.executors import (
 from ipgsim.families import Family, case_seed, family_names, file_family, get_family
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import (
-    is_number,
+    check_time_limit,
     min_clearance,
     obstacle_clearance,
     overlaps,
@@ -240,8 +240,7 @@ class DatasetSpec:
             text = path.read_text(encoding="utf-8")
             name = file_family(text, str(path)).name
         except ScenarioError as e:
-            lines = [line.strip() for line in str(e).splitlines() if line.strip()]
-            raise DatasetError("; ".join(lines)) from None
+            raise DatasetError(e.one_line()) from None
         return cls(scenario=name, base=text, **kw)
 
     def family(self) -> Family:
@@ -298,10 +297,11 @@ class DatasetSpec:
             raise DatasetError(
                 f"--engine must be one of auto, {', '.join(ENGINES)}, not {self.engine!r}"
             )
-        if self.time_limit is not None and not (
-            is_number(self.time_limit) and math.isfinite(self.time_limit) and self.time_limit > 0
-        ):
-            raise DatasetError("--time-limit must be a positive number of seconds")
+        if self.time_limit is not None:
+            try:
+                check_time_limit(self.time_limit, "--time-limit")
+            except ValueError as e:
+                raise DatasetError(str(e)) from None
         try:
             fam = self.family()
             unknown = [k for k, _ in self.options if k not in fam.options]
@@ -777,20 +777,25 @@ def generate(
     force: bool = False,
     on_shard: Callable[[dict[str, Any], int, int], None] | None = None,
     on_start: Callable[[int, int], None] | None = None,
+    on_damaged: Callable[[list[str]], None] | None = None,
 ) -> dict[str, Any]:
     """Compute the dataset ``spec`` into folder ``out``; returns the manifest.
 
     An existing dataset in ``out`` is an error unless ``resume`` (keep its verified shards;
     its definition must match ``spec`` except ``count``) or ``force`` (delete it first).
     ``on_start(episodes_total, episodes_done)`` is called once the plan is known,
-    ``on_shard(entry, episodes_done, episodes_total)`` after every finished shard.
+    ``on_shard(entry, episodes_done, episodes_total)`` after every finished shard, and
+    ``on_damaged(names)`` (on a resume, before any work) with the shards the manifest lists
+    whose files are missing or do not match their sha256: they are computed again.
     """
     out = Path(out)
     old = check_out(spec, out, resume, force)
     created = [p for p in (out, *out.parents) if not p.exists()]  # deepest first
     out.mkdir(parents=True, exist_ok=True)
     try:
-        return _generate(spec, out, old, executor or SerialExecutor(), force, on_shard, on_start)
+        return _generate(
+            spec, out, old, executor or SerialExecutor(), force, on_shard, on_start, on_damaged
+        )
     except BaseException:
         # interrupted or failed before any shard was finished: no partial output is left. A
         # dataset this call began (none was there, or --force replaced it) goes, manifest
@@ -826,6 +831,7 @@ def _generate(
     force: bool,
     on_shard: Callable[[dict[str, Any], int, int], None] | None,
     on_start: Callable[[int, int], None] | None,
+    on_damaged: Callable[[list[str]], None] | None = None,
 ) -> dict[str, Any]:
     if old is not None and force:
         _remove_dataset(out, old)
@@ -836,9 +842,13 @@ def _generate(
         stale = set(old.get("stale_methods") or ())  # an edited policy's: computed again
         kept = [t for t in plan if t.method not in stale]
         names = {t.name for t in kept}
-        done = {
-            e["name"]: e for e in old.get("shards", []) if e["name"] in names and _verified(out, e)
-        }
+        listed = [e for e in old.get("shards", []) if e["name"] in names]
+        done = {e["name"]: e for e in listed if _verified(out, e)}
+        damaged = [e["name"] for e in listed if e["name"] not in done]
+        if damaged:
+            log.info("dataset %s: %d damaged shards are computed again", out, len(damaged))
+            if on_damaged:
+                on_damaged(damaged)
         # a resume with another --count splits the cases into other shards: shard files out
         # of the plan go (listed or not: one may have been written just before an
         # interruption), or a reader of the folder would count their episodes twice; so do

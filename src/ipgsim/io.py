@@ -622,6 +622,11 @@ def load_run(path: str | Path) -> Episode:
     do not match one another (rows missing from the trajectories, plans of another length)
     raises :class:`RunFolderError`."""
     path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise RunFolderError(
+            f"{path} is a file, not a run folder (the folder that ipgsim run, demo or "
+            "generate wrote)"
+        )
     if not path.is_dir():
         raise RunFolderError(f"{path}: no such run folder")
     summ = _read_part(path, SUMMARY, lambda f: json.loads(f.read_text()))

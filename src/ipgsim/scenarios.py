@@ -132,6 +132,19 @@ class ScenarioError(ValueError):
         self.source = source
         super().__init__(summary + "".join(f"\n  {p}" for p in self.problems))
 
+    def one_line(self) -> str:
+        """The error in one line: its first problem, how many more, and the command that
+        lists them all (``ipgsim validate``, one per line)."""
+        if not self.problems:
+            return self.summary
+        line = f"{self.source}: " if self.source else ""
+        line += str(self.problems[0])
+        more = len(self.problems) - 1
+        if more:
+            hint = f"; 'ipgsim validate {self.source}' lists them all" if self.source else ""
+            line += f" (and {more} more problem{'s' if more > 1 else ''}{hint})"
+        return line
+
 
 def _box(what: str):
     def check(b: list[float]) -> list[float]:
