@@ -326,4 +326,4 @@ def test_the_printed_table_marks_centralized_as_the_baseline(payload, capsys):
     rows = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith("│")}
     assert rows["ipg"].split("│")[-2].strip() == "n/a"
     assert rows["vanilla"].split("│")[-2].strip() == "-"
-    assert "AET n/a: no centralized runs to measure against" in out
+    assert "AET needs centralized among --methods" in out

@@ -784,7 +784,7 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool, what: str) -> N
             )
         t.add_row(*cells)
     if "centralized" not in tab:
-        t.caption = "AET n/a: no centralized runs to measure against (add it to --methods)"
+        t.caption = "AET needs centralized among --methods"
     console.print(t)
 
 
