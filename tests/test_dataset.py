@@ -112,8 +112,9 @@ def test_existing_dataset_needs_resume_or_force(reference, tmp_path):
 
 
 def test_a_dataset_of_another_format_is_not_resumed(reference, tmp_path):
-    """Format 1 shards lack the episode table's ``jerk_mean`` and ``personal_space_time``:
-    resuming one would mix two tables; --force replaces it."""
+    """Format 1 shards lack the episode table's ``jerk_mean`` and ``personal_space_time``
+    (and format 2 its ``goal_distance_end``): resuming one would mix two tables; --force
+    replaces it."""
     import shutil
 
     from ipgsim.dataset import FORMAT_VERSION, MANIFEST
@@ -121,7 +122,7 @@ def test_a_dataset_of_another_format_is_not_resumed(reference, tmp_path):
     out = tmp_path / "old"
     shutil.copytree(reference, out)
     m = json.loads((out / MANIFEST).read_text())
-    assert m["format_version"] == FORMAT_VERSION == 2
+    assert m["format_version"] == FORMAT_VERSION == 3
     m["format_version"] = 1
     (out / MANIFEST).write_text(json.dumps(m))
     with pytest.raises(DatasetError, match=r"holds a dataset of format 1, written by another"):
@@ -401,6 +402,8 @@ def test_episode_row_of_a_hand_made_run():
     assert row["collision_kind"] == "agents" and row["collisions"] == 1
     assert row["time_to_goal"] == [pytest.approx(0.6), None] and row["arrived"] == 1
     assert row["time_to_goal_mean"] == pytest.approx(0.6) and row["time_to_goal_max"] is None
+    # where each agent ended: agent 0 at its goal (2, 0), agent 1 at (2.5, 0), its goal (-5, 5)
+    assert row["goal_distance_end"] == pytest.approx([0.0, math.hypot(7.5, 5.0)])
     # stuck: agent 0 for steps 1-3 (0.3 s); agent 1 for all 6 steps (0.6 s), the most
     assert row["stuck_time"] == pytest.approx(0.6)
     assert row["min_distance"] == pytest.approx(0.5 - 0.8)

@@ -23,7 +23,10 @@ deadlock / solver_failure under ``time_limit``; ``completion_time``, ``end_time`
 ``collision_time``, ``collision_kind``, ``collisions``: distinct colliding agent pairs and
 agent-obstacle/boundary contacts), times to goal (``time_to_goal`` per agent, null when the
 agent never arrived within ``arrive_tol``; ``arrived``, ``time_to_goal_mean`` over the agents
-that arrived, ``time_to_goal_max`` null unless all arrived), ``path_length`` per agent and
+that arrived, ``time_to_goal_max`` null unless all arrived; a success ends the run once
+the *sum* of the goal distances is below 1 m, so an agent may have no time to goal in a
+success), ``goal_distance_end`` per agent (m, from its last position to its goal's; format 3
+on), ``path_length`` per agent and
 ``path_length_total``, ``min_distance`` (smallest body-to-body gap, m; inf for one agent),
 ``min_obstacle_distance`` (smallest gap to obstacles or the boundary, m), ``stuck_time``
 (most time any agent spent slower than 0.2 m/s away from its goal, s), ``jerk_mean`` per
@@ -97,6 +100,7 @@ from ipgsim.families import Family, case_seed, family_names, file_family, get_fa
 from ipgsim.io import MAX_SEED
 from ipgsim.metrics import (
     check_time_limit,
+    goal_distances,
     min_clearance,
     obstacle_clearance,
     overlaps,
@@ -120,9 +124,10 @@ if TYPE_CHECKING:  # experiments imports this module's executors lazily, and bac
     from ipgsim.experiments import PolicyRun
 
 FORMAT = "ipgsim-dataset"
-# 2 (2026-12-18): the episode table gained ``jerk_mean`` and ``personal_space_time``; a
-# dataset of another format is not resumed (its shards have other columns).
-FORMAT_VERSION = 2
+# 2 (2026-12-18): the episode table gained ``jerk_mean`` and ``personal_space_time``; 3
+# (2026-12-24): ``goal_distance_end``. A dataset of another format is not resumed (its
+# shards have other columns).
+FORMAT_VERSION = 3
 MANIFEST = "manifest.json"
 MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets (seeds)
 ENGINES = ("loop", "lockstep")
@@ -154,6 +159,7 @@ EPISODE_SCHEMA = pa.schema(
         ("time_to_goal", pa.list_(pa.float64())),
         ("time_to_goal_mean", pa.float64()),
         ("time_to_goal_max", pa.float64()),
+        ("goal_distance_end", pa.list_(pa.float64())),
         ("path_length", pa.list_(pa.float64())),
         ("path_length_total", pa.float64()),
         ("min_distance", pa.float64()),
@@ -465,6 +471,9 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
         "time_to_goal": arr,
         "time_to_goal_mean": float(np.mean(got)) if got else None,
         "time_to_goal_max": float(max(got)) if got and len(got) == len(arr) else None,
+        "goal_distance_end": [
+            float(v) for v in goal_distances(np.asarray(ep.states[-1]), sc.goals)
+        ],
         "path_length": [float(v) for v in length],
         "path_length_total": float(np.sum(length)),
         "min_distance": float(np.min(clear)) if len(clear) else math.inf,
