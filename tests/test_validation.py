@@ -191,6 +191,11 @@ CASES = [
         _set("agents.1.start", [1.0, -1.0, 0.0, 0.0]),
         "agents.1.start: body overlaps agents.0's at the start (0.447 m apart, radii add up to",
     ),
+    (
+        "overlapping-starts-beside-a-bad-planner",  # a planner name is not geometry
+        _set("agents.1.start", [1.0, -1.0, 0.0, 0.0], "agents.1.planner", "magic"),
+        "agents.1.start: body overlaps agents.0's at the start (0.447 m apart, radii add up to",
+    ),
     ("no-agents", _set("agents", []), "agents: at least one agent is required, got none"),
     (
         "non-convex-polygon",
@@ -270,6 +275,31 @@ def test_base_is_valid(monkeypatch, capsys, tmp_path):
     p = _write(tmp_path, "ok", lambda d: None)
     code, out, err = _main(monkeypatch, capsys, "validate", str(p))
     assert code == 0 and out == f"{p}: valid, 2 agents\n" and err == ""
+
+
+def test_validate_notes_what_is_valid_but_likely_not_meant(monkeypatch, capsys, tmp_path):
+    """Goals 0.3 m apart for bodies of 0.4 m (they overlap by 0.5 m there) and a start
+    0.2 m from its goal are valid, with a note each, by validate and by run (exit 0)."""
+    p = _write(
+        tmp_path,
+        "notes",
+        _set("agents.1.goal", [1.3, -0.8, 0.0, 0.0], "agents.0.goal", [1.0, -1.0, 0.0, 0.0]),
+    )
+    d = yaml.safe_load(p.read_text())
+    d["agents"][0]["start"] = [0.8, -1.0, 0.0, 0.0]  # 0.2 m from its goal
+    d["agents"][1]["start"] = [8.0, 1.0, 3.14, 0.0]
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
+    code, out, err = _main(monkeypatch, capsys, "validate", str(p))
+    gap = math.dist((1.3, -0.8), (1.0, -1.0))
+    assert code == 0 and err == "", err
+    assert out.splitlines() == [
+        f"{p}: valid, 2 agents",
+        f"{p}: note: agents.0.goal: 0.2 m from its start, within 0.5 m: it has arrived before "
+        "it moves",
+        f"{p}: note: agents.1.goal: body at its goal overlaps agents.0's at theirs "
+        f"({gap:.3g} m apart, radii add up to 0.8 m): both cannot arrive",
+    ]
+    assert scenarios.scenario_notes(load_scenario("narrow_way")) == []
 
 
 @pytest.mark.parametrize("name, patch, message", CASES, ids=[c[0] for c in CASES])

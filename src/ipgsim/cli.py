@@ -1177,6 +1177,8 @@ def _load_for_cli(name: str, method: str | None, time_limit: float | None):
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise UsageError(f"--time-limit must be a positive number of seconds, not {time_limit}")
     sc = scenarios.load_scenario(name)
+    for note in scenarios.scenario_notes(sc):  # valid, so it runs, but likely not meant
+        _print_error(f"note: {name}: {note}")
     if method is not None:
         sc = sc.with_method(method)
     if time_limit is not None:
@@ -1696,8 +1698,9 @@ def validate(
     """Check scenario files without running them.
 
     Prints one line per problem on stdout, `FILE: FIELD.PATH: what is wrong` (or `FILE:
-    valid, N agents`); exit code 0 when every file is valid, 2 otherwise (with a one-line
-    summary on stderr)."""
+    valid, N agents`, then `FILE: note: ...` for what is valid but likely not meant: goals
+    where two bodies overlap, a start at its goal); exit code 0 when every file is valid, 2
+    otherwise (with a one-line summary on stderr)."""
     from ipgsim import scenarios
 
     bad, total = [], 0
@@ -1711,6 +1714,8 @@ def validate(
             continue
         if sc is not None:
             print(f"{name}: valid, {sc.n_agents} agent{'s' if sc.n_agents != 1 else ''}")
+            for note in scenarios.scenario_notes(sc):
+                print(f"{name}: note: {note}")
             continue
         for p in problems:
             print(f"{name}: {p}")

@@ -476,8 +476,8 @@ def _placement_problems(
     overlapping each other. ``agents`` are ``(index, spec, where u_min/u_max came from)``;
     ``partial`` agents (some of their fields invalid, see :func:`_partial_agent`) also say
     which checks of their ``start``/``goal`` can be made (``"start:speed"``,
-    ``"goal:body"``, ...): only those are, and they are left out of the start-overlap
-    check."""
+    ``"goal:body"``, ...): only those are, and one whose start body cannot be placed is
+    left out of the start-overlap check."""
     out: list[Problem] = []
     u_reported = set()
     whole = ("start:speed", "start:body", "goal:speed", "goal:body")
@@ -511,9 +511,16 @@ def _placement_problems(
             for opath, o in obstacles:
                 if _clearance(o, q) < r:
                     out.append(Problem(path, f"{body} overlaps an obstacle ({opath})"))
-    for x in range(len(agents)):
-        for y in range(x + 1, len(agents)):
-            (i, a, _), (j, b, _) = agents[x], agents[y]
+    # an agent with a malformed field (a planner name, Q) still has a body at its start,
+    # where its start and radius are valid
+    bodies = sorted(
+        [(i, a) for i, a, _ in agents]
+        + [(i, a) for i, a, _, placed in partial if "start:body" in placed],
+        key=lambda t: t[0],
+    )
+    for x in range(len(bodies)):
+        for y in range(x + 1, len(bodies)):
+            (i, a), (j, b) = bodies[x], bodies[y]
             d = math.dist(a.start[:2], b.start[:2])
             need = a.params.radius + b.params.radius
             if d < need:
@@ -994,6 +1001,40 @@ def validate_file(name_or_path: str | Path) -> tuple[Scenario | None, list[Probl
     path = resolve_scenario_path(name_or_path)
     m, problems = _validate(read_scenario_data(path))
     return (_to_scenario(m) if m is not None and not problems else None), problems
+
+
+def scenario_notes(scenario: Scenario, arrive_tol: float = 0.5) -> list[Problem]:
+    """What is valid but likely not meant (``ipgsim validate`` and ``ipgsim run`` print these
+    as notes): two agents whose bodies would overlap at their goals (both cannot arrive:
+    the run ends in a collision or a deadlock), and an agent that starts within
+    ``arrive_tol`` (m) of its goal (it counts as arrived before it moves). Not problems:
+    a sampler may draw such cases, and a scenario of them still runs."""
+    out: list[Problem] = []
+    agents = scenario.agents
+    for i, a in enumerate(agents):
+        d = math.dist(a.start[:2], a.params.goal[:2])
+        if d < arrive_tol:
+            out.append(
+                Problem(
+                    f"agents.{i}.goal",
+                    f"{d:.3g} m from its start, within {arrive_tol:g} m: it has arrived "
+                    "before it moves",
+                )
+            )
+    for i in range(len(agents)):
+        for j in range(i + 1, len(agents)):
+            gi, gj = agents[i].params.goal, agents[j].params.goal
+            d = math.dist(gi[:2], gj[:2])
+            need = agents[i].params.radius + agents[j].params.radius
+            if d < need:
+                out.append(
+                    Problem(
+                        f"agents.{j}.goal",
+                        f"body at its goal overlaps agents.{i}'s at theirs ({d:.3g} m apart, "
+                        f"radii add up to {need:g} m): both cannot arrive",
+                    )
+                )
+    return out
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
