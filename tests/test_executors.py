@@ -41,6 +41,20 @@ def test_pool_runs_every_task_once_with_one_thread(tmp_path):
     assert {k: os.environ.get(k) for k in before} == before
 
 
+@pytest.mark.parametrize("task", [os._exit, sys.exit], ids=["os._exit", "sys.exit"])
+def test_a_worker_that_dies_stops_the_pool_instead_of_hanging(tmp_path, task):
+    """A task that ends its worker process (here os._exit; the system's out-of-memory kill
+    or a crash in compiled code end it the same way) or calls sys.exit: the map raises
+    WorkerDied at once, where a multiprocessing.Pool would wait for ever for the
+    lost task; the other workers are killed, and the caller's process goes on."""
+    from ipgsim.executors import WorkerDied
+
+    ex = PoolExecutor(2, cache=str(tmp_path))
+    with pytest.raises(WorkerDied, match="a worker process ended|called sys.exit\\(3\\)"), ex:
+        list(ex.map_unordered(task, [3, 3, 3]))
+    assert all(not p.is_alive() for p in ex._processes())
+
+
 def test_make_executor_kinds():
     assert isinstance(make_executor(1), SerialExecutor)
     assert worker_env("x")["IPGSIM_CACHE"] == "x"

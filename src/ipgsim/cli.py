@@ -1889,11 +1889,15 @@ def _main(debug: bool) -> None:
             path = getattr(ctx, "command_path", "") or "ipgsim"
             _print_error(f"error: {e.format_message()} (see '{path} --help')")
             sys.exit(e.exit_code if isinstance(e.exit_code, int) and e.exit_code else 2)
+        from ipgsim.executors import WorkerDied
         from ipgsim.scenarios import ScenarioError
 
         if isinstance(e, ScenarioError):
             _print_error(_scenario_error_line(e))
             sys.exit(2)
+        if isinstance(e, WorkerDied):  # the system's or a task's doing, reported as such
+            _print_error(f"error: {e}" + (f"; {_ON_ABORT['hint']}" if _ON_ABORT["hint"] else ""))
+            sys.exit(1)
         if debug:
             raise
         if isinstance(e, OSError) and e.strerror:  # the environment, not a bug: no "internal"

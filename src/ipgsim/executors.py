@@ -5,8 +5,9 @@ Every executor maps a picklable module-level function over small task specs and 
 order of completion:
 
 * :class:`SerialExecutor` (``jobs = 1``): in this process, in order.
-* :class:`PoolExecutor` (``jobs = J > 1``): a ``multiprocessing`` pool of ``J`` *spawned*
-  processes (never forked: JAX is multithreaded), each limited to one thread.
+* :class:`PoolExecutor` (``jobs = J > 1``): a process pool of ``J`` *spawned* processes
+  (never forked: JAX is multithreaded), each limited to one thread; a worker that dies
+  mid-task stops the map with :class:`WorkerDied` instead of leaving it waiting.
 * :class:`DaskExecutor`: ``dask.distributed``. ``"local"`` starts a ``LocalCluster`` of ``J``
   process workers with one thread each; ``"tcp://host:port"`` (or any scheduler address)
   joins a running scheduler, e.g. one started by ``dask-jobqueue`` on SLURM/PBS. Tasks are
@@ -389,7 +390,10 @@ def _call(job: tuple[int, Callable, Any, str | None, bool]) -> tuple[int, Any]:
     i, fn, item, cache, pin = job
     if (default_cache() if cache is None else cache) != _SETUP_DONE:  # first task here
         worker_setup(cache, core=_dask_local_core() if pin else None)
-    return i, fn(item)
+    try:
+        return i, fn(item)
+    except SystemExit as e:  # sent back as it is, it would end the caller's process
+        raise WorkerDied(f"a task called sys.exit({e.code!r}) in its worker") from None
 
 
 @contextlib.contextmanager
@@ -446,13 +450,25 @@ class SerialExecutor(Executor):
             yield i, fn(item)
 
 
+class WorkerDied(RuntimeError):
+    """A worker process ended while it ran a task (killed by the system for memory, a crash
+    in compiled code, or a task that called ``os._exit`` or ``sys.exit``): its task's
+    result will never come, so the map stops instead of waiting for it."""
+
+
 class PoolExecutor(Executor):
-    """A pool of ``jobs`` spawned worker processes, one thread each."""
+    """A pool of ``jobs`` spawned worker processes, one thread each.
+
+    Built on :class:`concurrent.futures.ProcessPoolExecutor`, which notices a worker that
+    died (a ``multiprocessing.Pool`` starts a new one and waits forever for the lost task):
+    the map then raises :class:`WorkerDied`. On any exception, Ctrl-C and SIGTERM included,
+    the workers are killed, not joined."""
 
     kind = "pool"
 
     def __init__(self, jobs: int, cache: str | None = None):
         import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
 
         if jobs < 1:
             raise ValueError("jobs must be at least 1")
@@ -465,30 +481,63 @@ class PoolExecutor(Executor):
             queue = ctx.Queue()
             for c in cores:
                 queue.put(c)
-        # workers inherit the environment at start: set it only while they are started
-        with _environ(worker_env(self.cache)):
-            self._pool = ctx.Pool(jobs, initializer=_pool_init, initargs=(self.cache, queue))
+        self._pool = ProcessPoolExecutor(
+            jobs, mp_context=ctx, initializer=_pool_init, initargs=(self.cache, queue)
+        )
         self._closed = False
 
     def map_unordered(self, fn, items):
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+
         jobs = [(i, fn, item, self.cache, False) for i, item in enumerate(items)]
         try:
-            yield from self._pool.imap_unordered(_call, jobs, chunksize=1)
+            # workers start as tasks are submitted, and take the environment of that moment
+            with _environ(worker_env(self.cache)):
+                pending = {self._pool.submit(_call, job) for job in jobs}
+            while pending:
+                # a timeout, so that signals reach this thread while it waits
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    try:
+                        yield fut.result()
+                    except BrokenProcessPool:
+                        raise WorkerDied(self._death()) from None
         except BaseException:
             self.terminate()
             raise
 
+    def _death(self) -> str:
+        codes = sorted(
+            {p.exitcode for p in self._processes() if p.exitcode not in (None, 0)},
+            key=str,
+        )
+        how = f" (exit code {', '.join(map(str, codes))})" if codes else ""
+        return (
+            f"a worker process ended while it ran a task{how}: out of memory, a crash, or "
+            "code that exits its process"
+        )
+
+    def _processes(self) -> list:
+        return list((getattr(self._pool, "_processes", None) or {}).values())
+
     def terminate(self) -> None:
         if not self._closed:
-            self._pool.terminate()
-            self._pool.join()
             self._closed = True
+            procs = self._processes()
+            with contextlib.suppress(Exception):
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:  # kill, not join: a worker may be deep in a long solve
+                with contextlib.suppress(Exception):
+                    proc.kill()
+            for proc in procs:
+                with contextlib.suppress(Exception):
+                    proc.join(5)
 
     def close(self) -> None:
         if not self._closed:
-            self._pool.close()
-            self._pool.join()
             self._closed = True
+            self._pool.shutdown(wait=True)
 
 
 class DaskExecutor(Executor):

@@ -484,7 +484,7 @@ def run_policy_case(
     if hasattr(policy, "reset"):
         try:
             policy.reset(scenario)
-        except Exception as e:
+        except (Exception, SystemExit) as e:
             raise PolicyError(
                 f"policy {label!r}: reset raised {_one_line(e)} before case {scenario.name}"
             ) from e
@@ -498,7 +498,7 @@ def run_policy_case(
         else:
             try:
                 u = policy(observation(loop.x, goals, loop.vis[agent], agent))
-            except Exception as e:
+            except (Exception, SystemExit) as e:  # sys.exit in a policy: its error too
                 raise PolicyError(
                     f"policy {label!r} raised {_one_line(e)} {_when(loop.k, ts, scenario)}"
                 ) from e
