@@ -461,6 +461,9 @@ def test_generate_policy_episodes_are_run_policy_cases_on_any_number_of_workers(
         )
         row = rows[(k, "mine")]
         assert row["status"] == want.outcome().status and row["n_steps"] == want.n_steps
+        # the solver figures are the planning agent's (0): the policy's agent has no solver
+        assert row["solver_iterations_mean"] == pytest.approx(want.iterations[:, 0].mean())
+        assert row["converged_fraction"] == pytest.approx(want.converged[:, 0].mean())
         got = load_episode("one", k, "mine")
         assert got.info["external"] == [1] and got.planner_of(1) == "external"
         assert (got.states == want.states).all() and (got.controls == want.controls).all()
@@ -524,6 +527,20 @@ def test_generate_policy_failure_is_one_line_and_an_edited_policy_is_run_again(
     # without the policy, the dataset is another one
     code, err = _generate([*argv[:8], "--out", "ds", "--resume"], monkeypatch, capsys)
     assert code == 2 and "ds holds a different dataset (policy: 'Flaky' as 'policy'" in err
+    # another policy, or a policy added to a dataset of baselines: the baselines stand
+    swapped = [a.replace("pols.py:Flaky", "pols.py:to_goal") for a in argv]
+    code, err = _generate([*swapped, "--resume"], monkeypatch, capsys)
+    assert code == 0 and "ds was started with another policy; its shards are computed" in err
+    assert {n: v for n, v in _shas(Path("ds")).items() if "-ignore-" in n} == {
+        n: v for n, v in before.items() if "-ignore-" in n
+    }
+    base = [*argv[:8], "--out", "base"]
+    assert _generate(base, monkeypatch, capsys)[0] == 0
+    kept = _shas(Path("base"))
+    code, err = _generate([*swapped[:12], "--out", "base", "--resume"], monkeypatch, capsys)
+    assert code == 0 and "note: --resume: base had no policy yet; its shards are computed" in err
+    assert {n: v for n, v in _shas(Path("base")).items() if "-ignore-" in n} == kept
+    assert len(_shas(Path("base"))) == 4
 
     for extra, says in [
         (["--policy-agent", "1"], "error: --policy-agent needs --policy"),

@@ -607,9 +607,7 @@ def bench(
                     results.append(r)
                     prog.advance(task)
     except experiments.PolicyError as e:  # the user's code, not ipgsim's: one line, exit 1
-        hint = _ON_ABORT["hint"]
-        _print_error(f"error: {e}" + (f"; {hint}" if hint else ""))
-        raise typer.Exit(1) from None
+        _policy_failed(e)
     wall = time.perf_counter() - t0
     tab = experiments.table(results, time_limit, rows_of)
     _print_table(tab, time_limit, cases == "paper", "Narrow way" if narrow else scenario)
@@ -686,6 +684,16 @@ def report(
     except rep.ReportError as e:
         raise UsageError(f"{results}: {e}") from None
     _write_report(payload, out, payload.get("cases") == "paper")
+
+
+def _policy_failed(e: Exception) -> None:
+    """A policy's error in one line, with what is kept; exit 1. The same command with
+    --resume runs the policy again, so it goes on once the policy is fixed (an edited
+    policy's runs or shards are computed again, the other methods' kept)."""
+    hint = _ON_ABORT["hint"] or ""
+    hint = hint.replace("; the same command with --resume", "; once the policy is fixed, --resume")
+    _print_error(f"error: {e}" + (f"; {hint}" if hint else ""))
+    raise typer.Exit(1) from None
 
 
 def _check_policy_options(policy: str | None, agent: int, others: str, label: str) -> None:
@@ -1029,9 +1037,14 @@ def generate(
             # a mistyped --out would otherwise start a new dataset without a word
             _print_error(f"note: --resume: {out} holds no dataset yet; starting one there")
         for label in (old or {}).get("stale_methods") or ():
+            what = {
+                "edited": f"the source of policy {label!r} changed since {out} was started",
+                "added": f"{out} had no policy yet",
+                "another": f"{out} was started with another policy",
+            }[old.get("stale_why", "edited")]
             _print_error(
-                f"note: --resume: the source of policy {label!r} changed since {out} was "
-                "started; its shards are computed again, the other methods' are kept"
+                f"note: --resume: {what}; its shards are computed again, the other methods' "
+                "are kept"
             )
         _note_ipg_only(sim.planner, spec.methods)
         kept = f"finished shards are kept in {out}; the same command with --resume completes it"
@@ -1082,9 +1095,7 @@ def generate(
     except dataset.DatasetError as e:
         raise UsageError(str(e)) from None
     except experiments.PolicyError as e:  # the user's code, not ipgsim's: one line, exit 1
-        hint = _ON_ABORT["hint"]
-        _print_error(f"error: {e}" + (f"; {hint}" if hint else ""))
-        raise typer.Exit(1) from None
+        _policy_failed(e)
     n = sum(e["episodes"]["rows"] for e in manifest["shards"])
     k = len(manifest["shards"])
     held = f"{n} episode{'s' * (n != 1)} in {k} shard{'s' * (k != 1)}"

@@ -449,7 +449,12 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
     length = path_length(np.asarray(ep.states))
     arr = [_opt(t) for t in o.arrival_times]
     got = [t for t in arr if t is not None]
-    it = np.asarray(ep.iterations)
+    # the solver figures are the planning agents': a policy's agent has no solver
+    planned = [i for i in range(sc.n_agents) if ep.planner_of(i) != "external"]
+    it = np.asarray(ep.iterations)[:, planned]
+    converged = np.asarray(ep.converged)[:, planned]
+    violation = np.asarray(ep.violation)[:, planned]
+    fallback = np.asarray(ep.fallback)[:, planned]
     return {
         "scenario": spec.scenario,
         "case_id": k,
@@ -483,10 +488,10 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
         "personal_space_time": [float(v) for v in personal_space_time(ep.states, radii, sc.ts)],
         "solver_iterations_mean": float(it.mean()) if it.size else 0.0,
         "solver_iterations_max": int(it.max()) if it.size else 0,
-        "converged_fraction": float(np.mean(ep.converged)) if it.size else None,
-        "fallback_steps": int(np.asarray(ep.fallback).any(axis=1).sum()) if it.size else 0,
+        "converged_fraction": float(np.mean(converged)) if it.size else None,
+        "fallback_steps": int(fallback.any(axis=1).sum()) if it.size else 0,
         "faults": int(np.asarray(ep.faults).sum()) if ep.faults is not None else 0,
-        "violation_max": _opt(np.max(ep.violation)) if it.size else None,
+        "violation_max": _opt(np.max(violation)) if it.size else None,
         "safety": [a.safety for a in sc.params],
         "failure": ep.failure,
         "scenario_yaml": yaml.safe_dump(
@@ -693,8 +698,9 @@ def check_out(
     mine, theirs = spec.definition(), _upgraded(dict(old.get("definition", {})))
     mine.pop("count", None)
     theirs.pop("count", None)
-    # an edited policy: the baselines' shards stand, the policy's are computed again
-    stale = _edited_policy(mine.get("policy"), theirs.get("policy"))
+    # another policy (an edited file, another object, agent or planners beside it, or one
+    # added): the baselines' shards stand, the policy's are computed again
+    stale, why = _changed_policy(mine.get("policy"), theirs.get("policy"))
     if stale:
         theirs["policy"] = mine["policy"]
     diff = _differences(mine, theirs)
@@ -712,17 +718,21 @@ def check_out(
             "version, or use another --out or --force"
         )
     if stale:
-        old = {**old, "stale_methods": [stale]}
+        old = {**old, "stale_methods": [stale], "stale_why": why}
     return old
 
 
-def _edited_policy(mine: Any, theirs: Any) -> str | None:
-    """The policy's label where a resumed dataset's policy is the same but for its source
-    files' digest (its shards are then computed again), else None."""
-    if not (isinstance(mine, dict) and isinstance(theirs, dict)):
-        return None
+def _changed_policy(mine: Any, theirs: Any) -> tuple[str | None, str]:
+    """``(label, why)`` where a resume brings a policy other than the dataset's (its shards
+    are then computed again under ``label``; a policy's old shards under another label
+    leave the folder, as shards out of the plan do), else ``(None, "")``. A resume without
+    the dataset's policy is not one of these: it is another dataset."""
+    if not isinstance(mine, dict) or mine == theirs:
+        return None, ""
+    if not isinstance(theirs, dict):
+        return mine.get("label"), "added"
     same = {**mine, "source_sha256": None} == {**theirs, "source_sha256": None}
-    return mine.get("label") if same and mine != theirs else None
+    return mine.get("label"), "edited" if same else "another"
 
 
 _UNSET = object()  # a key one of two definitions does not have

@@ -570,6 +570,10 @@ class DaskExecutor(Executor):
                     processes=True,
                     dashboard_address=None,
                     env=env,
+                    # a task's error comes back to the caller, which reports it in one
+                    # line; the workers' own log of it (the task's whole spec and a
+                    # traceback) would bury that line
+                    silence_logs=logging.CRITICAL,
                 )
             # local workers get a CPU each when there are enough (see _start_cpu_backend)
             self._pin = bool(worker_cores(jobs))
@@ -613,11 +617,19 @@ class DaskExecutor(Executor):
         }
 
     def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self._client.close()
-        if self._cluster is not None:
+        # closing after a task failed or an interrupt, Dask logs the connections it drops
+        # as errors (CommClosedError tracebacks): the caller has said what happened
+        quiet = logging.getLogger("distributed")
+        level = quiet.level
+        quiet.setLevel(logging.CRITICAL)
+        try:
             with contextlib.suppress(Exception):
-                self._cluster.close()
+                self._client.close()
+            if self._cluster is not None:
+                with contextlib.suppress(Exception):
+                    self._cluster.close()
+        finally:
+            quiet.setLevel(level)
 
 
 JOBS_PER_CPU = 4  # more local workers than this only queue, and each is a JAX process

@@ -375,7 +375,9 @@ def _module_name(ref: str, root: str | Path | None) -> str:
 class PolicyRun:
     """A policy by reference (see :func:`load_policy`) and how it takes part in a bench: it
     drives ``agent``, the others plan with ``others``, and its runs are the method
-    ``label``. Small and picklable, so worker processes load the policy themselves."""
+    ``label``. Small and picklable, so worker processes load the policy themselves.
+    ``sha``: :func:`policy_digest` of ``ref`` at the start, by which a run refuses a source
+    edited since and a resumed dataset tells an edited policy; None turns both off."""
 
     ref: str
     root: str
@@ -413,10 +415,9 @@ class PolicyRun:
     ) -> tuple[CaseResult, Episode]:
         policy = load_policy(self.ref, self.root)
         if self.sha is not None and _digest(policy, self.ref, self.root) != self.sha:
-            raise PolicyError(
+            raise PolicyError(  # the CLI adds what is kept and how to go on
                 f"the source of policy {self.label!r} ({self.ref}) changed since the {what} "
-                f"started, before {scenario.name}; rerun it (--resume keeps the other "
-                "methods' " + ("runs)" if what == "bench" else "shards)")
+                f"started, before {scenario.name}"
             )
         if not 0 <= self.agent < scenario.n_agents:
             raise PolicyError(

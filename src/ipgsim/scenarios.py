@@ -296,20 +296,21 @@ def json_schema() -> dict[str, Any]:
 
 
 def _finite_only(node: Any) -> Any:
-    """``node`` without the entries whose value is an infinite or NaN number (the unlimited
-    ``front_range`` default, also inside ``perception``'s default): JSON has no spelling
-    for them, and a schema written with ``Infinity`` fails in JSON parsers that are not
-    Python's. A missing default reads as "see the description"."""
+    """``node`` without the entries whose value is an infinite or NaN number, or a list
+    holding one (the unlimited ``front_range`` default, also inside ``perception``'s
+    default): JSON has no spelling for them, and a schema written with ``Infinity`` fails in
+    JSON parsers that are not Python's. The whole entry goes, so a list never comes out
+    shorter: a missing default reads as "see the description"."""
+
+    def bad(v: Any) -> bool:
+        if isinstance(v, float):
+            return not math.isfinite(v)
+        return isinstance(v, list) and any(bad(x) for x in v)
+
     if isinstance(node, dict):
-        return {
-            k: _finite_only(v)
-            for k, v in node.items()
-            if not (isinstance(v, float) and not math.isfinite(v))
-        }
+        return {k: _finite_only(v) for k, v in node.items() if not bad(v)}
     if isinstance(node, list):
-        return [
-            _finite_only(v) for v in node if not (isinstance(v, float) and not math.isfinite(v))
-        ]
+        return [_finite_only(v) for v in node]
     return node
 
 
