@@ -858,7 +858,7 @@ def _generate(
     plan = spec.shards()
     done: dict[str, dict[str, Any]] = {}
     if old is not None:
-        stale = set(old.get("stale_methods") or ())  # an edited policy's: computed again
+        stale = set(old.get("stale_methods") or ())  # another policy's: computed again
         kept = [t for t in plan if t.method not in stale]
         names = {t.name for t in kept}
         listed = [e for e in old.get("shards", []) if e["name"] in names]
