@@ -324,3 +324,14 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
         and err == f"error: {run}: no plans.npz (not a run folder written by ipgsim run?)\n"
     )
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_a_policys_agent_is_titled_by_what_it_saw_not_by_a_planner():
+    """A policy's agent (``external``) has no planner: its view's title says so."""
+    from types import SimpleNamespace
+
+    from ipgsim.viz import _view_of
+
+    ep = SimpleNamespace(planner_of=lambda i: "external" if i == 1 else "ipg")
+    assert _view_of(ep, 0) == "agent 0's planner view"
+    assert _view_of(ep, 1) == "agent 1's view (your policy: what it saw)"

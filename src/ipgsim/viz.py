@@ -102,6 +102,14 @@ PLAN_DOTS = (0.0, (1.0, 1.6))
 PREDICTION_DOTS = (1.3, (1.0, 1.6))
 
 
+def _view_of(episode: Episode, ego: int) -> str:
+    """A title for agent ``ego``'s view: a policy's agent (``external``) has no planner, so
+    its view is what it saw."""
+    if episode.planner_of(ego) == "external":
+        return f"agent {ego}'s view (your policy: what it saw)"
+    return f"agent {ego}'s planner view"
+
+
 def agent_color(i: int) -> str:
     """Agent ``i``'s colour: the Okabe-Ito palette for the first eight agents (safe for
     colour-blind readers), twelve further distinct colours after them."""
@@ -476,7 +484,7 @@ def snapshot(
     for ax, k in zip(axes, idx, strict=True):
         Panel(ax, episode, ego, prediction_colors).update(k)
     if ego is not None:
-        fig.suptitle(f"{episode.scenario.name}: agent {ego}'s planner view", fontsize=10)
+        fig.suptitle(f"{episode.scenario.name}: {_view_of(episode, ego)}", fontsize=10)
     else:
         fig.suptitle(episode.scenario.name, fontsize=10)
     if path is not None:
@@ -631,7 +639,7 @@ def animate(
     fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True, ego)
     title = short_name(episode.scenario.name)
     if ego is not None:
-        title += f", agent {ego}'s planner view"
+        title += f", {_view_of(episode, ego)}"
     panel = Panel(ax, episode, ego, prediction_colors, title=title)
     return _render(fig, [panel], panel.n_frames, _paths(path), fps, progress)
 
