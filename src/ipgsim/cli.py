@@ -341,7 +341,7 @@ def _planner_options(planner) -> dict[str, object]:
     }
 
 
-def _progress() -> Progress:
+def _progress(disable: bool = False) -> Progress:
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -349,30 +349,8 @@ def _progress() -> Progress:
         TimeElapsedColumn(),
         console=err,
         transient=False,
+        disable=disable,
     )
-
-
-class _NoProgress:
-    """A progress display that shows nothing (the runs were all shown finishing already)."""
-
-    def __enter__(self) -> _NoProgress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def add_task(self, *args: object, **kwargs: object) -> int:
-        return 0
-
-    def update(self, *args: object, **kwargs: object) -> None:
-        return None
-
-    def advance(self, *args: object, **kwargs: object) -> None:
-        return None
-
-
-def _no_progress() -> _NoProgress:
-    return _NoProgress()
 
 
 @app.command()
@@ -591,7 +569,7 @@ def bench(
             )
         left = any((sc.name, m) not in done for sc in case_list for m in rows_of)
         # after --jobs every run is done: no second progress bar running to its end at once
-        with _progress() if left else _no_progress() as prog:
+        with _progress(disable=not left) as prog:
             task = prog.add_task("bench", total=len(case_list) * len(rows_of))
             for sc in case_list:
                 for m in rows_of:
