@@ -459,3 +459,27 @@ def test_ipg_passes_the_narrow_way(which):
     x0, y0, x1, y1 = sc.world.boundary
     margin = np.minimum.reduce([p[..., 0] - x0, x1 - p[..., 0], p[..., 1] - y0, y1 - p[..., 1]])
     assert (margin - radii).min() >= -0.15
+
+
+@pytest.mark.parametrize("method", ["ipg", "vanilla"])
+def test_a_goal_heading_a_whole_turn_away_drives_the_same(short_case, method):
+    """A heading is an angle: the same goal written a turn away (theta_g - 2 pi for one agent,
+    + 2 pi for the other) gives the same run, where comparing the numbers would make each
+    agent turn a full circle to match them."""
+    turned = replace(
+        short_case,
+        agents=tuple(
+            replace(
+                s,
+                params=replace(
+                    s.params, goal=(*s.params.goal[:2], s.params.goal[2] + d, s.params.goal[3])
+                ),
+            )
+            for s, d in zip(short_case.agents, (-2 * math.pi, 2 * math.pi), strict=True)
+        ),
+    )
+    base = run(short_case.with_method(method))
+    other = run(turned.with_method(method))
+    np.testing.assert_allclose(other.states, base.states, atol=1e-6)
+    # and neither winds round: the headings stay within a quarter turn of where they started
+    assert np.abs(other.states[..., 2] - other.states[0, :, 2]).max() < math.pi / 2

@@ -34,6 +34,7 @@ from ipgsim.game import (
     build_game,
     centralized_game,
     game_solver,
+    goal_headings_near,
     imagined_game,
     solve_game,
     stage_cost,
@@ -859,3 +860,24 @@ def test_no_agent_can_improve_alone_where_an_obstacle_constraint_is_active():
         agents, 0, x0, X, U, d_safe, D, opts.terminal_weight, U[:, 0].reshape(-1)
     )
     assert (J0 - J_free) / J0 > 1e-2
+
+
+def test_goal_headings_move_by_whole_turns_to_within_pi_of_the_heading(open_world):
+    """By hand: a goal heading is an angle, so each planning step takes the equivalent nearest
+    the agent's heading; positions, speeds and the rest of the game stay as they are."""
+    a = [AgentParams(goal=(1.0, 0.0, -3.1, 0.0)), AgentParams(goal=(0.0, 1.0, 0.2, 0.5))]
+    p = build_game(a, open_world, centralized_pairs(a))
+    p = p._replace(goal=jnp.stack([p.goal, p.goal]))  # two rows (E, S, 4)
+    # row 0: agent 0 heads at 3.0 rad (0.18 rad from -3.1 round the turn), agent 1 at 0.5;
+    # row 1: agent 0 wound on to 3.0 + 4 pi, agent 1 at 0.2 - 3.5 (more than pi below 0.2)
+    x0 = np.array([[0, 0, 3.0, 0, 0, 0, 0.5, 0], [0, 0, 3.0 + 4 * math.pi, 0, 0, 0, 0.2 - 3.5, 0]])
+    q = goal_headings_near(p, x0)
+    want = np.array([[-3.1 + 2 * math.pi, 0.2], [-3.1 + 6 * math.pi, 0.2 - 2 * math.pi]])
+    np.testing.assert_allclose(np.asarray(q.goal)[..., 2], want, atol=1e-12)
+    np.testing.assert_array_equal(
+        np.asarray(q.goal)[..., [0, 1, 3]], np.asarray(p.goal)[..., [0, 1, 3]]
+    )
+    assert (np.abs(x0.reshape(2, 2, 4)[..., 2] - np.asarray(q.goal)[..., 2]) <= math.pi).all()
+    # within pi already: the very same parameters come back, so runs keep their bits
+    near = np.array([[0, 0, -3.0, 0, 0, 0, 0.2 + 3.1, 0]] * 2)
+    assert goal_headings_near(p, near) is p

@@ -17,7 +17,9 @@ Constraints use the convention ``c <= 0`` (equality ``h = 0``):
 * :func:`goal_equality` ``x_T - g = 0`` (the published records' terminal constraint)
 
 Units: metres, radians, seconds; ``x = [px, py, theta, v]``, ``u = [accel, yaw_rate]``.
-The heading error is the plain difference ``theta - theta_g`` as in the paper (no wrapping).
+The heading error is the plain difference ``theta - theta_g`` as in the paper (no wrapping
+inside a solve); each planning step the planners move ``theta_g`` by whole turns to within pi
+of the agent's heading (:func:`ipgsim.game.goal_headings_near`).
 """
 
 from __future__ import annotations

@@ -190,6 +190,26 @@ def terminal_eq(x: jax.Array, p: GameParams) -> jax.Array:
     return (on * jax.vmap(costs.goal_equality)(xs, p.goal)).reshape(-1)
 
 
+def goal_headings_near(params: GameParams, x0) -> GameParams:
+    """The games ``params`` (rows ``(E, S, 4)`` of goals) with each goal heading moved by
+    whole turns to within pi of its agent's heading in the joint states ``x0 (E, 4 S)``.
+
+    A heading is an angle, but the costs and the terminal equality compare ``theta`` with
+    ``theta_g`` as plain numbers (the paper's quadratic, smooth within a solve). Without this,
+    an agent heading at 3.0 rad towards a goal given at -3.1 rad (0.18 rad apart) would turn
+    6.1 rad, a full pirouette, to match it. Chosen afresh at each planning step; where no
+    goal moves, ``params`` is returned as it is (the same arrays, so the same bits).
+    """
+    goal = np.asarray(params.goal)
+    theta = np.asarray(x0).reshape(goal.shape)[..., 2]
+    turns = np.round((theta - goal[..., 2]) / (2.0 * np.pi))
+    if not turns.any():
+        return params
+    goal = goal.copy()
+    goal[..., 2] += 2.0 * np.pi * turns
+    return params._replace(goal=goal)
+
+
 def _pair_incidence(n: int) -> np.ndarray:
     """``E (N(N-1)/2, N)``: +1 at pair p's first agent, -1 at its second."""
     i, j = _pairs(n)

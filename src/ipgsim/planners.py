@@ -42,7 +42,14 @@ import numpy as np
 from ipgsim import ilqr
 from ipgsim.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_pairs
 from ipgsim.dynamics import constant_velocity, rollout
-from ipgsim.game import GAME, GameOptions, GameParams, TerminalMode, build_game
+from ipgsim.game import (
+    GAME,
+    GameOptions,
+    GameParams,
+    TerminalMode,
+    build_game,
+    goal_headings_near,
+)
 from ipgsim.scenarios import PLANNER_NAMES, Scenario
 from ipgsim.tracecache import DiskJit
 
@@ -344,7 +351,8 @@ def solve_rows(
     ego_slot: np.ndarray | None = None,
     episode_rows: int | None = None,
 ):
-    """Solve a batch of games warm-started from ``memory``.
+    """Solve a batch of games warm-started from ``memory``, each goal heading taken within
+    pi of its agent's heading (:func:`ipgsim.game.goal_headings_near`).
 
     A row gets a *rescue* when its plan collides, or when its ego is ``stalled`` (standing
     still far from its goal: at ``v = 0`` a unicycle's linearisation has no sideways control,
@@ -360,6 +368,7 @@ def solve_rows(
     E = int(np.shape(x0)[0])
     mode = row_mode(config, E if episode_rows is None else episode_rows)
     prepare, solve, fresh = _batched(config.solver, config.warm_duals, mode)
+    params = goal_headings_near(params, x0)
     U0, duals0, reg0 = prepare(params, x0, memory)
     sol, viol = solve(params, x0, U0, duals0, reg0, config.solver.max_iter)
     viol = np.asarray(viol)
@@ -969,6 +978,7 @@ class SinglePlanner(Planner):
             )[:, None, :]
             params = params._replace(ext_traj=ext, ext_on=np.asarray(on, float))
         x0 = ctx.states[list(self.egos)]
+        params = goal_headings_near(params, x0)  # here too for the re-solve below
         t0 = time.perf_counter()
         # single-agent baselines get the collision rescue but not the standoff one: standing
         # still is how their deadlocks look, and their definition says what they do then
