@@ -172,8 +172,9 @@ def corridor(
 
 
 def _wrap(a: float) -> float:
-    """``a`` in ``[-pi, pi)``; headings of a start and its goal are kept unwrapped relative
-    to each other (the terminal equality compares them as numbers)."""
+    """``a`` in ``[-pi, pi)``; a start's heading and its goal's are kept within pi of each
+    other, as written (the planners take the goal heading within pi of the agent's anyway:
+    :func:`ipgsim.game.goal_headings_near`)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
