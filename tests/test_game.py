@@ -881,3 +881,10 @@ def test_goal_headings_move_by_whole_turns_to_within_pi_of_the_heading(open_worl
     # within pi already: the very same parameters come back, so runs keep their bits
     near = np.array([[0, 0, -3.0, 0, 0, 0, 0.2 + 3.1, 0]] * 2)
     assert goal_headings_near(p, near) is p
+    # exactly opposite: taken counter-clockwise of the heading, however the goal is written
+    for written in (-math.pi / 2, 3 * math.pi / 2, -5 * math.pi / 2):
+        b = [AgentParams(goal=(1.0, 0.0, written, 0.0))]
+        q = goal_headings_near(
+            build_game(b, open_world, centralized_pairs(b)), [0, 0, math.pi / 2, 0]
+        )
+        assert np.asarray(q.goal)[0, 2] == pytest.approx(3 * math.pi / 2, abs=1e-12)

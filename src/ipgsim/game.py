@@ -192,17 +192,20 @@ def terminal_eq(x: jax.Array, p: GameParams) -> jax.Array:
 
 def goal_headings_near(params: GameParams, x0) -> GameParams:
     """The games ``params`` (rows ``(E, S, 4)`` of goals) with each goal heading moved by
-    whole turns to within pi of its agent's heading in the joint states ``x0 (E, 4 S)``.
+    whole turns into ``(theta - pi, theta + pi]`` around its agent's heading ``theta`` in the
+    joint states ``x0 (E, 4 S)``.
 
     A heading is an angle, but the costs and the terminal equality compare ``theta`` with
     ``theta_g`` as plain numbers (the paper's quadratic, smooth within a solve). Without this,
     an agent heading at 3.0 rad towards a goal given at -3.1 rad (0.18 rad apart) would turn
-    6.1 rad, a full pirouette, to match it. Chosen afresh at each planning step; where no
-    goal moves, ``params`` is returned as it is (the same arrays, so the same bits).
+    6.1 rad, a full pirouette, to match it. A goal heading exactly opposite the agent's is
+    taken at ``theta + pi`` (counter-clockwise of it) however it is written, so that a goal
+    written a turn away never gives another run. Chosen afresh at each planning step; where
+    no goal moves, ``params`` is returned as it is (the same arrays, so the same bits).
     """
     goal = np.asarray(params.goal)
     theta = np.asarray(x0).reshape(goal.shape)[..., 2]
-    turns = np.round((theta - goal[..., 2]) / (2.0 * np.pi))
+    turns = np.floor((theta - goal[..., 2] + np.pi) / (2.0 * np.pi))
     if not turns.any():
         return params
     goal = goal.copy()
