@@ -67,6 +67,20 @@ def jax_cache() -> Path:
 
 
 @pytest.fixture(scope="session")
+def shared_cases() -> list[dict]:
+    """The 20 published cases from the shared reference folder itself (beside the checkout, as
+    in CI, or ``IPGSIM_REFERENCE_DIR``), never the package's copy. Missing under CI
+    (``CI=true``) is a failure; elsewhere the test is skipped with the reason."""
+    for d in _reference_dirs()[:-1]:
+        f = d / _CASE_FILE
+        if f.is_file():
+            return json.loads(f.read_text())
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"CI runs beside shared/reference, but no {_CASE_FILE} was found there")
+    pytest.skip(f"no shared/reference/{_CASE_FILE} beside this checkout (IPGSIM_REFERENCE_DIR)")
+
+
+@pytest.fixture(scope="session")
 def narrow_cases() -> list[dict]:
     """The 20 published narrow-way cases (reference/narrow_way_paper_cases.json)."""
     for d in _reference_dirs():

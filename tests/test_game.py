@@ -3,8 +3,9 @@
 * arrays and cost assembly against the pairwise rules and the potential written out by hand,
   including ``agent_costs`` (J_i) with switched-off and external agents;
 * the Nash property of the joint solution, checked with an independent optimiser (scipy
-  L-BFGS-B) on each agent's own cost ``J_i``, implemented here from the paper's formulas,
-  plus a negative control that the check detects a non-equilibrium;
+  L-BFGS-B) on each agent's own cost ``J_i``, implemented here from the paper's formulas, to
+  a relative best-response gain of 1e-6, plus a negative control that the check detects a
+  non-equilibrium (active body constraints and the terminal equality: tests/test_nash.py);
 * constraints of the solved open-loop plans of all 20 published narrow-way cases (centralized
   game and both imagined games), checked with numpy geometry written here;
 * the terminal goal equality, symmetry under swapping agents, permutations, switched-off
@@ -587,14 +588,14 @@ def test_agent_costs_at_the_joint_solution(nash, open_world):
 def test_no_agent_can_improve_alone(nash):
     for i, b in enumerate(nash["br"]):
         rel = (b["J0"] - b["J_br"]) / abs(b["J0"])
-        assert rel < 1e-3, f"agent {i}: best response improves J_i by {rel:.2e}"
+        assert rel < 1e-6, f"agent {i}: best response improves J_i by {rel:.2e}"
 
 
 def test_best_response_from_perturbed_start_finds_nothing_better(nash):
     X, agents = nash["X"], nash["agents"]
     for i, b in enumerate(nash["br"]):
         rel = (b["J0"] - b["J_pert"]) / abs(b["J0"])
-        assert rel < 1e-3, f"agent {i}: perturbed best response improves J_i by {rel:.2e}"
+        assert rel < 1e-6, f"agent {i}: perturbed best response improves J_i by {rel:.2e}"
         # and the deviation it found keeps the bodies apart: no hidden constraint violation
         Xi = ref_rollout(nash["x0"][i : i + 1], b["U_pert"][:, None])[:, 0]
         for j in range(len(agents)):

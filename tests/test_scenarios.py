@@ -57,6 +57,27 @@ def test_paper_cases_match_the_published_file(narrow_cases, build_case):
         np.testing.assert_array_equal(sc.starts, x0)
 
 
+def test_paper_cases_are_the_shared_reference_numbers(shared_cases, build_case):
+    """The cases ipgsim runs (built from the packaged JSON) carry, number for number, what the
+    shared reference file publishes: the world, every agent's start, goal, radius, safety
+    parameter, weights and bounds, horizon and sampling time, parsed from the reference
+    independently (conftest.case_problem). Not a checksum of the package's own copy."""
+    packaged = json.loads((scenarios.DATA / "narrow_way_paper_cases.json").read_text())
+    assert packaged == shared_cases
+    cases = paper_cases()
+    assert [sc.name for sc in cases] == [c["name"] for c in shared_cases]
+    for sc, c in zip(cases, shared_cases, strict=True):
+        assert (sc.horizon, sc.ts) == (c["horizon"], c["sampling_time"])
+        world, params, x0 = build_case(c)
+        assert sc.world == world
+        assert list(sc.params) == params
+        np.testing.assert_array_equal(sc.starts, x0)
+        for spec, a in zip(sc.agents, c["agents"], strict=True):
+            assert list(spec.params.goal) == a["target_state"]
+            assert spec.params.safety == a["safety_distance"]
+            assert (a["D"], a["B"]) == (spec.params.D, spec.params.B)
+
+
 def test_sampler_rules():
     same_side = 0
     for sc in random_narrow_way(30, seed=3):
