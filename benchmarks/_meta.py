@@ -47,7 +47,7 @@ def _typed(item: str, value: str, default):
 
 
 def solver_overrides(items: list[str]) -> dict:
-    """``KEY=VALUE`` strings as :class:`ipgsim.ilqr.SolverConfig` field values, typed as the
+    """``KEY=VALUE`` strings as :class:`ipgsim.solver.ilqr.SolverConfig` field values, typed as the
     closed loop's defaults are (``None`` for ``None``). Raises ``ValueError`` naming the bad
     item."""
     return setting_overrides(items, planner_fields=False)[0]
@@ -55,12 +55,12 @@ def solver_overrides(items: list[str]) -> dict:
 
 def setting_overrides(items: list[str], planner_fields: bool = True) -> tuple[dict, dict]:
     """``KEY=VALUE`` strings as ``(SolverConfig overrides, PlannerConfig overrides)``: a KEY
-    names a field of the closed loop's :class:`ipgsim.ilqr.SolverConfig` or (with
-    ``planner_fields``) of :class:`ipgsim.planners.PlannerConfig` (``rescue_iter``,
+    names a field of the closed loop's :class:`ipgsim.solver.ilqr.SolverConfig` or (with
+    ``planner_fields``) of :class:`ipgsim.planning.planners.PlannerConfig` (``rescue_iter``,
     ``plan_tol``, ...), typed as its default is. Raises ``ValueError`` naming the bad item."""
     from dataclasses import fields
 
-    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
+    from ipgsim.planning.planners import CLOSED_LOOP_SOLVER, PlannerConfig
 
     planner_default = PlannerConfig()
     known_solver = {f.name for f in fields(CLOSED_LOOP_SOLVER)}

@@ -46,11 +46,11 @@ def _setup(barrier, methods, warmup_cases, time_limit, cores=None) -> None:
     ``cores``, as the package's own worker pools do), compile, warm up, then wait for the
     others."""
     global _BARRIER
-    from ipgsim import executors
+    from ipgsim.runtime import process
 
-    executors.worker_setup("", core=None if cores is None else cores.get(timeout=5))
+    process.worker_setup("", core=None if cores is None else cores.get(timeout=5))
     from ipgsim import scenarios
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.sim.loop import SimConfig, run
 
     cases = scenarios.paper_cases()
     t0 = time.perf_counter()
@@ -67,8 +67,9 @@ def _setup(barrier, methods, warmup_cases, time_limit, cores=None) -> None:
 
 def _task(item):
     """Run one (case, method); return its summary and timings."""
-    from ipgsim import experiments, scenarios
-    from ipgsim.sim import SimConfig, run
+    from ipgsim import scenarios
+    from ipgsim.analysis import experiments
+    from ipgsim.sim.loop import SimConfig, run
 
     i, m, time_limit = item
     sc = scenarios.paper_cases()[i]
@@ -98,7 +99,7 @@ def main() -> None:
     ap.add_argument("--warmup-cases", type=int, default=3)
     args = ap.parse_args()
 
-    from ipgsim import experiments
+    from ipgsim.analysis import experiments
 
     methods = experiments.TABLE_METHODS
     items = [(i, m, args.time_limit) for i in range(args.cases) for m in methods]
@@ -110,7 +111,7 @@ def main() -> None:
             log(f"{k + 1}/{len(items)} done")
     else:
         ctx = mp.get_context("spawn")
-        from ipgsim.executors import worker_cores
+        from ipgsim.runtime.process import worker_cores
 
         barrier = ctx.Barrier(args.jobs)
         cores = None

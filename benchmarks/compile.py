@@ -38,7 +38,7 @@ def _child(case: str, max_time: float) -> dict:
     import logging
     import re
 
-    from ipgsim.executors import worker_setup
+    from ipgsim.runtime.process import worker_setup
 
     worker_setup(cache="")
     import jax
@@ -57,9 +57,9 @@ def _child(case: str, max_time: float) -> dict:
     logger.setLevel(logging.DEBUG)
     logger.propagate = False
 
-    from ipgsim.families import get_family
-    from ipgsim.scenarios import load_scenario
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.scenarios.families import get_family
+    from ipgsim.scenarios.schema import load_scenario
+    from ipgsim.sim.loop import SimConfig, run
 
     sc = get_family("narrow_way").case(5, 0) if case == "narrow_way" else load_scenario(case)
     cfg = SimConfig(max_time=max_time)

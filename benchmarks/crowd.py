@@ -38,7 +38,7 @@ def log(msg: str) -> None:
 
 
 def _init() -> None:
-    from ipgsim.executors import worker_setup
+    from ipgsim.runtime.process import worker_setup
 
     worker_setup()
 
@@ -50,8 +50,8 @@ def _setting(text: str) -> int | None:
 def _scenario(case: str, n: int = 16):
     import numpy as np
 
-    from ipgsim.families import circle_swap
-    from ipgsim.scenarios import load_scenario
+    from ipgsim.scenarios.families import circle_swap
+    from ipgsim.scenarios.schema import load_scenario
 
     if case == "builtin":
         return load_scenario("circle_swap_16")
@@ -61,8 +61,8 @@ def _scenario(case: str, n: int = 16):
 
 
 def _config(setting: str, max_time: float | None):
-    from ipgsim.planners import PlannerConfig
-    from ipgsim.sim import SimConfig
+    from ipgsim.planning.planners import PlannerConfig
+    from ipgsim.sim.loop import SimConfig
 
     planner = PlannerConfig(max_obstacle_agents=_setting(setting))
     return SimConfig(max_time=max_time, record_plans=False, planner=planner)
@@ -112,7 +112,7 @@ def _step_ms(task: tuple[str, int, float]) -> dict:
 
 
 def _run(sc, config):
-    from ipgsim.sim import run
+    from ipgsim.sim.loop import run
 
     return run(sc, config)
 

@@ -46,9 +46,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=60)
     args = ap.parse_args()
-    from ipgsim import executors
+    from ipgsim.runtime import process
 
-    executors.worker_setup("")
+    process.worker_setup("")
     from ipgsim.env import NavEnv, ParallelNavEnv
 
     out = {}

@@ -4,7 +4,8 @@ lockstep narrow-way IPG episodes for batch sizes 1, 4, 16, ..., 4096.
 Run: ``python benchmarks/gpu.py [--budget 150] [--max-batch 4096] [--sim-time 1.0]``. A short
 prepared script for a GPU machine (at most ~3 minutes with the default budget); on CPU it runs
 too (``--max-batch 16`` for a check). For each batch size ``B``: ``B`` narrow-way family cases
-(:func:`ipgsim.families.get_family`), one warm-up :func:`ipgsim.batched.run_lockstep`, the
+(:func:`ipgsim.scenarios.families.get_family`), one warm-up
+:func:`ipgsim.sim.lockstep.run_lockstep`, the
 timed run itself once (compiles the ``2B``-row solver and every rescue shape the run needs;
 ``warmup_s``), then the timed run of ``--sim-time`` seconds
 (``wall_s``, ``episodes_per_s``, ``episode_steps_per_s``, ``ms_per_step``: wall ms of one
@@ -26,7 +27,8 @@ import os
 import sys
 import time
 
-from ipgsim.executors import default_cache, worker_setup
+from ipgsim.runtime.compile_cache import default_cache
+from ipgsim.runtime.process import worker_setup
 
 worker_setup(threads=False)  # the persistent compilation cache; all threads of the device
 
@@ -34,9 +36,9 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ipgsim  # noqa: E402,F401
-from ipgsim.batched import choose_engine, run_lockstep  # noqa: E402
-from ipgsim.families import get_family  # noqa: E402
-from ipgsim.sim import SimConfig  # noqa: E402
+from ipgsim.scenarios.families import get_family  # noqa: E402
+from ipgsim.sim.lockstep import choose_engine, run_lockstep  # noqa: E402
+from ipgsim.sim.loop import SimConfig  # noqa: E402
 
 SIZES = (1, 4, 16, 64, 256, 1024, 4096)
 

@@ -40,7 +40,7 @@ def log(msg: str) -> None:
 
 
 def _init() -> None:
-    from ipgsim.executors import worker_setup
+    from ipgsim.runtime.process import worker_setup
 
     worker_setup()
 
@@ -49,9 +49,9 @@ def _run(task: tuple[int, str, str, float | None]) -> dict:
     """Two whole runs of one (K, rows, case); the figures of the second."""
     import numpy as np
 
-    from ipgsim.planners import PlannerConfig
-    from ipgsim.scenarios import load_scenario
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.planning.planners import PlannerConfig
+    from ipgsim.scenarios.schema import load_scenario
+    from ipgsim.sim.loop import SimConfig, run
 
     k, rows, case, max_time = task
     sc = load_scenario(case)

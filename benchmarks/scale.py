@@ -6,14 +6,16 @@ is one JSON object:
 
 * ``episodes_per_min``: ``jobs1`` (in this process), ``jobs2`` (a pool of 2 spawned processes)
   and ``dask2`` (a Dask ``LocalCluster`` of 2 workers) computing the same narrow-way IPG dataset
-  (:func:`ipgsim.dataset.generate`, one case per shard) into a temporary folder; executor start
+  (:func:`ipgsim.storage.dataset.generate`, one case per shard) into a temporary folder; executor
+  start
   and the workers' compiles are excluded (each executor first runs a warm-up dataset of three
   whole episodes per worker on other cases; its workers load the solver from the persistent
-  compilation cache of :func:`ipgsim.executors.default_cache`, filled by this process);
+  compilation cache of :func:`ipgsim.runtime.compile_cache.default_cache`, filled by this process);
 * ``speedup_2_workers`` = jobs2 / jobs1 (target >= 1.7), ``dask_speedup_2_workers`` = dask2 /
   jobs1 (target >= 1.6);
 * ``step_ms_by_n``: wall ms per closed-loop step of the un-jittered all-IPG circle swap
-  (:func:`ipgsim.families.circle_swap`) with N = 2, 4, 8, 16 agents over ``--sim-time`` seconds
+  (:func:`ipgsim.scenarios.families.circle_swap`) with N = 2, 4, 8, 16 agents over ``--sim-time``
+  seconds
   after a warm-up, with the default neighbour limit (``PlannerConfig.max_neighbors``); ``by_n``
   adds solve ms, iterations and rescue steps per N; ``step_growth`` the ratios of consecutive N
   (target: no worse than linear, i.e. ``step_ms(16) / step_ms(8) <= 2`` within 25 %, where
@@ -23,10 +25,10 @@ is one JSON object:
 * ``realtime_factor_16``: simulated / wall time of the 16-agent run (target >= 2 on 2 cores),
   at the default neighbour limit; ``benchmarks/neighbors.py`` measures it for smaller games
   with what each costs in crowd outcomes;
-* ``batch_vs_loop``: episodes/s of :func:`ipgsim.batched.run_lockstep` on B narrow-way family
+* ``batch_vs_loop``: episodes/s of :func:`ipgsim.sim.lockstep.run_lockstep` on B narrow-way family
   cases of ``--batch-time`` s vs :func:`ipgsim.sim.run` one by one (both after a warm-up at
   that B), for B = 1, 4, 8 (``--quick``: 1, 4), the largest state difference between the two,
-  and ``batched.choose_engine(B)``;
+  and ``lockstep.choose_engine(B)``;
 * ``targets``: each target and whether it was met; ``meta``: versions, devices, load average.
 
 Every measurement runs single-threaded per process (``executors.worker_setup``: one thread
@@ -47,7 +49,8 @@ import sys
 import tempfile
 import time
 
-from ipgsim.executors import default_cache, worker_setup
+from ipgsim.runtime.compile_cache import default_cache
+from ipgsim.runtime.process import worker_setup
 
 worker_setup()  # one thread for XLA (before JAX starts) and the persistent compile cache
 
@@ -55,11 +58,11 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ipgsim  # noqa: E402,F401
-from ipgsim import batched  # noqa: E402
-from ipgsim.dataset import DatasetSpec, generate, open_executor  # noqa: E402
-from ipgsim.families import circle_swap, get_family  # noqa: E402
-from ipgsim.planners import PlannerConfig  # noqa: E402
-from ipgsim.sim import SimConfig, run  # noqa: E402
+from ipgsim.planning.planners import PlannerConfig  # noqa: E402
+from ipgsim.scenarios.families import circle_swap, get_family  # noqa: E402
+from ipgsim.sim import lockstep  # noqa: E402
+from ipgsim.sim.loop import SimConfig, run  # noqa: E402
+from ipgsim.storage.dataset import DatasetSpec, generate, open_executor  # noqa: E402
 
 
 def log(msg: str) -> None:
@@ -141,10 +144,10 @@ def batch_vs_loop(sizes: list[int], sim_time: float, seed: int) -> dict:
     out = {}
     for b in sizes:
         cases = [fam.case(seed, k) for k in range(b)]
-        batched.run_lockstep(cases, warm)
+        lockstep.run_lockstep(cases, warm)
         run(cases[0], warm)
         t0 = time.perf_counter()
-        eps_b = batched.run_lockstep(cases, config)
+        eps_b = lockstep.run_lockstep(cases, config)
         lock_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         eps_l = [run(sc, config) for sc in cases]
@@ -161,7 +164,7 @@ def batch_vs_loop(sizes: list[int], sim_time: float, seed: int) -> dict:
             "lockstep_over_loop": round(loop_s / lock_s, 3),
             "steps": int(sum(e.n_steps for e in eps_l)),
             "max_state_diff_m": diff,
-            "choose_engine": batched.choose_engine(b),
+            "choose_engine": lockstep.choose_engine(b),
         }
         out[str(b)] = r
         log(

@@ -9,21 +9,23 @@ Scenarios (all centralized games, ``GameOptions(terminal="cost")``, T = 40, Ts =
 
 * ``n2``: the published narrow-way case ``2_agent_0903131308`` (boundary + the two circles that
   leave a 1 m gap; the two agents cross through the gap in opposite directions).
-* ``n4`` / ``n8``: agents with default :class:`ipgsim.agents.AgentParams` evenly spaced on a
+* ``n4`` / ``n8``: agents with default :class:`ipgsim.core.agents.AgentParams` evenly spaced on a
   circle of radius 4 m, each heading to the antipodal point (a side swap), in a 12 m x 12 m
   boundary with two small circle obstacles placed off-centre (which also breaks the symmetry).
 
 Measurements (float64, wall clock around ``jax.block_until_ready``):
 
-* ``cold``: solve from zero controls to convergence with the :class:`ipgsim.ilqr.SolverConfig`
+* ``cold``: solve from zero controls to convergence with the
+  :class:`ipgsim.solver.ilqr.SolverConfig`
   defaults (``solve_game(params, x0)``), median over repeats. Compilation is excluded and
   reported separately (first call minus a steady call, per call signature: the cold call with
   ``duals0=None`` and the warm call with duals and regulariser compile separately).
 * ``warm`` (n2, n8): a receding-horizon run of ``WARM_STEPS`` steps with the closed loop's
-  solver settings, :data:`ipgsim.planners.CLOSED_LOOP_SOLVER` (30 iterations at most per step,
+  solver settings, :data:`ipgsim.planning.planners.CLOSED_LOOP_SOLVER` (30 iterations at most per
+  step,
   ``rel_tol`` 1e-4, ``penalty_init`` 100), warm-started as the planners do it: apply the first
-  control to the true state with :func:`ipgsim.dynamics.unicycle_step`, shift the previous
-  solution with :func:`ipgsim.ilqr.shift_warm_start` (controls and multipliers), carry the
+  control to the true state with :func:`ipgsim.core.dynamics.unicycle_step`, shift the previous
+  solution with :func:`ipgsim.solver.ilqr.shift_warm_start` (controls and multipliers), carry the
   regulariser over clipped to ``[reg_min, 1]``, re-solve. The run starts from a cold solve with
   these settings. The whole run is repeated; each step's time is the median over repeats;
   ``warm_ms_median`` / ``warm_ms_worst`` are the median / maximum over the steps. n4 is
@@ -31,8 +33,10 @@ Measurements (float64, wall clock around ``jax.block_until_ready``):
 * ``ipopt``: the same joint problem written by hand in CasADi (multiple shooting, SX, exact
   Hessian), solved by IPOPT (mumps) from the same initial guess (zero controls, states rolled
   out from ``x0``, i.e. held at ``x0``). Both optima are evaluated with
-  :func:`ipgsim.ilqr.objective` on states re-simulated from the controls with ipgsim's dynamics,
-  and their constraint violations with :func:`ipgsim.ilqr.max_violation` (plus the input box).
+  :func:`ipgsim.solver.ilqr.objective` on states re-simulated from the controls with ipgsim's
+  dynamics,
+  and their constraint violations with :func:`ipgsim.solver.ilqr.max_violation` (plus the input
+  box).
   Done at each scenario's initial state (``nK.ipopt``; the top-level ``ipopt_ratio`` and
   ``cost_gap_rel`` are those of ``n2``) and, for n2, at a harder mid-run state
   (``nK.ipopt_mid``). IPOPT is capped at ``IPOPT_MAX_ITER`` iterations: where the optimum sits
@@ -57,7 +61,7 @@ import sys
 import time
 from dataclasses import asdict
 
-from ipgsim.executors import worker_setup
+from ipgsim.runtime.process import worker_setup
 
 # the settings every worker and CLI run uses (one XLA thread, whole-compiled loops); no
 # persistent cache, so the compile times are cold ones
@@ -69,10 +73,12 @@ import numpy as np  # noqa: E402
 
 import ipgsim  # noqa: E402,F401  (switches JAX to float64)
 from ipgsim import scenarios  # noqa: E402
-from ipgsim.agents import AgentParams, centralized_pairs  # noqa: E402
-from ipgsim.dynamics import unicycle_step  # noqa: E402
-from ipgsim.game import GAME, GameOptions, GameParams, centralized_game, solve_game  # noqa: E402
-from ipgsim.ilqr import (  # noqa: E402
+from ipgsim.core.agents import AgentParams, centralized_pairs  # noqa: E402
+from ipgsim.core.dynamics import unicycle_step  # noqa: E402
+from ipgsim.core.world import Circle, World  # noqa: E402
+from ipgsim.game.potential import GAME, GameOptions, GameParams, centralized_game, solve_game  # noqa: E402
+from ipgsim.planning.planners import CLOSED_LOOP_SOLVER  # noqa: E402
+from ipgsim.solver.ilqr import (  # noqa: E402
     SolverConfig,
     init_duals,
     max_violation,
@@ -80,8 +86,6 @@ from ipgsim.ilqr import (  # noqa: E402
     rollout,
     shift_warm_start,
 )
-from ipgsim.planners import CLOSED_LOOP_SOLVER  # noqa: E402
-from ipgsim.world import Circle, World  # noqa: E402
 
 N2_CASE = "2_agent_0903131308"
 HORIZON = 40
@@ -96,7 +100,7 @@ IPOPT_MAX_ITER = 1000
 COLD_AT_STRIDE = {2: 1, 4: 1, 8: 10}  # cold re-solves at every k-th state of the warm run
 CONFIG = SolverConfig()  # cold solves
 WARM_CONFIG = CLOSED_LOOP_SOLVER  # warm solves: the closed loop's per-step settings
-WARM_CONFIG_SOURCE = "ipgsim.planners.CLOSED_LOOP_SOLVER"
+WARM_CONFIG_SOURCE = "ipgsim.planning.planners.CLOSED_LOOP_SOLVER"
 OPTIONS = GameOptions(terminal="cost", horizon=HORIZON, ts=TS)
 IPOPT_TOL = 1e-6  # IPOPT's scaled NLP error; ipgsim's inner rel_tol is 1e-6
 IPOPT_CONSTR_TOL = CONFIG.constraint_tol  # 1e-4, as ipgsim's constraint_tol
@@ -347,7 +351,7 @@ def build_ipopt(agents, world: World, x0: np.ndarray, params: GameParams, extra_
     ``stage_cost`` / ``terminal_cost`` / ``_state_constraints``: input box at every stage,
     velocity bounds from stage 1, boundary / circle clearance / body overlap from stage 2, all
     at T; pair distances use ``safe_norm`` (``sqrt(d^2 + 1e-12)``) and the pair's ``d_safe``,
-    ``D`` of :func:`ipgsim.agents.centralized_pairs`.
+    ``D`` of :func:`ipgsim.core.agents.centralized_pairs`.
     """
     import casadi as ca
 
@@ -608,7 +612,8 @@ def main() -> None:
         "warm_solver_config_source": WARM_CONFIG_SOURCE,
         "warm_start_rule": (
             "previous solution shifted by one step (controls and stage multipliers), "
-            "regulariser carried over clipped to [reg_min, 1], as ipgsim.planners does; the "
+            "regulariser carried over clipped to [reg_min, 1], as ipgsim.planning.planners "
+            "does; the "
             "run starts from zero controls and fresh multipliers"
         ),
         "game_options": asdict(OPTIONS),

@@ -4,9 +4,10 @@ iterations, speed.
 Every change to the solver's iterations moves knife-edge outcomes (docs/performance.md), so
 a faster setting has to be judged on the published cases and on fresh random ones, not on
 replayed solves alone. This script runs the ``ipg`` planner with the default
-:data:`ipgsim.planners.CLOSED_LOOP_SOLVER` and with each variant you name, on the same
+:data:`ipgsim.planning.planners.CLOSED_LOOP_SOLVER` and with each variant you name, on the same
 cases, in two worker processes (each on a CPU of its own); a variant's KEY is a field of
-:class:`ipgsim.ilqr.SolverConfig` or of :class:`ipgsim.planners.PlannerConfig` (for example
+:class:`ipgsim.solver.ilqr.SolverConfig` or of :class:`ipgsim.planning.planners.PlannerConfig`
+(for example
 ``rescue_iter``), or ``horizon`` (the scenario's planning horizon, steps; the published cases
 plan over 40). It prints one JSON object as its
 last line: per variant the success / deadlock / collision counts, the mean completion time of
@@ -86,7 +87,7 @@ _SPEC: tuple = ()
 
 
 def _planner(over: tuple[dict, dict, dict]):
-    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig
+    from ipgsim.planning.planners import CLOSED_LOOP_SOLVER, PlannerConfig
 
     solver, planner, _ = over
     return PlannerConfig(solver=replace(CLOSED_LOOP_SOLVER, **solver), **planner)
@@ -97,7 +98,7 @@ def _scenario(sc, over: tuple[dict, dict, dict]):
 
 
 def _episode(case: int, name: str, time_limit: float) -> dict:
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.sim.loop import SimConfig, run
 
     cfg = SimConfig(max_time=time_limit, planner=_planner(_VARIANTS[name]))
     sc = _scenario(_cases(*_SPEC)[case], _VARIANTS[name])
@@ -118,12 +119,12 @@ def _episode(case: int, name: str, time_limit: float) -> dict:
 
 def _setup(variants, spec, time_limit, cores) -> None:
     global _VARIANTS, _SPEC
-    from ipgsim import executors
+    from ipgsim.runtime import process
 
-    executors.worker_setup("", core=None if cores is None else cores.get(timeout=5))
+    process.worker_setup("", core=None if cores is None else cores.get(timeout=5))
     _VARIANTS, _SPEC = dict(variants), spec
     from ipgsim import scenarios
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.sim.loop import SimConfig, run
 
     for over in _VARIANTS.values():  # compile every shape, rescues too, untimed
         for sc in scenarios.paper_cases()[:2]:
@@ -160,7 +161,7 @@ def main() -> None:
     items = [(i, n, args.time_limit) for i in range(n_cases) for n in names]
 
     ctx = mp.get_context("spawn")
-    from ipgsim.executors import worker_cores
+    from ipgsim.runtime.process import worker_cores
 
     cores = None
     if worker_cores(args.jobs):

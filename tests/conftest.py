@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import ipgsim  # noqa: F401  (enables float64)
-from ipgsim.agents import AgentParams
-from ipgsim.executors import worker_setup
-from ipgsim.world import Circle, World
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import Circle, World
+from ipgsim.runtime.process import worker_setup
 
 _HERE = Path(__file__).resolve().parent
 _CASE_FILE = "narrow_way_paper_cases.json"

@@ -9,20 +9,18 @@ import math
 import numpy as np
 import pytest
 
-from ipgsim import experiments, metrics, viz
-from ipgsim.dataset import DatasetError, DatasetSpec
-from ipgsim.families import circle_swap, corridor
-from ipgsim.metrics import OutcomeRules, steps_in, wilson_interval
-from ipgsim.planners import PlannerConfig
-from ipgsim.scenarios import (
-    NarrowWaySampler,
-    ScenarioError,
-    check_scenario,
-    load_scenario,
-    random_narrow_way,
-    scenario_from_dict,
-)
-from ipgsim.sim import SimConfig, run
+from ipgsim import viz
+from ipgsim.analysis import experiments
+from ipgsim.analysis.metrics import wilson_interval
+from ipgsim.planning.planners import PlannerConfig
+from ipgsim.scenarios.families import circle_swap, corridor
+from ipgsim.scenarios.model import ScenarioError
+from ipgsim.scenarios.paper import NarrowWaySampler, random_narrow_way
+from ipgsim.scenarios.schema import check_scenario, load_scenario, scenario_from_dict
+from ipgsim.sim import outcome
+from ipgsim.sim.loop import SimConfig, run
+from ipgsim.sim.outcome import OutcomeRules, steps_in
+from ipgsim.storage.dataset import DatasetError, DatasetSpec
 
 R = dataclasses.replace
 
@@ -186,7 +184,7 @@ def test_samplers_and_helpers_refuse_bad_arguments():
     for k, n in ((5, 3), (-1, 3)):
         with pytest.raises(ValueError, match="need 0 <= k <= n"):
             wilson_interval(k, n)
-    assert metrics.check_time_limit(2) == 2.0
+    assert outcome.check_time_limit(2) == 2.0
 
 
 def test_dataset_specs_are_checked():
@@ -203,8 +201,8 @@ def test_dataset_specs_are_checked():
 
 
 def test_the_closed_loop_refuses_what_is_not_a_scenario_or_its_settings():
-    from ipgsim.scenarios import load_scenario
-    from ipgsim.sim import ClosedLoop, run
+    from ipgsim.scenarios.schema import load_scenario
+    from ipgsim.sim.loop import ClosedLoop, run
 
     with pytest.raises(TypeError, match="a closed loop runs a Scenario, not str: .*load_scenario"):
         run("narrow_way")
@@ -220,8 +218,8 @@ def test_a_closed_loop_knows_its_time_limit():
     """Stepped by hand, a closed loop stops at its time limit (``max_time``, else the
     scenario's) like :func:`run`: 0.2 s is 2 steps, a third is refused; an episode taken
     before reads ``unfinished``, at the limit the deadlock it is."""
-    from ipgsim.scenarios import load_scenario
-    from ipgsim.sim import ClosedLoop
+    from ipgsim.scenarios.schema import load_scenario
+    from ipgsim.sim.loop import ClosedLoop
 
     loop = ClosedLoop(load_scenario("narrow_way"), SimConfig(max_time=0.2))
     assert loop.n_steps == 2 and not loop.finished
@@ -239,7 +237,8 @@ def test_the_wrong_kind_of_part_is_refused_where_it_is_given():
     """A dict or tuple where a dataclass belongs fails when the object is made, naming the
     field, not later inside a check or a solve."""
     from ipgsim.env import NavEnv
-    from ipgsim.scenarios import AgentSpec, load_scenario
+    from ipgsim.scenarios.model import AgentSpec
+    from ipgsim.scenarios.schema import load_scenario
 
     sc = load_scenario("narrow_way")
     for make, message in (
@@ -277,8 +276,8 @@ def test_numpy_numbers_and_booleans_are_a_files_values():
 
 def test_a_family_refuses_a_count_it_would_round():
     """3.5 agents is no 3-agent case: the family refuses it (and text), NumPy's 5 is 5."""
-    from ipgsim.dataset import spec_from_options
-    from ipgsim.families import get_family
+    from ipgsim.scenarios.families import get_family
+    from ipgsim.storage.dataset import spec_from_options
 
     with pytest.raises(DatasetError, match="whole number of agents in 2..256, not 3.5"):
         spec_from_options("circle_swap", 2, 0, "ipg", 4, agents=3.5).validate()
@@ -308,7 +307,7 @@ def test_text_where_a_number_belongs_is_named():
     with pytest.raises(ValueError, match="collision_penalty must be a finite number, not 'x'"):
         NavEnv("hetero_vanilla", collision_penalty="x")
     with pytest.raises(ValueError, match="time_limit must be a positive number of seconds"):
-        metrics.check_time_limit("10")
+        outcome.check_time_limit("10")
 
 
 def test_evaluate_policy_names_its_bad_arguments():

@@ -3,7 +3,7 @@ as a dataset, ``ipgsim generate --policy REF``.
 
 A policy is named by reference (``module:name`` or ``file.py:name``) so that every worker
 process loads it itself; the checks below compare the CLI's rows with
-:func:`ipgsim.experiments.evaluate_policy` run in this process on the same cases, and the
+:func:`ipgsim.analysis.experiments.evaluate_policy` run in this process on the same cases, and the
 rows of one worker with those of two."""
 
 from __future__ import annotations
@@ -18,10 +18,11 @@ from pathlib import Path
 import pyarrow.compute as pc
 import pytest
 
-from ipgsim import cli, experiments
-from ipgsim.experiments import PolicyError, load_policy, policy_digest
-from ipgsim.scenarios import random_narrow_way
-from ipgsim.sim import SimConfig
+from ipgsim import cli
+from ipgsim.analysis import experiments
+from ipgsim.analysis.experiments import PolicyError, load_policy, policy_digest
+from ipgsim.scenarios.paper import random_narrow_way
+from ipgsim.sim.loop import SimConfig
 
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 
@@ -430,7 +431,7 @@ def test_generate_policy_episodes_are_run_policy_cases_on_any_number_of_workers(
     agent planning as --policy-others says), the trajectories name the policy's agent
     ``external``, load_episode gives it back as such, and two worker processes write the same
     bytes as one."""
-    from ipgsim.dataset import DatasetSpec, load_dataset, load_episode
+    from ipgsim.storage.dataset import DatasetSpec, load_dataset, load_episode
 
     monkeypatch.chdir(policy_dir)
     monkeypatch.setattr(cli, "_exit_now", sys.exit)

@@ -11,9 +11,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ipgsim.metrics import OutcomeRules, min_clearance
-from ipgsim.scenarios import PLANNER_NAMES, geometry_problems, load_scenario, paper_cases
-from ipgsim.sim import SimConfig, run
+from ipgsim.analysis.metrics import min_clearance
+from ipgsim.scenarios.model import PLANNER_NAMES
+from ipgsim.scenarios.paper import paper_cases
+from ipgsim.scenarios.schema import geometry_problems, load_scenario
+from ipgsim.sim.loop import SimConfig, run
+from ipgsim.sim.outcome import OutcomeRules
 
 
 @pytest.fixture(scope="module")
@@ -145,8 +148,8 @@ def test_ipg_reaches_goal_against_non_cooperative_agents(name):
 
 
 def test_brake_accel_by_hand():
-    from ipgsim.agents import AgentParams
-    from ipgsim.planners import brake_accel
+    from ipgsim.core.agents import AgentParams
+    from ipgsim.planning.planners import brake_accel
 
     p = AgentParams(goal=(0.0, 0.0, 0.0, 0.0), u_min=(-2.0, -1.0), u_max=(1.5, 1.0))
     assert brake_accel(1.0, p, 0.1) == -2.0  # at the deceleration limit
@@ -182,7 +185,7 @@ def test_brake_steers_as_its_plan_does_and_vanilla_has_no_fallback_at_its_first_
     plan's own, the accelerations brake at the limit (-2 m/s^2 from 0.5 m/s: -2, -2, then
     -1 to reach 0 exactly, then 0). Vanilla: with no previous plan (the first step) it keeps
     the fresh plan and does not count a fallback; with one it follows it."""
-    from ipgsim.planners import PLANNERS, PlannerConfig
+    from ipgsim.planning.planners import PLANNERS, PlannerConfig
 
     sc = paper_cases()[0]
     T = sc.horizon
@@ -207,8 +210,8 @@ def test_brake_steers_as_its_plan_does_and_vanilla_has_no_fallback_at_its_first_
 def test_ipg_warm_starts_from_its_previous_solution(short_case, monkeypatch):
     """Each step's solve starts from the solution of the step before (the memory it is given
     holds it), shifted by one step: controls, and the multipliers of every stage."""
-    from ipgsim import planners
-    from ipgsim.sim import ClosedLoop
+    from ipgsim.planning import planners
+    from ipgsim.sim.loop import ClosedLoop
 
     calls = []
     real = planners.solve_rows
@@ -243,9 +246,9 @@ def test_without_warm_duals_each_step_starts_from_fresh_multipliers(short_case, 
     runs on, finite."""
     import jax
 
-    from ipgsim import planners
-    from ipgsim.planners import PlannerConfig
-    from ipgsim.sim import ClosedLoop
+    from ipgsim.planning import planners
+    from ipgsim.planning.planners import PlannerConfig
+    from ipgsim.sim.loop import ClosedLoop
 
     calls = []
     real = planners.solve_rows
@@ -283,8 +286,8 @@ def test_vanilla_resolve_executes_a_solve_from_zero():
     a solve from zero controls instead of its previous plan. Without rescues, that is the plan
     a vanilla agent with no memory makes at the same joint state, so a fresh closed loop
     started there gives it back."""
-    from ipgsim.planners import PlannerConfig
-    from ipgsim.sim import ClosedLoop
+    from ipgsim.planning.planners import PlannerConfig
+    from ipgsim.sim.loop import ClosedLoop
 
     sc = replace(paper_cases()[0], time_limit=2.2).with_method("vanilla")
     cfg = SimConfig(planner=PlannerConfig(fallback="resolve", rescue_iter=0))
@@ -316,10 +319,16 @@ def test_a_rescue_solves_only_the_row_whose_plan_collides():
     (bit for bit), and the rescued plan is still the rollout of its controls."""
     import jax
 
-    from ipgsim.agents import AgentParams
-    from ipgsim.game import GameOptions, imagined_game
-    from ipgsim.planners import CLOSED_LOOP_SOLVER, PlannerConfig, _init_memory, _stack, solve_rows
-    from ipgsim.world import World
+    from ipgsim.core.agents import AgentParams
+    from ipgsim.core.world import World
+    from ipgsim.game.potential import GameOptions, imagined_game
+    from ipgsim.planning.planners import (
+        CLOSED_LOOP_SOLVER,
+        PlannerConfig,
+        _init_memory,
+        _stack,
+        solve_rows,
+    )
 
     w = World((-10, -10, 10, 10))
     opts = GameOptions(terminal="constraint", horizon=40, ts=0.1)
@@ -384,8 +393,8 @@ def test_a_stall_rescue_starts_the_agent_that_stands_still(
     ``stall_speed`` is stalled. The solve gets which rows are stalled and, per row, the slot
     whose agent the detours start creeping forward (checked by hand: the slot's agent, in
     that row's slot order, is the stalled one)."""
-    from ipgsim import planners
-    from ipgsim.planners import PLANNERS, PlannerConfig, StepContext
+    from ipgsim.planning import planners
+    from ipgsim.planning.planners import PLANNERS, PlannerConfig, StepContext
 
     sc = paper_cases()[0].with_method(method)
     pl = PLANNERS[method](sc, [0, 1], PlannerConfig())
@@ -404,7 +413,7 @@ def test_a_stall_rescue_starts_the_agent_that_stands_still(
     with pytest.raises(Stop):
         pl.plan(StepContext(5, states, np.ones((2, 2), bool)), pl.init_memory())
     assert seen["stalled"] == want_stalled
-    slots = pl._slots(StepContext(5, states, np.ones((2, 2), bool)))
+    slots = pl.game_slots(StepContext(5, states, np.ones((2, 2), bool)))
     nudged = [int(slots[r][s]) for r, s in enumerate(seen["slot"])]
     assert nudged == want_nudged
     # and the detour guess moves that slot only: 0.5 m/s^2 and 0.6 rad/s for 1 s
@@ -418,23 +427,23 @@ def test_the_stall_rule_spares_the_first_step_and_agents_near_their_goals():
     """Both agents of published case 0 stand still (v = 0). At step 0 nobody is stalled (every
     run starts at rest); later an agent is stalled only while farther than ``stall_distance``
     (1 m) from its goal: agent 0 moved to 0.9 m from its goal is not, at 1.1 m it is."""
-    from ipgsim.planners import PLANNERS, PlannerConfig, StepContext
+    from ipgsim.planning.planners import PLANNERS, PlannerConfig, StepContext
 
     sc = paper_cases()[0].with_method("ipg")
     pl = PLANNERS["ipg"](sc, [0, 1], PlannerConfig())
     vis = np.ones((2, 2), bool)
     states = sc.starts.copy()
     states[:, 3] = 0.0
-    assert pl._slow(StepContext(0, states, vis)).tolist() == [False, False]
-    assert pl._slow(StepContext(1, states, vis)).tolist() == [True, True]
+    assert pl.slow_agents(StepContext(0, states, vis)).tolist() == [False, False]
+    assert pl.slow_agents(StepContext(1, states, vis)).tolist() == [True, True]
     goal = np.asarray(sc.goals[0, :2])
     for gap, want in ((0.9, False), (1.1, True)):
         near = states.copy()
         near[0, :2] = goal + [gap, 0.0]
-        assert pl._slow(StepContext(3, near, vis)).tolist() == [want, True]
+        assert pl.slow_agents(StepContext(3, near, vis)).tolist() == [want, True]
     slow = states.copy()
     slow[1, 3] = 0.06  # above the 0.05 m/s stall speed
-    assert pl._slow(StepContext(3, slow, vis)).tolist() == [True, False]
+    assert pl.slow_agents(StepContext(3, slow, vis)).tolist() == [True, False]
 
 
 @pytest.mark.parametrize("which", ["narrow_way", 0, 2, 3])

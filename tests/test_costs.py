@@ -11,10 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ipgsim import costs
-from ipgsim.agents import AgentParams
-from ipgsim.game import GameOptions, centralized_game, stage_cost, terminal_cost
-from ipgsim.world import Circle, Polygon, World
+from ipgsim.core import costs
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import Circle, Polygon, World
+from ipgsim.game.potential import GameOptions, centralized_game, stage_cost, terminal_cost
 
 # ---------------------------------------------------------------------------------------------
 # finite differences

@@ -24,8 +24,11 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from ipgsim import io
-from ipgsim.dataset import (
+from ipgsim.runtime.executors import DaskExecutor, SerialExecutor
+from ipgsim.scenarios.paper import random_narrow_way
+from ipgsim.scenarios.schema import scenario_from_dict
+from ipgsim.storage import run_folder
+from ipgsim.storage.dataset import (
     EPISODE_SCHEMA,
     DatasetError,
     DatasetSpec,
@@ -33,8 +36,6 @@ from ipgsim.dataset import (
     load_dataset,
     read_manifest,
 )
-from ipgsim.executors import DaskExecutor, SerialExecutor
-from ipgsim.scenarios import random_narrow_way, scenario_from_dict
 
 SPEC = DatasetSpec("narrow_way", count=5, seed=3, methods=("ipg",), batch=1, time_limit=0.8)
 CLI_ARGS = [
@@ -80,7 +81,7 @@ def test_files_manifest_and_tables(reference):
             assert pq.read_metadata(f).num_rows == e[kind]["rows"]
     assert not list(reference.glob(".*tmp*"))
     eps, trs = load_dataset(reference)
-    assert eps.schema == EPISODE_SCHEMA and trs.schema == io.TRAJECTORY_SCHEMA
+    assert eps.schema == EPISODE_SCHEMA and trs.schema == run_folder.TRAJECTORY_SCHEMA
     rows = eps.to_pylist()
     assert [r["case_id"] for r in rows] == list(range(5))
     cases = random_narrow_way(5, 3)
@@ -117,7 +118,7 @@ def test_a_dataset_of_another_format_is_not_resumed(reference, tmp_path):
     replaces it."""
     import shutil
 
-    from ipgsim.dataset import FORMAT_VERSION, MANIFEST
+    from ipgsim.storage.dataset import FORMAT_VERSION, MANIFEST
 
     out = tmp_path / "old"
     shutil.copytree(reference, out)
@@ -137,9 +138,9 @@ def test_resume_accepts_a_manifest_from_before_row_solves(reference, tmp_path):
     today's default ``"auto"``, ``"map"`` or 2 obstacle agents."""
     import shutil
 
-    from ipgsim.dataset import MANIFEST
-    from ipgsim.planners import PlannerConfig
-    from ipgsim.sim import SimConfig
+    from ipgsim.planning.planners import PlannerConfig
+    from ipgsim.sim.loop import SimConfig
+    from ipgsim.storage.dataset import MANIFEST
 
     out = tmp_path / "old"
     shutil.copytree(reference, out)
@@ -241,7 +242,7 @@ def test_interrupted_generate_resumes_without_gaps_or_duplicates(
     m = read_manifest(out)
     assert 1 <= len(m["shards"]) < 5 and not m["complete"], "killed too late to test resume"
     # read as it is, it gives the finished episodes, and says it is incomplete
-    with caplog.at_level("WARNING", logger="ipgsim.dataset"):
+    with caplog.at_level("WARNING", logger="ipgsim.storage.dataset"):
         eps, _ = load_dataset(out)
     assert eps.num_rows == len(m["shards"])  # one episode per shard here
     assert f"incomplete dataset ({eps.num_rows} of 5 episodes)" in caplog.text
@@ -341,9 +342,9 @@ def test_episode_row_of_a_hand_made_run():
     """The dataset row of a trajectory worked out by hand: two agents (r = 0.4 m) in a
     world with a post; agent 0 waits 0.3 s, then drives to its goal, passing 0.08 m from the post;
     agent 1 stands still far from its goal, then runs into agent 0's path."""
-    from ipgsim.dataset import episode_record
-    from ipgsim.metrics import OutcomeRules
-    from ipgsim.sim import Episode
+    from ipgsim.sim.loop import Episode
+    from ipgsim.sim.outcome import OutcomeRules
+    from ipgsim.storage.dataset import episode_record
 
     sc = scenario_from_dict(
         {
@@ -440,7 +441,7 @@ def test_resume_with_another_count_leaves_no_stale_shard(tmp_path):
     assert len(list(out.glob("episodes-*.parquet"))) == len(m["shards"]) == 1
     # a shard written but not yet listed when the run was cut off, now out of the plan
     m = generate(spec, out, resume=True)  # [0, 1] and [2] again
-    from ipgsim.dataset import MANIFEST
+    from ipgsim.storage.dataset import MANIFEST
 
     m["shards"] = m["shards"][:1]
     (out / MANIFEST).write_text(json.dumps(m))
@@ -452,7 +453,7 @@ def test_resume_with_another_count_leaves_no_stale_shard(tmp_path):
 def test_force_replaces_a_dataset_whose_manifest_is_unreadable(reference, tmp_path):
     import shutil
 
-    from ipgsim.dataset import MANIFEST
+    from ipgsim.storage.dataset import MANIFEST
 
     for content in ("{truncated", "[]"):
         out = tmp_path / f"bad{len(content)}"
@@ -475,7 +476,7 @@ def test_a_folder_where_the_dataset_writes_a_file_is_refused_before_any_work(ref
     a folder named like a shard outside the plan is left alone by --force."""
     import shutil
 
-    from ipgsim.dataset import MANIFEST, check_out
+    from ipgsim.storage.dataset import MANIFEST, check_out
 
     first = SPEC.shards()[1].files["trajectories"]
     for name in (MANIFEST, first):
@@ -497,7 +498,7 @@ def test_a_dataset_of_an_older_sampler_is_not_resumed_with_the_new_one(tmp_path)
     """Manifests from before family versions were recorded hold version-1 cases: the
     narrow-way sampler is at version 2 (the same seed gives other cases), so such a dataset
     is refused for resume; a family still at version 1 resumes."""
-    from ipgsim.dataset import MANIFEST, check_out
+    from ipgsim.storage.dataset import MANIFEST, check_out
 
     for scenario, refused in (("narrow_way", True), ("t_intersection", False)):
         spec = dataclasses.replace(SPEC, scenario=scenario)
@@ -518,7 +519,7 @@ def test_resume_refuses_a_family_option_left_off_and_resume_with_force(tmp_path)
     """A dataset of 3-agent circle swaps resumed without --agents would mix in 8-agent
     swaps (the family's default): refused, naming the option; so is --resume with --force,
     which would delete the shards the resume was meant to keep."""
-    from ipgsim.dataset import MANIFEST, check_out
+    from ipgsim.storage.dataset import MANIFEST, check_out
 
     spec = DatasetSpec("circle_swap", count=2, options=(("agents", 3),))
     out = tmp_path / "cs"
@@ -565,7 +566,7 @@ def test_a_dataset_of_a_scenario_file(tmp_path, monkeypatch, capsys):
     import shutil
 
     from ipgsim import cli
-    from ipgsim.scenarios import builtin_path
+    from ipgsim.scenarios.schema import builtin_path
 
     mine = tmp_path / "mine.yaml"
     shutil.copy(builtin_path("hetero_vanilla"), mine)
@@ -606,7 +607,7 @@ def test_a_dataset_of_a_scenario_file(tmp_path, monkeypatch, capsys):
 
 
 def test_a_family_name_wins_over_a_file_of_that_name(tmp_path, monkeypatch):
-    from ipgsim.dataset import spec_from_options
+    from ipgsim.storage.dataset import spec_from_options
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "narrow_way").write_text("my notes, not a scenario\n")
@@ -621,8 +622,8 @@ def test_a_datasets_episode_loads_back_as_the_run_that_made_it(tmp_path, monkeyp
     DATASET --episode`` draws it, legend without the plans a dataset does not record; wrong
     picks are one line, exit 2, and leave no file."""
     from ipgsim import cli, viz
-    from ipgsim.dataset import load_episode
-    from ipgsim.sim import run
+    from ipgsim.sim.loop import run
+    from ipgsim.storage.dataset import load_episode
 
     spec = DatasetSpec(
         "narrow_way", count=3, seed=2, methods=("ipg", "ignore"), batch=2, time_limit=1.5

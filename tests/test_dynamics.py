@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ipgsim.dynamics import (
+from ipgsim.core.dynamics import (
     CONTROL_DIM,
     STATE_DIM,
     constant_velocity,

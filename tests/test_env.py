@@ -13,9 +13,10 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
 
 from ipgsim import scenarios
-from ipgsim.env import ENV_CONFIG, NavEnv, ParallelNavEnv, observation
-from ipgsim.scenarios import load_scenario, scenario_from_dict
-from ipgsim.sim import run
+from ipgsim.env import ENV_CONFIG, NavEnv, ParallelNavEnv
+from ipgsim.scenarios.schema import load_scenario, scenario_from_dict
+from ipgsim.sim.loop import run
+from ipgsim.sim.observation import observation
 
 
 def test_gymnasium_checker_passes_and_make_works():
@@ -65,7 +66,8 @@ def test_replaying_the_closed_loops_controls_reproduces_it():
 
 
 def test_the_recorded_episode_names_your_agent_external(tmp_path):
-    from ipgsim import io, viz
+    from ipgsim import viz
+    from ipgsim.storage import run_folder
 
     env = NavEnv("hetero_vanilla", agent=1)
     env.reset(seed=0)
@@ -73,17 +75,17 @@ def test_the_recorded_episode_names_your_agent_external(tmp_path):
         env.step([1.0, 0.0])
     ep = env.episode()
     assert [ep.planner_of(i) for i in range(2)] == ["ipg", "external"]
-    table = io.trajectory_table(ep)
+    table = run_folder.trajectory_table(ep)
     assert set(table.column("planner").to_pylist()) == {"ipg", "external"}
     assert set(table.column("method").to_pylist()) == {"ipg+external"}  # as summary.json says
     # times rounded as everywhere in the files: step 3 is t == 0.3 exactly (3 * 0.1 is not)
     assert table.column("t").to_pylist()[-1] == 0.3 != 3 * 0.1
     assert viz.legend_handles(ep)[1].get_label() == "agent 1 (external, s = 1.7 m)"
-    io.write_run(ep, tmp_path / "run")
-    back = io.load_run(tmp_path / "run")
+    run_folder.write_run(ep, tmp_path / "run")
+    back = run_folder.load_run(tmp_path / "run")
     assert back.planner_of(1) == "external"
     np.testing.assert_array_equal(back.states, ep.states)
-    s = io.summary(ep)  # summary.json: your agent is no IPG run, and has no solver figures
+    s = run_folder.summary(ep)  # summary.json: your agent is no IPG run, and has no solver figures
     assert [a["planner"] for a in s["agents"]] == ["ipg", "external"]
     assert s["run"]["method"] == "ipg+external" and s["agents"][1]["solver"] is None
     assert s["solver"]["iterations"]["mean"] == ep.iterations[:, 0].mean() > 0
@@ -93,8 +95,8 @@ def test_the_recorded_episode_names_your_agent_external(tmp_path):
     mine0 = NavEnv("hetero_vanilla", agent=0)
     _, info = mine0.reset()
     mine0.step([1.0, 0.0])
-    assert io.summary(mine0.episode())["run"]["method"] == "vanilla+external"
-    assert io.summary(mine0.episode())["run"]["seed"] is None  # none given
+    assert run_folder.summary(mine0.episode())["run"]["method"] == "vanilla+external"
+    assert run_folder.summary(mine0.episode())["run"]["seed"] is None  # none given
     assert info["scenario"] == "hetero_vanilla"
     par = ParallelNavEnv("hetero_vanilla", controlled=[1])
     _, infos = par.reset(seed=3)
@@ -217,7 +219,7 @@ def test_a_refused_step_changes_nothing_and_a_finished_episode_takes_no_step():
 
 
 def test_a_collision_ends_the_episode_even_when_the_loop_runs_on():
-    from ipgsim.sim import SimConfig
+    from ipgsim.sim.loop import SimConfig
 
     env = NavEnv("narrow_way", config=SimConfig(stop_on_collision=False))
     env.reset(seed=0)
@@ -274,7 +276,7 @@ def test_bad_arguments_are_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="finite"):
         env.step([np.nan, 0.0])
-    from ipgsim.sim import ClosedLoop
+    from ipgsim.sim.loop import ClosedLoop
 
     sc = load_scenario("narrow_way")
     with pytest.raises(ValueError, match="indices in 0..1"):
@@ -303,8 +305,8 @@ def test_success_waits_for_your_agent_and_is_success_means_it_arrived():
     """The other agent stands on its goal and yours is 0.95 m from its own: the published sum
     rule (< 1 m) would call that a success; an environment's default (each agent within
     0.5 m) does not, and ``is_success`` is your agent's arrival under either rule."""
-    from ipgsim.metrics import OutcomeRules
-    from ipgsim.sim import SimConfig
+    from ipgsim.sim.loop import SimConfig
+    from ipgsim.sim.outcome import OutcomeRules
 
     sc = scenario_from_dict(_two_ignore_agents([0.95, 0, 0, 0]))
     env = NavEnv(sc, agent=1)
@@ -355,7 +357,7 @@ def test_your_agents_speed_stays_within_its_bounds():
 def test_scenario_paths_actions_and_agent_names_are_checked(tmp_path):
     import pathlib
 
-    from ipgsim.scenarios import builtin_path
+    from ipgsim.scenarios.schema import builtin_path
 
     assert NavEnv(pathlib.Path(builtin_path("narrow_way"))).n_agents == 2
     env = NavEnv("hetero_ignore", agent=1)
@@ -425,8 +427,8 @@ def test_recordings_say_unfinished_only_while_the_run_goes_on(tmp_path):
     ``max_time`` is a deadlock at its end, as before. A reset seed the files' int64 column
     cannot hold is left out of the files instead of breaking them; a ``max_time`` shorter
     than one step is refused when the environment is made."""
-    from ipgsim import io
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.sim.loop import SimConfig, run
+    from ipgsim.storage import run_folder
 
     sc = scenario_from_dict(_two_ignore_agents([10.0, 0, 0, 0]))
     env = NavEnv(sc, agent=1, config=dataclasses.replace(ENV_CONFIG, max_time=0.5))
@@ -434,9 +436,9 @@ def test_recordings_say_unfinished_only_while_the_run_goes_on(tmp_path):
     env.step([0.5, 0.0])
     mid = env.episode()
     assert mid.outcome().status == "unfinished" and mid.info["in_progress"]
-    io.write_run(mid, tmp_path / "mid")
-    assert io.load_run(tmp_path / "mid").outcome().status == "unfinished"
-    assert io.summary(mid)["run"]["seed"] is None  # 2**64 does not fit the seed column
+    run_folder.write_run(mid, tmp_path / "mid")
+    assert run_folder.load_run(tmp_path / "mid").outcome().status == "unfinished"
+    assert run_folder.summary(mid)["run"]["seed"] is None  # 2**64 does not fit the seed column
     for _ in range(4):
         *_, truncated, info = env.step([0.5, 0.0])
     assert truncated and env.episode().outcome().status == "deadlock"

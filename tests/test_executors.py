@@ -10,14 +10,9 @@ import sys
 
 import pytest
 
-from ipgsim import executors
-from ipgsim.executors import (
-    PoolExecutor,
-    SerialExecutor,
-    make_executor,
-    worker_cores,
-    worker_env,
-)
+from ipgsim.runtime import compile_cache, process
+from ipgsim.runtime.executors import PoolExecutor, SerialExecutor, make_executor
+from ipgsim.runtime.process import worker_cores, worker_env
 
 
 def test_serial_in_order():
@@ -34,7 +29,7 @@ def test_pool_runs_every_task_once_with_one_thread(tmp_path):
     assert env[0] == "1" and "xla_cpu_multi_thread_eigen=false" in env[1]
     assert "xla_cpu_small_while_loop_byte_threshold" in env[1]
     assert ("xla_cpu_use_fusion_emitters=false" in env[1]) == (
-        executors._jaxlib_release() in executors._ELEMENTAL_FUSIONS_JAXLIB
+        process._jaxlib_release() in process._ELEMENTAL_FUSIONS_JAXLIB
     )
     assert env[2] == str(tmp_path)
     # the workers' environment was set only while they started
@@ -47,7 +42,7 @@ def test_a_worker_that_dies_stops_the_pool_instead_of_hanging(tmp_path, task):
     or a crash in compiled code end it the same way) or calls sys.exit: the map raises
     WorkerDied at once, where a multiprocessing.Pool would wait for ever for the
     lost task; the other workers are killed, and the caller's process goes on."""
-    from ipgsim.executors import WorkerDied
+    from ipgsim.runtime.executors import WorkerDied
 
     ex = PoolExecutor(2, cache=str(tmp_path))
     with pytest.raises(WorkerDied, match="a worker process ended|called sys.exit\\(3\\)"), ex:
@@ -67,12 +62,12 @@ def test_elemental_fusions_only_on_the_measured_jaxlib_and_never_over_the_users_
     it does not know), and an ``XLA_FLAGS`` that already sets it is kept as it is."""
     flag = "--xla_cpu_use_fusion_emitters=false"
     monkeypatch.delenv("XLA_FLAGS", raising=False)
-    monkeypatch.setattr(executors, "_jaxlib_release", lambda: (0, 10))
+    monkeypatch.setattr(process, "_jaxlib_release", lambda: (0, 10))
     assert flag in worker_env("x")["XLA_FLAGS"].split()
     for other in [(0, 9), (0, 11), (1, 0), None]:
-        monkeypatch.setattr(executors, "_jaxlib_release", lambda other=other: other)
+        monkeypatch.setattr(process, "_jaxlib_release", lambda other=other: other)
         assert "fusion_emitters" not in worker_env("x")["XLA_FLAGS"]
-    monkeypatch.setattr(executors, "_jaxlib_release", lambda: (0, 10))
+    monkeypatch.setattr(process, "_jaxlib_release", lambda: (0, 10))
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
     assert worker_env("x")["XLA_FLAGS"].split().count("--xla_cpu_use_fusion_emitters=true") == 1
     assert flag not in worker_env("x")["XLA_FLAGS"]
@@ -81,7 +76,7 @@ def test_elemental_fusions_only_on_the_measured_jaxlib_and_never_over_the_users_
 
     monkeypatch.undo()
     major, minor = (int(v) for v in metadata.version("jaxlib").split(".")[:2])
-    assert executors._jaxlib_release() == (major, minor)
+    assert process._jaxlib_release() == (major, minor)
 
 
 def _realloc_faults(n: int = 200) -> int:
@@ -128,7 +123,7 @@ _LINUX_2CPUS = pytest.mark.skipif(
 @_LINUX_2CPUS
 @pytest.mark.parametrize("kind", ["pool", "dask"])
 def test_local_workers_get_a_cpu_each_and_one_xla_thread(tmp_path, kind):
-    from ipgsim.executors import DaskExecutor
+    from ipgsim.runtime.executors import DaskExecutor
 
     ex = (
         PoolExecutor(2, cache=str(tmp_path))
@@ -152,7 +147,7 @@ def test_local_workers_get_a_cpu_each_and_one_xla_thread(tmp_path, kind):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc")
 def test_fixed_trim_threshold_is_undone_in_workers():
     code = inspect.getsource(_realloc_faults) + (
-        "import ipgsim.executors as e\n"
+        "import ipgsim.runtime.process as e\n"
         "a = _realloc_faults()\n"
         "print(a, e._restore_malloc_thresholds(), _realloc_faults())"
     )
@@ -175,19 +170,19 @@ def test_worker_cores_are_distinct_or_none():
 def test_a_cache_path_that_is_a_file_is_not_used(tmp_path):
     """IPGSIM_CACHE naming a file: no persistent cache (one warning) instead of JAX's
     warning with a traceback at every compile; a missing folder is created."""
-    from ipgsim.executors import _usable_cache
+    from ipgsim.runtime.compile_cache import usable_cache
 
     (tmp_path / "f").write_text("")
-    assert not _usable_cache(str(tmp_path / "f"))
-    assert not _usable_cache(str(tmp_path / "f" / "sub"))
-    assert _usable_cache(str(tmp_path / "new" / "jax")) and (tmp_path / "new" / "jax").is_dir()
+    assert not usable_cache(str(tmp_path / "f"))
+    assert not usable_cache(str(tmp_path / "f" / "sub"))
+    assert usable_cache(str(tmp_path / "new" / "jax")) and (tmp_path / "new" / "jax").is_dir()
 
 
 _COMPILE_INTO_CACHE = """
 import sys
 import jax.numpy as jnp, numpy as np
-from ipgsim.executors import worker_setup
-from ipgsim.tracecache import DiskJit
+from ipgsim.runtime.process import worker_setup
+from ipgsim.planning.tracecache import DiskJit
 worker_setup(sys.argv[1])
 print(float(DiskJit(lambda x: jnp.sum(jnp.sin(x)), "probe")(np.arange(3.0))))
 """
@@ -208,7 +203,7 @@ def test_cache_command_counts_and_clears_only_the_caches_files(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     (cache / "notes.txt").write_text("mine")
-    use = executors.cache_usage(cache)
+    use = compile_cache.cache_usage(cache)
     assert use.compiled_entries >= 1 and use.traced_entries == 1
     assert use.compiled_bytes > 0 and use.traced_bytes > 0
     assert use.compiled_entries == len(list(cache.glob("*-cache")))
@@ -236,8 +231,8 @@ def test_cache_command_counts_and_clears_only_the_caches_files(tmp_path):
         cleared.stdout
     )
     # JAX's lock file stays: another process may hold it
-    assert sorted(p.name for p in cache.iterdir()) == [executors.LOCK_FILE, "notes.txt"]
-    assert executors.cache_usage(cache) == (cache, 0, 0, 0, 0)
+    assert sorted(p.name for p in cache.iterdir()) == [compile_cache.LOCK_FILE, "notes.txt"]
+    assert compile_cache.cache_usage(cache) == (cache, 0, 0, 0, 0)
     env["IPGSIM_CACHE"] = ""
     off = ipgsim()
     assert (off.returncode, off.stdout) == (
@@ -257,13 +252,13 @@ def test_cache_size_bound_from_the_environment(monkeypatch, caplog):
     number of MiB >= 1 is logged and the default used."""
     mib = 1024 * 1024
     monkeypatch.delenv("IPGSIM_CACHE_MAX_MB", raising=False)
-    assert executors.cache_max_bytes() == executors.CACHE_MAX_MB * mib
+    assert compile_cache.cache_max_bytes() == compile_cache.CACHE_MAX_MB * mib
     monkeypatch.setenv("IPGSIM_CACHE_MAX_MB", " 64 ")
-    assert executors.cache_max_bytes() == 64 * mib
+    assert compile_cache.cache_max_bytes() == 64 * mib
     for bad in ("0", "-1", "1.5", "lots"):
         monkeypatch.setenv("IPGSIM_CACHE_MAX_MB", bad)
         caplog.clear()
-        assert executors.cache_max_bytes() == executors.CACHE_MAX_MB * mib
+        assert compile_cache.cache_max_bytes() == compile_cache.CACHE_MAX_MB * mib
         assert f"IPGSIM_CACHE_MAX_MB={bad!r}" in caplog.text
 
 
@@ -283,7 +278,7 @@ def test_a_cache_written_unbounded_still_takes_new_entries(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "persistent compilation cache" not in r.stderr, r.stderr
     assert (cache / "jit_old-0123-atime").is_file()
-    assert executors.cache_usage(cache).compiled_entries >= 2
+    assert compile_cache.cache_usage(cache).compiled_entries >= 2
 
 
 def test_clearing_the_cache_waits_for_its_lock(tmp_path):
@@ -301,7 +296,7 @@ def test_clearing_the_cache_waits_for_its_lock(tmp_path):
     held = threading.Event()
 
     def hold() -> None:  # another holder of the lock, for half a second
-        with filelock.FileLock(cache / executors.LOCK_FILE):
+        with filelock.FileLock(cache / compile_cache.LOCK_FILE):
             held.set()
             time.sleep(0.5)
 
@@ -309,8 +304,8 @@ def test_clearing_the_cache_waits_for_its_lock(tmp_path):
     holder.start()
     held.wait()
     t0 = time.monotonic()
-    gone = executors.clear_cache(cache)
+    gone = compile_cache.clear_cache(cache)
     assert time.monotonic() - t0 >= 0.4
     holder.join()
     assert gone.compiled_entries == 1
-    assert sorted(p.name for p in cache.iterdir()) == [executors.LOCK_FILE]
+    assert sorted(p.name for p in cache.iterdir()) == [compile_cache.LOCK_FILE]

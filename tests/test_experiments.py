@@ -1,4 +1,5 @@
-"""Your own policy as a row of Table I (:func:`ipgsim.experiments.evaluate_policy`), checked
+"""Your own policy as a row of Table I (:func:`ipgsim.analysis.experiments.evaluate_policy`),
+checked
 against the simulator's own runs: a policy that replays an IPG agent's recorded controls must
 give that IPG run back."""
 
@@ -10,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from ipgsim import experiments
-from ipgsim.scenarios import paper_cases
-from ipgsim.sim import SimConfig, run
+from ipgsim.analysis import experiments
+from ipgsim.scenarios.paper import paper_cases
+from ipgsim.sim.loop import SimConfig, run
 
 
 class Replay:
@@ -118,7 +119,7 @@ def test_evaluate_policy_makes_a_table_i_row_beside_the_baselines():
 def test_every_run_is_recorded_to_the_time_limit_it_is_counted_at():
     """A config without max_time: the policy's and the baselines' runs all go on to
     ``time_limit`` (here longer than the case's own 10 s), so the table can be made."""
-    from ipgsim.metrics import OutcomeRules
+    from ipgsim.sim.outcome import OutcomeRules
 
     out = experiments.evaluate_policy(
         lambda obs: [0.0, 0.0],  # stands still: the IPG agent cannot pass it in time

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ipgsim.families import (
+from ipgsim.scenarios.families import (
     FAMILIES,
     case_seed,
     case_seed_sequence,
@@ -16,13 +16,9 @@ from ipgsim.families import (
     family_names,
     get_family,
 )
-from ipgsim.scenarios import (
-    ScenarioError,
-    builtin_names,
-    geometry_problems,
-    load_scenario,
-    random_narrow_way,
-)
+from ipgsim.scenarios.model import ScenarioError
+from ipgsim.scenarios.paper import random_narrow_way
+from ipgsim.scenarios.schema import builtin_names, geometry_problems, load_scenario
 
 
 def test_case_seeds_are_spawned_children():

@@ -5,9 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ipgsim import planners
-from ipgsim.scenarios import paper_cases
-from ipgsim.sim import SimConfig, run
+from ipgsim.planning import planners
+from ipgsim.scenarios.paper import paper_cases
+from ipgsim.sim.loop import SimConfig, run
 
 
 @pytest.fixture(scope="module")

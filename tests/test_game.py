@@ -27,8 +27,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from ipgsim.agents import AgentParams, centralized_pairs, imagined_pairs
-from ipgsim.game import (
+from ipgsim.core.agents import AgentParams, centralized_pairs, imagined_pairs
+from ipgsim.core.world import Circle, World
+from ipgsim.game.potential import (
     GAME,
     GameOptions,
     agent_costs,
@@ -41,8 +42,7 @@ from ipgsim.game import (
     stage_cost,
     terminal_cost,
 )
-from ipgsim.ilqr import SolverConfig, objective
-from ipgsim.world import Circle, World
+from ipgsim.solver.ilqr import SolverConfig, objective
 
 TS = 0.1
 HORIZON = 40

@@ -2,7 +2,8 @@
 against JAX autodiff of the same cost and constraint functions, and the solver with them
 against the solver by autodiff.
 
-The autodiff reference is built here the way :mod:`ipgsim.ilqr` builds it when a problem gives
+The autodiff reference is built here the way :mod:`ipgsim.solver.ilqr` builds it when a problem
+gives
 no closed form: gradient of the stage cost, then forward-mode Jacobians of (gradient,
 constraints, dynamics). Games cover circles and polygons, inactive agents, external agents,
 stages before and after the constraints switch on, bodies inside the collision cost's range,
@@ -18,9 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ipgsim import ilqr
-from ipgsim.agents import AgentParams, centralized_pairs
-from ipgsim.game import (
+from ipgsim.core.agents import AgentParams, centralized_pairs
+from ipgsim.core.world import Circle, Polygon, World
+from ipgsim.game.potential import (
     GAME,
     GameOptions,
     build_game,
@@ -28,7 +29,7 @@ from ipgsim.game import (
     stage_derivatives,
     terminal_derivatives,
 )
-from ipgsim.world import Circle, Polygon, World
+from ipgsim.solver import ilqr
 
 AUTODIFF = dataclasses.replace(GAME, stage_derivatives=None, terminal_derivatives=None)
 T = 6

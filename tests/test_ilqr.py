@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from ipgsim.ilqr import (
+from ipgsim.solver.ilqr import (
     Duals,
     Problem,
     Solution,

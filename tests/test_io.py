@@ -1,4 +1,5 @@
-"""Trajectory data (ipgsim.io): file formats, exact round trips, atomic writes, and a short
+"""Trajectory data (ipgsim.storage.run_folder): file formats, exact round trips, atomic writes,
+and a short
 smoke test of ``ipgsim run``.
 
 Everything but the last test works on a small synthetic :class:`Episode` built by hand (no
@@ -18,10 +19,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from ipgsim import io
-from ipgsim.metrics import OutcomeRules
-from ipgsim.scenarios import scenario_from_dict
-from ipgsim.sim import Episode
+from ipgsim.scenarios import schema
+from ipgsim.scenarios.schema import scenario_from_dict
+from ipgsim.sim.loop import Episode
+from ipgsim.sim.outcome import OutcomeRules
+from ipgsim.storage import run_folder
 
 N_STEPS, HORIZON = 12, 5
 
@@ -104,9 +106,9 @@ def _bits_equal(a, b) -> bool:
 
 def test_trajectory_columns_and_dtypes(tmp_path: Path) -> None:
     ep = synthetic_episode()
-    p = io.write_trajectories(ep, tmp_path / "t.parquet", method="mix", seed=7)
+    p = run_folder.write_trajectories(ep, tmp_path / "t.parquet", method="mix", seed=7)
     table = pq.read_table(p)
-    assert table.schema.equals(io.TRAJECTORY_SCHEMA)
+    assert table.schema.equals(run_folder.TRAJECTORY_SCHEMA)
     assert table.column_names == [
         "scenario", "method", "seed", "step", "t", "agent", "planner",
         "x", "y", "theta", "v", "accel", "yaw_rate",
@@ -135,7 +137,7 @@ def test_trajectory_columns_and_dtypes(tmp_path: Path) -> None:
 
 
 def test_seed_is_null_when_not_given(tmp_path: Path) -> None:
-    p = io.write_trajectories(synthetic_episode(), tmp_path / "t.parquet")
+    p = run_folder.write_trajectories(synthetic_episode(), tmp_path / "t.parquet")
     table = pq.read_table(p)
     assert table.column("seed").null_count == table.num_rows
     assert set(table.column("method").to_pylist()) == {"ipg+vanilla"}
@@ -144,11 +146,11 @@ def test_seed_is_null_when_not_given(tmp_path: Path) -> None:
 def test_load_run_round_trips_exactly(tmp_path: Path) -> None:
     ep = synthetic_episode()
     ep.info["note"] = "hello"
-    files = io.write_run(ep, tmp_path / "run", method="ipg+vanilla", seed=3)
+    files = run_folder.write_run(ep, tmp_path / "run", method="ipg+vanilla", seed=3)
     assert {p.name for p in files.values()} == {
         "trajectories.parquet", "plans.npz", "eth_ucy.txt", "scenario.yaml", "summary.json",
     }  # fmt: skip
-    back = io.load_run(tmp_path / "run")
+    back = run_folder.load_run(tmp_path / "run")
     for f in dataclasses.fields(Episode):
         a, b = getattr(ep, f.name), getattr(back, f.name)
         if isinstance(a, np.ndarray):
@@ -160,7 +162,7 @@ def test_load_run_round_trips_exactly(tmp_path: Path) -> None:
     assert back.info["note"] == "hello"
     assert back.outcome() == ep.outcome()
     # a second write of the loaded run gives the same bytes
-    io.write_run(back, tmp_path / "again")
+    run_folder.write_run(back, tmp_path / "again")
     for name in ("trajectories.parquet", "eth_ucy.txt", "scenario.yaml"):
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
 
@@ -206,48 +208,48 @@ def test_load_run_refuses_a_damaged_folder(tmp_path: Path, how: str, says: str) 
     """A run folder whose files are damaged or disagree is refused in one line naming the
     folder and the file, never read back as a shorter or NaN-filled run."""
     run = tmp_path / "run"
-    io.write_run(synthetic_episode(), run, method="ipg")
+    run_folder.write_run(synthetic_episode(), run, method="ipg")
     _damage(run, how)
-    with pytest.raises(io.RunFolderError) as e:
-        io.load_run(run)
+    with pytest.raises(run_folder.RunFolderError) as e:
+        run_folder.load_run(run)
     msg = str(e.value)
     assert says in msg and str(run) in msg and "\n" not in msg, msg
 
 
 def test_load_run_refuses_what_is_not_a_run_folder(tmp_path: Path) -> None:
-    with pytest.raises(io.RunFolderError, match="no such run folder"):
-        io.load_run(tmp_path / "missing")
+    with pytest.raises(run_folder.RunFolderError, match="no such run folder"):
+        run_folder.load_run(tmp_path / "missing")
     (tmp_path / "f.txt").write_text("x")
-    with pytest.raises(io.RunFolderError, match="f.txt is a file, not a run folder"):
-        io.load_run(tmp_path / "f.txt")
-    with pytest.raises(io.RunFolderError, match="no summary.json"):
-        io.load_run(tmp_path)
+    with pytest.raises(run_folder.RunFolderError, match="f.txt is a file, not a run folder"):
+        run_folder.load_run(tmp_path / "f.txt")
+    with pytest.raises(run_folder.RunFolderError, match="no summary.json"):
+        run_folder.load_run(tmp_path)
 
 
 def test_plans_npz_documented_arrays(tmp_path: Path) -> None:
     ep = synthetic_episode()
-    io.write_plans(ep, tmp_path / "plans.npz")
+    run_folder.write_plans(ep, tmp_path / "plans.npz")
     with np.load(tmp_path / "plans.npz", allow_pickle=False) as z:
         assert z["plans"].shape == (N_STEPS, 2, HORIZON + 1, 4)
         assert z["predictions"].shape == (N_STEPS, 2, 2, HORIZON + 1, 4)
         assert z["visible"].dtype == bool and z["visible"].shape == (N_STEPS, 2, 2)
         assert z["iterations"].dtype == np.int32
-        for name in io.STAT_ARRAYS:
+        for name in run_folder.STAT_ARRAYS:
             assert z[name].shape == (N_STEPS, 2)
         assert np.isnan(z["predictions"][4, 1, 0]).all()
 
 
 def test_round_trip_without_plans(tmp_path: Path) -> None:
     ep = synthetic_episode(record_plans=False)
-    io.write_run(ep, tmp_path)
-    back = io.load_run(tmp_path)
+    run_folder.write_run(ep, tmp_path)
+    back = run_folder.load_run(tmp_path)
     assert back.plans is None and back.predictions is None
     assert _bits_equal(back.states, ep.states)
 
 
 def test_eth_ucy_parses_back_to_states(tmp_path: Path) -> None:
     ep = synthetic_episode()
-    p = io.write_eth_ucy(ep, tmp_path / "eth.txt")
+    p = run_folder.write_eth_ucy(ep, tmp_path / "eth.txt")
     lines = p.read_text().splitlines()
     assert len(lines) == (N_STEPS + 1) * 2
     assert all(len(line.split("\t")) == 4 for line in lines)
@@ -257,12 +259,12 @@ def test_eth_ucy_parses_back_to_states(tmp_path: Path) -> None:
     assert (frame == np.repeat(np.arange(N_STEPS + 1), 2)).all()
     assert (track == np.tile([0, 1], N_STEPS + 1)).all()
     assert np.array_equal(a[:, 2:].reshape(N_STEPS + 1, 2, 2), ep.states[..., :2])
-    assert np.array_equal(io.read_eth_ucy(p), ep.states[..., :2])
+    assert np.array_equal(run_folder.read_eth_ucy(p), ep.states[..., :2])
 
 
 def test_summary_contents(tmp_path: Path) -> None:
     ep = synthetic_episode()
-    p = io.write_summary(ep, tmp_path / "summary.json", seed=5)
+    p = run_folder.write_summary(ep, tmp_path / "summary.json", seed=5)
     text = p.read_text()
     s = json.loads(text)
     assert "NaN" not in text and "Infinity" not in text  # strict JSON
@@ -291,12 +293,12 @@ def test_summary_contents(tmp_path: Path) -> None:
 def test_atomic_writes_leave_nothing_behind_on_failure(tmp_path: Path) -> None:
     target = tmp_path / "x.json"
     target.write_text("old")
-    with pytest.raises(RuntimeError), io.atomic_path(target) as tmp:
+    with pytest.raises(RuntimeError), run_folder.atomic_path(target) as tmp:
         tmp.write_text("partial")
         raise RuntimeError("boom")
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
-    io.write_run(synthetic_episode(), tmp_path / "run")
+    run_folder.write_run(synthetic_episode(), tmp_path / "run")
     assert not [p for p in (tmp_path / "run").iterdir() if p.name.startswith(".")]
 
 
@@ -334,11 +336,11 @@ def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
     import yaml
 
     from ipgsim import cli
-    from ipgsim.scenarios import load_scenario
+    from ipgsim.scenarios.schema import load_scenario
 
     sc = dataclasses.replace(load_scenario("narrow_way"), name="tiny", time_limit=0.5)
     path = tmp_path / "tiny.yaml"
-    path.write_text(yaml.safe_dump(io.scenario_to_dict(sc)))
+    path.write_text(yaml.safe_dump(schema.scenario_to_dict(sc)))
     out = tmp_path / "out"
     monkeypatch.setattr(cli, "_setup", lambda: None)
     monkeypatch.setattr(sys, "argv", ["ipgsim", "run", str(path), "--seed", "4", "--out", str(out)])
@@ -349,7 +351,7 @@ def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
         "snapshot.png", "animation.gif", "animation.mp4",
     }  # fmt: skip
     assert names == set(cli.RUN_FILES)  # what --force replaces is what a run writes
-    ep = io.load_run(out)
+    ep = run_folder.load_run(out)
     assert ep.info["seed"] == 4 and ep.info["method"] == "ipg"
     assert ep.n_steps == 5
     assert ep.scenario == sc
@@ -364,7 +366,7 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
     import json
 
     from ipgsim import cli
-    from ipgsim.scenarios import load_scenario
+    from ipgsim.scenarios.schema import load_scenario
 
     base = load_scenario("narrow_way")
     out = tmp_path / "sw"
@@ -382,7 +384,7 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
     assert [r["value"] for r in runs["runs"]] == [0.8, 2.0] and runs["agent"] == 1
     eps = {}
     for v in (0.8, 2.0):
-        ep = io.load_run(out / f"s={v:g}")
+        ep = run_folder.load_run(out / f"s={v:g}")
         want = dataclasses.replace(
             base.agents[1], params=dataclasses.replace(base.agents[1].params, safety=v)
         )
@@ -413,7 +415,7 @@ def test_cli_sweep_of_q_and_d(tmp_path, monkeypatch, param, values, want):
     import json
 
     from ipgsim import cli
-    from ipgsim.scenarios import load_scenario
+    from ipgsim.scenarios.schema import load_scenario
 
     base = load_scenario("narrow_way")
     out = tmp_path / param
@@ -425,7 +427,7 @@ def test_cli_sweep_of_q_and_d(tmp_path, monkeypatch, param, values, want):
     vals = [float(v) for v in values.split(",")]
     assert [r["value"] for r in runs["runs"]] == vals and runs["agent"] == 0
     for v in vals:
-        ep = io.load_run(out / f"{param}={v:g}")
+        ep = run_folder.load_run(out / f"{param}={v:g}")
         a0 = base.agents[0]
         changed = dataclasses.replace(a0, params=want(a0.params, v))
         assert ep.scenario == dataclasses.replace(
@@ -442,7 +444,7 @@ def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, ca
     import numpy as np
 
     from ipgsim import cli
-    from ipgsim.planners import PlannerConfig
+    from ipgsim.planning.planners import PlannerConfig
 
     for command in (cli.run_cmd, cli.generate):
         params = inspect.signature(command).parameters
@@ -456,7 +458,7 @@ def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, ca
     argv = ["ipgsim", "run", "open_area", "--neighbors", "1", "--time-limit", "0.3"]
     monkeypatch.setattr(sys, "argv", [*argv, "--no-animation", "--out", str(out)])
     cli.main()
-    ep = io.load_run(out)
+    ep = run_folder.load_run(out)
     assert ep.info["planner"] == {"neighbors": 1, "obstacle_agents": 0, "row_solves": "auto"}
     predicted = np.isfinite(ep.predictions[..., 0]).all(axis=-1)  # (K, N, N)
     assert (ep.visible[0] | np.eye(3, dtype=bool)).all()  # the limit binds at the start
@@ -473,7 +475,7 @@ def test_a_policys_agents_are_labelled_last_in_the_scenarios_order():
     someone come in the scenario's order (its method label), then ``external``."""
     from types import SimpleNamespace
 
-    from ipgsim.io import _drivers_label
+    from ipgsim.storage.run_folder import _drivers_label
 
     def label(planners, yours):
         sc = SimpleNamespace(planners=planners, n_agents=len(planners))
@@ -526,7 +528,7 @@ def test_summary_of_a_collision_with_a_post(tmp_path: Path) -> None:
     states = ep.states.copy()
     states[4, 0] = [2.0, 1.1, 0.0, 0.2]
     ep = dataclasses.replace(ep, states=states)
-    s = json.loads(io.write_summary(ep, tmp_path / "summary.json").read_text())
+    s = json.loads(run_folder.write_summary(ep, tmp_path / "summary.json").read_text())
     o = s["outcome"]
     assert o["status"] == "collision" and o["reason"] is None
     assert o["collision"]["step"] == 4 and o["collision"]["time"] == pytest.approx(0.4)
@@ -573,9 +575,9 @@ def test_a_scenario_built_from_numpy_values_is_the_literal_one(tmp_path):
     """NumPy numbers and arrays (a sampler's draws) in a scenario built in Python become
     plain Python numbers and tuples: the scenario equals and hashes like the one written
     with literals, and its run writes and reads back (YAML cannot hold NumPy scalars)."""
-    from ipgsim.agents import AgentParams
-    from ipgsim.scenarios import AgentSpec, Scenario
-    from ipgsim.world import Circle, World
+    from ipgsim.core.agents import AgentParams
+    from ipgsim.core.world import Circle, World
+    from ipgsim.scenarios.model import AgentSpec, Scenario
 
     def build(f, arr):
         return Scenario(
@@ -596,11 +598,11 @@ def test_a_scenario_built_from_numpy_values_is_the_literal_one(tmp_path):
     assert build(np.array, np.array) == literal  # 0-d arrays too
     assert type(sc.horizon) is int and type(sc.world.circles[0].radius) is float
     assert all(type(v) is float for a in sc.agents for v in a.start)
-    from ipgsim.sim import run
+    from ipgsim.sim.loop import run
 
     ep = run(sc)
-    io.write_run(ep, tmp_path / "r")
-    assert io.load_run(tmp_path / "r").scenario == sc
+    run_folder.write_run(ep, tmp_path / "r")
+    assert run_folder.load_run(tmp_path / "r").scenario == sc
 
 
 def test_write_run_is_all_or_nothing(tmp_path, monkeypatch):
@@ -611,18 +613,18 @@ def test_write_run_is_all_or_nothing(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(io, "write_summary", boom)
+    monkeypatch.setattr(run_folder, "write_summary", boom)
     with pytest.raises(RuntimeError):
-        io.write_run(ep, tmp_path / "new" / "run")
+        run_folder.write_run(ep, tmp_path / "new" / "run")
     assert not (tmp_path / "new").exists()
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("keep")
     with pytest.raises(RuntimeError):
-        io.write_run(ep, mine)
+        run_folder.write_run(ep, mine)
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
     monkeypatch.undo()
-    paths = io.write_run(ep, mine)
+    paths = run_folder.write_run(ep, mine)
     assert sorted(p.name for p in mine.iterdir()) == sorted(
         ["notes.txt", *(p.name for p in paths.values())]
     )
@@ -637,7 +639,7 @@ def test_write_run_refuses_a_bad_label_or_seed_before_writing(tmp_path):
         ({"method": 5}, TypeError, "method must be text"),
     ):
         with pytest.raises(err, match=message):
-            io.write_run(ep, tmp_path / "r", **kw)
+            run_folder.write_run(ep, tmp_path / "r", **kw)
         assert not (tmp_path / "r").exists()
-    io.write_run(ep, tmp_path / "r", seed=np.int64(7), method="mine")
-    assert io.load_run(tmp_path / "r").info["seed"] == 7
+    run_folder.write_run(ep, tmp_path / "r", seed=np.int64(7), method="mine")
+    assert run_folder.load_run(tmp_path / "r").info["seed"] == 7

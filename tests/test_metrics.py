@@ -5,19 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from ipgsim.agents import AgentParams
-from ipgsim.metrics import (
-    OutcomeRules,
-    collision_at,
-    min_clearance,
-    obstacle_clearance,
-    outcome,
-    path_length,
-    polygon_sdf_np,
-    wilson_interval,
-)
-from ipgsim.scenarios import AgentSpec, Scenario
-from ipgsim.world import Circle, Polygon, World
+from ipgsim.analysis.metrics import min_clearance, obstacle_clearance, path_length, wilson_interval
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import Circle, Polygon, World, polygon_sdf_np
+from ipgsim.scenarios.model import AgentSpec, Scenario
+from ipgsim.sim.outcome import OutcomeRules, collision_at, outcome
 
 
 def scenario(goals, world=None):
@@ -128,7 +120,7 @@ def test_obstacle_clearance_by_hand():
 def test_path_jerk_by_hand():
     """Third differences are exact on a cubic: p(t) = c t^3 / 6 has jerk c everywhere; a
     straight line at constant speed, and a standing agent, have none."""
-    from ipgsim.metrics import path_jerk
+    from ipgsim.analysis.metrics import path_jerk
 
     ts, c = 0.1, np.array([0.6, -0.8])  # |c| = 1 m/s^3
     t = np.arange(12)[:, None] * ts
@@ -145,7 +137,7 @@ def test_personal_space_time_by_hand():
     """Agents 0 and 1 (radius 0.2 m) close in from a 1.0 m gap between their edges to 0.2 m,
     0.1 m per step; agent 2 stays far away. The gaps under 0.45 m are 0.4, 0.3 and 0.2 m:
     3 steps of 0.1 s for both, none for agent 2."""
-    from ipgsim.metrics import PERSONAL_SPACE, personal_space_time
+    from ipgsim.analysis.metrics import PERSONAL_SPACE, personal_space_time
 
     assert PERSONAL_SPACE == 0.45
     states = np.zeros((9, 3, 4))

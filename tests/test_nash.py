@@ -28,10 +28,10 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from ipgsim.agents import AgentParams
-from ipgsim.game import GameOptions, centralized_game, imagined_game, solve_game
-from ipgsim.ilqr import SolverConfig
-from ipgsim.world import World
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import World
+from ipgsim.game.potential import GameOptions, centralized_game, imagined_game, solve_game
+from ipgsim.solver.ilqr import SolverConfig
 
 TS = 0.1
 T = 40

@@ -18,12 +18,12 @@ import math
 import numpy as np
 import pytest
 
-from ipgsim.agents import AgentParams
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import Circle, World
 from ipgsim.env import ENV_CONFIG
-from ipgsim.metrics import OutcomeRules, collision_at, goal_distances, outcome
-from ipgsim.scenarios import AgentSpec, Scenario
-from ipgsim.sim import SimConfig
-from ipgsim.world import Circle, World
+from ipgsim.scenarios.model import AgentSpec, Scenario
+from ipgsim.sim.loop import SimConfig
+from ipgsim.sim.outcome import OutcomeRules, collision_at, goal_distances, outcome
 
 RADIUS = 0.4
 

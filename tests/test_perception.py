@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ipgsim  # noqa: F401  (float64)
-from ipgsim.perception import (
+from ipgsim.core.perception import (
     PerceptionConfig,
     line_of_sight_blocked,
     occluded,
@@ -15,7 +15,7 @@ from ipgsim.perception import (
     tangent_points,
     visibility,
 )
-from ipgsim.world import Circle, Polygon, World
+from ipgsim.core.world import Circle, Polygon, World
 
 WALL = World((-10, -10, 10, 10), polygons=(Polygon.rectangle(-0.5, -3, 0.5, 3),))
 POST = World((-10, -10, 10, 10), circles=(Circle((0.0, 0.0), 1.0),))

@@ -4,7 +4,7 @@
   Every array shape compiles the solvers anew (tens of seconds), so the shapes are fixed: two
   IPG agents, horizon 40, two circles (the narrow way's shapes, which other tests compile
   too); only values vary.
-* Collision, success and outcome detection (:mod:`ipgsim.metrics`) agree with a brute-force
+* Collision, success and outcome detection (:mod:`ipgsim.sim.outcome`) agree with a brute-force
   check written here from the definitions, on random states (no simulator).
 """
 
@@ -16,18 +16,13 @@ import numpy as np
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
-from ipgsim.agents import AgentParams
-from ipgsim.metrics import (
-    OutcomeRules,
-    collision_at,
-    first_collision,
-    is_success,
-    min_clearance,
-    outcome,
-)
-from ipgsim.scenarios import AgentSpec, Scenario, scenario_from_dict, scenario_problems
-from ipgsim.sim import run
-from ipgsim.world import Circle, Polygon, World
+from ipgsim.analysis.metrics import min_clearance
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import Circle, Polygon, World
+from ipgsim.scenarios.model import AgentSpec, Scenario
+from ipgsim.scenarios.schema import scenario_from_dict, scenario_problems
+from ipgsim.sim.loop import run
+from ipgsim.sim.outcome import OutcomeRules, collision_at, first_collision, is_success, outcome
 
 # ---------------------------------------------------------------------------------------------
 # Random valid scenarios through the simulator

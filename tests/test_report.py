@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ipgsim import cli, experiments, report
-from ipgsim.scenarios import paper_cases
+from ipgsim import cli, report
+from ipgsim.analysis import experiments
+from ipgsim.scenarios.paper import paper_cases
 
 
 def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from ipgsim import cli
-from ipgsim.planners import PlannerConfig, row_mode
+from ipgsim.planning.planners import PlannerConfig, row_mode
 
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 BENCH = [
@@ -169,7 +169,7 @@ def test_resume_refuses_foreign_or_damaged_logs(monkeypatch, capsys, tmp_path):
     assert len(err.splitlines()) == 1
     # a log of this ipgsim, but under another planner default (plan_tol 0.15 m, before
     # 2026-12-18): refused naming the field, although every CLI option is the same
-    from ipgsim.planners import PlannerConfig
+    from ipgsim.planning.planners import PlannerConfig
 
     header = {**cli._planner_settings(PlannerConfig()), "planner.plan_tol": 0.15}
     log.write_text(json.dumps({"bench_settings": header}) + "\n")

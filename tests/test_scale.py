@@ -10,12 +10,12 @@ import jax
 import numpy as np
 import pytest
 
-from ipgsim.batched import run_lockstep
-from ipgsim.families import get_family
-from ipgsim.metrics import overlaps
-from ipgsim.planners import IPGPlanner, PlannerConfig, StepContext, make_planners
-from ipgsim.scenarios import load_scenario
-from ipgsim.sim import SimConfig, run
+from ipgsim.planning.planners import IPGPlanner, PlannerConfig, StepContext, make_planners
+from ipgsim.scenarios.families import get_family
+from ipgsim.scenarios.schema import load_scenario
+from ipgsim.sim.lockstep import run_lockstep
+from ipgsim.sim.loop import SimConfig, run
+from ipgsim.sim.outcome import overlaps
 
 # ---------------------------------------------------------------------------------------------
 # (b) lockstep == loop
@@ -24,7 +24,7 @@ from ipgsim.sim import SimConfig, run
 def test_lockstep_equals_sim_run_case_by_case():
     """Three narrow-way family cases stepped together give the episodes ``sim.run`` gives one
     at a time: equal outcomes and step counts, states within 1e-6 m (the claim of
-    :mod:`ipgsim.batched`). 2 s each keeps the test short; every step is compared. Solver
+    :mod:`ipgsim.sim.lockstep`). 2 s each keeps the test short; every step is compared. Solver
     iteration counts may differ by a few where a row ends near its tolerance (measured), so
     they are not compared (measured state differences: up to 1.7e-8 m)."""
     fam = get_family("narrow_way")
@@ -71,7 +71,7 @@ def test_row_after_row_solves_take_a_budget_per_row():
     """Solved row after row, each row can have its own iteration budget (a rescue gives its
     padding rows 0): a row with budget 0 takes only the one iteration the solver's loop
     always takes, and the others come out bit for bit as under the shared scalar budget."""
-    from ipgsim import planners
+    from ipgsim.planning import planners
 
     sc = load_scenario("narrow_way").with_method("vanilla")  # two single-agent rows
     cfg = PlannerConfig()
@@ -94,7 +94,7 @@ def test_row_solves_default_auto_maps_two_or_more_rows_on_cpu_and_is_checked():
     and always on an accelerator; the explicit modes are taken as given."""
     import jax
 
-    from ipgsim.planners import AUTO_MAP_MIN_ROWS, row_mode
+    from ipgsim.planning.planners import AUTO_MAP_MIN_ROWS, row_mode
 
     assert PlannerConfig().row_solves == "auto"
     assert AUTO_MAP_MIN_ROWS == 2
@@ -116,7 +116,7 @@ def test_auto_solves_rows_one_after_another_and_a_single_game_vectorised(monkeyp
     step's solver)."""
     import jax
 
-    from ipgsim import planners
+    from ipgsim.planning import planners
 
     if jax.default_backend() != "cpu":
         pytest.skip("auto is vmap on an accelerator")
@@ -155,7 +155,7 @@ def test_ipg_game_size_is_bounded_by_max_neighbors():
     assert planner.n_slots == cfg.max_neighbors + 1
     assert planner.init_memory().U.shape == (8, sc.horizon, 2 * planner.n_slots)
     vis = np.ones((8, 8), bool)
-    slots = planner._slots(StepContext(0, sc.starts, vis))
+    slots = planner.game_slots(StepContext(0, sc.starts, vis))
     assert slots.shape == (8, 5)
     p = sc.starts[:, :2]
     for ego, row in enumerate(slots):
@@ -243,7 +243,7 @@ def test_sixteen_agent_circle_swap_full_run():
 def _three_lanes():
     """Ego 0 drives east on y = 0; agent 1 drives beside it 1.2 m to the north (its nearest
     agent); agent 2, 4.5 m ahead and 0.3 m to the south, drives west."""
-    from ipgsim.scenarios import scenario_from_dict
+    from ipgsim.scenarios.schema import scenario_from_dict
 
     return scenario_from_dict(
         {
@@ -268,8 +268,8 @@ def test_agents_beyond_the_neighbour_limit_are_moving_obstacles_of_the_ego():
     straight through it (measured: the bodies overlap by 0.48 m on the horizon)."""
     from dataclasses import replace
 
-    from ipgsim.dynamics import constant_velocity
-    from ipgsim.planners import _gather_slots
+    from ipgsim.core.dynamics import constant_velocity
+    from ipgsim.planning.planners import gather_slots
 
     sc = _three_lanes()
     T = sc.horizon
@@ -280,10 +280,10 @@ def test_agents_beyond_the_neighbour_limit_are_moving_obstacles_of_the_ego():
         cfg = replace(PlannerConfig(), max_neighbors=1, max_obstacle_agents=m)
         (planner,) = make_planners(sc, cfg)
         ctx = StepContext(0, sc.starts, np.ones((3, 3), bool))
-        slots = planner._slots(ctx)
+        slots = planner.game_slots(ctx)
         assert slots[0].tolist() == [0, 1]
         ext = planner.externals(ctx, slots)
-        p = _gather_slots(planner.full, planner.pair_d, planner.pair_w, slots, *ext)
+        p = gather_slots(planner.full, planner.pair_d, planner.pair_w, slots, *ext)
         if mode == "predict":
             assert ext.idx[0].tolist() == [2] and ext.seen[0].tolist() == [1.0]
             np.testing.assert_allclose(ext.traj[0, :, 0], cv[:, 2], atol=1e-12)
@@ -312,7 +312,7 @@ def test_obstacle_agents_are_the_nearest_seen_outside_the_game_and_reset_multipl
     fresh multipliers (they belong to the old constraint), the other rows keep theirs."""
     from dataclasses import replace
 
-    from ipgsim.planners import _follow_slots
+    from ipgsim.planning.planners import follow_slots
 
     sc = load_scenario("circle_swap_8")
     (planner,) = make_planners(sc, replace(PlannerConfig(), max_obstacle_agents=1))
@@ -322,7 +322,7 @@ def test_obstacle_agents_are_the_nearest_seen_outside_the_game_and_reset_multipl
     states = sc.starts.copy()
     states[4, :2] = states[0, :2] * 0.2  # ... which is now the nearest agent outside its game
     ctx = StepContext(3, states, vis)
-    slots = planner._slots(ctx)
+    slots = planner.game_slots(ctx)
     ext = planner.externals(ctx, slots)
     p = states[:, :2]
     for r, ego in enumerate(planner.egos):
@@ -336,9 +336,9 @@ def test_obstacle_agents_are_the_nearest_seen_outside_the_game_and_reset_multipl
     memory = memory._replace(slots=np.concatenate([slots, ext.idx], axis=1))
     moved = ext.idx.copy()
     moved[2, 0] = [j for j in range(8) if j not in slots[2] and j != ext.idx[2, 0]][0]
-    kept = _follow_slots(memory, slots, moved)
+    kept = follow_slots(memory, slots, moved)
     assert np.asarray(kept.dual_ok).tolist() == [r != 2 for r in range(8)]
-    assert _follow_slots(memory, slots, ext.idx) is memory
+    assert follow_slots(memory, slots, ext.idx) is memory
 
 
 def test_lockstep_with_obstacle_agents_equals_sim_run():
@@ -348,7 +348,7 @@ def test_lockstep_with_obstacle_agents_equals_sim_run():
     steps: crowd solves stop unconverged at the iteration cap, and rounding differences
     between batch shapes grow fast there, with or without obstacle agents; measured on
     these cases: < 1e-9 m over 3 steps, up to 1.6e-2 m at step 4 without them.)"""
-    from ipgsim.families import circle_swap
+    from ipgsim.scenarios.families import circle_swap
 
     cases = [circle_swap(7, np.random.default_rng(k), name=f"cs7_{k}") for k in (3, 4)]
     config = SimConfig(max_time=0.2, planner=PlannerConfig(max_obstacle_agents=2))
@@ -374,8 +374,8 @@ def test_each_egos_bounded_game_holds_what_it_imagines_by_hand():
     pairs with the ego keep s_ego/2 + r_other, pairs of two others s_ego/2 + max(r_j, r_k)."""
     from dataclasses import replace
 
-    from ipgsim.families import circle_swap
-    from ipgsim.planners import _gather_slots
+    from ipgsim.planning.planners import gather_slots
+    from ipgsim.scenarios.families import circle_swap
 
     base = circle_swap(8, np.random.default_rng(1))
     agents = tuple(
@@ -387,8 +387,8 @@ def test_each_egos_bounded_game_holds_what_it_imagines_by_hand():
     assert len({p.safety for p in params}) > 1 and len({p.radius for p in params}) == 8
     (planner,) = make_planners(sc, PlannerConfig())  # max_neighbors 4: games of 5
     ctx = StepContext(0, sc.starts, np.ones((8, 8), bool))
-    slots = planner._slots(ctx)
-    p = _gather_slots(
+    slots = planner.game_slots(ctx)
+    p = gather_slots(
         planner.full, planner.pair_d, planner.pair_w, slots, *planner.externals(ctx, slots)
     )
     a, b = np.triu_indices(5, 1)
@@ -422,8 +422,8 @@ def test_the_estimator_and_the_terminal_mode_reach_the_planners_games():
     goal equality, where the default (``"constraint"``) has the equality and no cost."""
     from dataclasses import replace
 
-    from ipgsim.families import circle_swap
-    from ipgsim.planners import _gather_slots
+    from ipgsim.planning.planners import gather_slots
+    from ipgsim.scenarios.families import circle_swap
 
     base = circle_swap(4, np.random.default_rng(2))
     agents = tuple(
@@ -442,8 +442,8 @@ def test_the_estimator_and_the_terminal_mode_reach_the_planners_games():
 
     def games(cfg):
         (planner,) = make_planners(sc, cfg)
-        slots = planner._slots(ctx)
-        p = _gather_slots(
+        slots = planner.game_slots(ctx)
+        p = gather_slots(
             planner.full, planner.pair_d, planner.pair_w, slots, *planner.externals(ctx, slots)
         )
         return planner, slots, p
@@ -478,7 +478,7 @@ def test_warm_starts_follow_their_agents_to_new_slots():
     belong to the old constraints); row 1 keeps its layout, controls and multipliers."""
     import jax.numpy as jnp
 
-    from ipgsim.planners import Memory, _follow_slots
+    from ipgsim.planning.planners import Memory, follow_slots
 
     T, S = 3, 3
     U = np.zeros((2, T, 2 * S))
@@ -495,7 +495,7 @@ def test_warm_starts_follow_their_agents_to_new_slots():
         dual_ok=jnp.asarray([True, True]),
         slots=np.array([[0, 1, 2], [1, 0, 2]]),
     )
-    new = _follow_slots(mem, np.array([[0, 2, 3], [1, 0, 2]]))
+    new = follow_slots(mem, np.array([[0, 2, 3], [1, 0, 2]]))
     Un = np.asarray(new.U).reshape(2, T, S, 2)
     np.testing.assert_array_equal(Un[0, :, 0], 1.0)  # agent 0 stays in slot 0
     np.testing.assert_array_equal(Un[0, :, 1], 3.0)  # agent 2 came from slot 2
@@ -503,13 +503,13 @@ def test_warm_starts_follow_their_agents_to_new_slots():
     np.testing.assert_array_equal(Un[1], U[1].reshape(T, S, 2))
     assert np.asarray(new.dual_ok).tolist() == [False, True]
     assert new.slots.tolist() == [[0, 2, 3], [1, 0, 2]]
-    assert _follow_slots(new, new.slots) is new  # the same layout: nothing to do
+    assert follow_slots(new, new.slots) is new  # the same layout: nothing to do
 
 
 def test_engine_auto_picks_lockstep_only_on_an_accelerator_for_big_enough_shards():
     """``--engine auto`` (README: lockstep loses on CPU at every batch size measured)."""
-    from ipgsim.batched import AUTO_MIN_EPISODES, choose_engine
-    from ipgsim.dataset import spec_from_options
+    from ipgsim.sim.lockstep import AUTO_MIN_EPISODES, choose_engine
+    from ipgsim.storage.dataset import spec_from_options
 
     assert AUTO_MIN_EPISODES == 4
     assert [choose_engine(b, "cpu") for b in (1, 4, 64)] == ["loop"] * 3

@@ -9,15 +9,9 @@ import pytest
 import yaml
 
 from ipgsim import scenarios
-from ipgsim.scenarios import (
-    NarrowWaySampler,
-    ScenarioError,
-    builtin_names,
-    load_scenario,
-    paper_cases,
-    random_narrow_way,
-    scenario_from_dict,
-)
+from ipgsim.scenarios.model import ScenarioError
+from ipgsim.scenarios.paper import NarrowWaySampler, paper_cases, random_narrow_way
+from ipgsim.scenarios.schema import builtin_names, load_scenario, scenario_from_dict
 
 
 def test_builtins_load():

@@ -1,4 +1,4 @@
-"""Traces stored on disk (:mod:`ipgsim.tracecache`): loaded instead of traced, the same
+"""Traces stored on disk (:mod:`ipgsim.planning.tracecache`): loaded instead of traced, the same
 results bit for bit, and every file problem falls back to tracing."""
 
 from __future__ import annotations
@@ -9,10 +9,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ipgsim import ilqr, planners, tracecache
-from ipgsim.families import get_family
-from ipgsim.sim import SimConfig, run
-from ipgsim.tracecache import DiskJit
+from ipgsim.planning import planners, tracecache
+from ipgsim.planning.tracecache import DiskJit
+from ipgsim.scenarios.families import get_family
+from ipgsim.sim.loop import SimConfig, run
+from ipgsim.solver import ilqr
 
 
 def _counted(calls: list):
@@ -102,8 +103,8 @@ def test_weak_typed_results_are_not_stored(tmp_path):
 _NEW_PROCESS = """
 import sys
 import jax.numpy as jnp, numpy as np
-from ipgsim import ilqr
-from ipgsim.tracecache import DiskJit
+from ipgsim.solver import ilqr
+from ipgsim.planning.tracecache import DiskJit
 calls = []
 def f(d, x):
     calls.append(1)
@@ -193,19 +194,23 @@ def test_another_source_traces_again_under_a_new_file(tmp_path, monkeypatch):
 
 
 def test_the_source_digest_covers_every_module(tmp_path, monkeypatch):
-    """The digest reads every ``*.py`` of the package: one changed byte in any module, or a
-    new module, changes it."""
+    """The digest reads every ``*.py`` of the package, its subpackages included: one changed
+    byte in any module, or a new module, changes it."""
     import shutil
     from pathlib import Path
 
     pkg = tmp_path / "ipgsim"
     real = tracecache._source_digest()  # the package's source now
-    shutil.copytree(Path(tracecache.__file__).parent, pkg, ignore=shutil.ignore_patterns("data"))
-    monkeypatch.setattr(tracecache, "__file__", str(pkg / "tracecache.py"))
+    shutil.copytree(
+        Path(tracecache.__file__).parents[1],
+        pkg,
+        ignore=shutil.ignore_patterns("data", "__pycache__"),
+    )
+    monkeypatch.setattr(tracecache, "__file__", str(pkg / "planning" / "tracecache.py"))
     before = tracecache._source_digest()
     assert before == real  # the copy digests as the package does
-    p = pkg / "costs.py"
+    p = pkg / "core" / "costs.py"
     p.write_text(p.read_text() + "\n# edited\n")
     edited = tracecache._source_digest()
-    (pkg / "extra.py").write_text("x = 1\n")
+    (pkg / "sim" / "extra.py").write_text("x = 1\n")
     assert len({before, edited, tracecache._source_digest()}) == 3

@@ -16,7 +16,8 @@ import pytest
 import yaml
 
 from ipgsim import cli, scenarios
-from ipgsim.scenarios import ScenarioError, load_scenario, scenario_problems
+from ipgsim.scenarios.model import ScenarioError
+from ipgsim.scenarios.schema import load_scenario, scenario_problems
 
 ROOT = Path(__file__).resolve().parent.parent
 IPGSIM = Path(sys.executable).with_name("ipgsim")
@@ -1108,7 +1109,7 @@ def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tm
     """Ctrl-C (or a kill) during ``generate`` ends with where the finished shards are and
     that --resume completes them, as bench says of its runs; before the first shard, that
     none was finished (and none is kept)."""
-    from ipgsim import dataset
+    from ipgsim.storage import dataset
 
     def interrupted_after(shards: int):
         def generate(*args, on_start, on_shard, **kwargs):
@@ -1135,7 +1136,7 @@ def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tm
 def test_an_interrupted_bench_says_whether_it_kept_any_run(monkeypatch, capsys, tmp_path):
     """Ctrl-C before bench's first run is written: no run is kept (the runs log holds only
     its settings); after one: where they are and that --resume continues."""
-    from ipgsim import experiments
+    from ipgsim.analysis import experiments
 
     real = experiments.run_case
 
@@ -1162,7 +1163,7 @@ def test_an_interrupted_bench_says_whether_it_kept_any_run(monkeypatch, capsys, 
 def test_planner_options_that_no_agent_of_the_run_reads_get_a_note(capsys):
     """``--neighbors`` / ``--obstacle-agents`` shape only IPG agents' games: set for a run
     without one, they get a one-line note on stderr (the run goes on)."""
-    from ipgsim.planners import PlannerConfig
+    from ipgsim.planning.planners import PlannerConfig
 
     cli._note_ipg_only(PlannerConfig(max_neighbors=2), ["vanilla", "vanilla"])
     err = capsys.readouterr().err
@@ -1259,9 +1260,9 @@ def test_bench_on_another_family_draws_generates_cases_and_keeps_the_scenarios_p
     and the options of other families are refused with one line."""
     import json
 
-    from ipgsim import experiments
-    from ipgsim.dataset import DatasetSpec
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.analysis import experiments
+    from ipgsim.sim.loop import SimConfig, run
+    from ipgsim.storage.dataset import DatasetSpec
 
     monkeypatch.chdir(tmp_path)
     argv = ["bench", "hetero_vanilla", "--trials", "2", "--seed", "4", "--jitter", "0.1"]
@@ -1310,8 +1311,9 @@ def test_resume_names_other_cases_and_a_scenario_files_perception_counts(tmp_pat
     perception leaves the digest of the logs written before it counted (the narrow way's)."""
     import dataclasses
 
-    from ipgsim.perception import PerceptionConfig
-    from ipgsim.scenarios import load_scenario, paper_cases
+    from ipgsim.core.perception import PerceptionConfig
+    from ipgsim.scenarios.paper import paper_cases
+    from ipgsim.scenarios.schema import load_scenario
 
     log = tmp_path / "r.json.runs.jsonl"
     settings = {"scenario": "t_intersection", "case_digest": "a"}
@@ -1333,13 +1335,13 @@ def test_a_full_disk_names_the_output_being_written(monkeypatch, capsys, tmp_pat
     (exit 1, the environment's fault, not "internal error")."""
     import errno
 
-    from ipgsim import io
+    from ipgsim.storage import run_folder
 
     def full(path, text):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(io, "write_text", full)
+    monkeypatch.setattr(run_folder, "write_text", full)
     code, out, err = _main(monkeypatch, capsys, "schema", "--out", "s.json")
     assert code == 1 and err == "error: No space left on device (writing s.json)\n", err
     assert list(tmp_path.iterdir()) == []

@@ -271,12 +271,12 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
     nothing behind."""
     from matplotlib import image as mimage
 
-    from ipgsim import io
+    from ipgsim.storage import run_folder
     from test_validation import _main
 
     run = tmp_path / "run"
     ep = synthetic_episode()
-    io.write_run(ep, run, method="ipg")
+    run_folder.write_run(ep, run, method="ipg")
     code, out, _ = _main(monkeypatch, capsys, "plot", str(run))
     assert code == 0 and out.strip() == f"figure written to {run / 'plot.png'}"
     default = mimage.imread(run / "plot.png")

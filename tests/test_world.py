@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ipgsim.world import (
+from ipgsim.core.world import (
     Circle,
     Polygon,
     World,

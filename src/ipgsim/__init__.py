@@ -14,13 +14,13 @@ __version__ = "0.1.0"
 def setup(cache: str | None = None) -> None:
     """Give this process the CLI's settings; call it first, before any JAX computation.
 
-    The same as :func:`ipgsim.executors.worker_setup`: one thread in XLA's CPU pool, the
+    The same as :func:`ipgsim.runtime.process.worker_setup`: one thread in XLA's CPU pool, the
     solver's small loops compiled whole, XLA's elemental fusion emitters on jaxlib 0.10, and
     the persistent compilation cache (``cache``; default ``IPGSIM_CACHE`` or
     ``~/.cache/ipgsim/jax``). Without it a script ran about 2x slower on 2 cores (1.8-2.4x),
     compiles anew in every process, and rounds differently from the CLI in the last bits,
     which can move an outcome that is a knife edge. Idempotent; called after JAX has
     started, it warns that the XLA settings need a new process."""
-    from ipgsim.executors import worker_setup
+    from ipgsim.runtime.process import worker_setup
 
     worker_setup(cache)

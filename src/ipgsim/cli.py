@@ -192,7 +192,7 @@ def _setup() -> None:
     # The workers' settings in this process too: one XLA thread and whole-compiled solver
     # loops (faster at these sizes), and the persistent compilation cache, which makes every
     # run after the first start in seconds.
-    from ipgsim.executors import worker_setup
+    from ipgsim.runtime.process import worker_setup
 
     worker_setup()
     _logging()
@@ -293,7 +293,7 @@ def _count_or_all(text: str, option: str, minimum: int) -> int | None:
 def _planner(row_solves: str, obstacle_agents: str = "0", neighbors: str = "4"):
     """Default planner settings with ``--row-solves``, ``--obstacle-agents`` and
     ``--neighbors`` (checked)."""
-    from ipgsim.planners import ROW_SOLVES, PlannerConfig
+    from ipgsim.planning.planners import ROW_SOLVES, PlannerConfig
 
     if row_solves not in ROW_SOLVES:
         raise UsageError(f"--row-solves must be one of {', '.join(ROW_SOLVES)}, not {row_solves!r}")
@@ -308,7 +308,7 @@ def _note_ipg_only(planner, methods) -> None:
     """A note on stderr when ``--neighbors`` / ``--obstacle-agents`` were set away from their
     defaults but no agent of the run is an IPG agent, the only planner that reads them (the
     run goes on: the settings are harmless, only without effect)."""
-    from ipgsim.planners import PlannerConfig
+    from ipgsim.planning.planners import PlannerConfig
 
     default = PlannerConfig()
     given = [
@@ -421,11 +421,13 @@ def bench(
     file runs --trials cases drawn as ipgsim generate draws them (case k of --seed S is the
     same case in both)."""
     _setup()
-    from ipgsim import experiments, scenarios
-    from ipgsim.dataset import DatasetError, spec_from_options, versions
-    from ipgsim.executors import check_jobs
-    from ipgsim.metrics import steps_in
-    from ipgsim.sim import SimConfig
+    from ipgsim import scenarios
+    from ipgsim.analysis import experiments
+    from ipgsim.runtime.executors import check_jobs
+    from ipgsim.runtime.provenance import versions
+    from ipgsim.sim.loop import SimConfig
+    from ipgsim.sim.outcome import steps_in
+    from ipgsim.storage.dataset import DatasetError, spec_from_options
 
     narrow = scenario == "narrow_way"
     if cases is None:
@@ -526,7 +528,7 @@ def bench(
 
     planner = dataclasses.replace(_planner(row_solves), terminal=terminal)
     config = SimConfig(max_time=max_time, planner=planner)
-    from ipgsim.planners import row_mode
+    from ipgsim.planning.planners import row_mode
 
     # how a step's games are solved ('auto' resolved): IPG solves one game per agent
     rows = row_mode(planner, max(sc.n_agents for sc in case_list))
@@ -676,8 +678,8 @@ def _policy_failed(e: Exception) -> None:
 
 def _check_policy_options(policy: str | None, agent: int, others: str, label: str) -> None:
     """The --policy options' values, before any work (a UsageError: one line)."""
-    from ipgsim import experiments
-    from ipgsim.scenarios import AS_SCENARIO, PLANNER_NAMES
+    from ipgsim.analysis import experiments
+    from ipgsim.scenarios.model import AS_SCENARIO, PLANNER_NAMES
 
     given = [
         opt
@@ -704,7 +706,7 @@ def _check_policy_options(policy: str | None, agent: int, others: str, label: st
 def _policy_run(policy: str, agent: int, others: str, label: str):
     """The policy of --policy, loaded here once so that a wrong reference fails before any
     run, with its source files' digest; workers load it again from the working folder."""
-    from ipgsim import experiments
+    from ipgsim.analysis import experiments
 
     try:
         sha = experiments.policy_digest(policy)
@@ -718,7 +720,7 @@ def _bench_parallel(
 ) -> dict:
     """``bench --jobs``: the runs not in ``done``, on ``jobs`` worker processes (each loads
     ``policy_run``'s policy from its reference)."""
-    from ipgsim.dataset import DatasetError, open_executor, run_cases
+    from ipgsim.storage.dataset import DatasetError, open_executor, run_cases
 
     todo = [(sc, m) for sc, m in pairs if (sc.name, m) not in done]
     with _progress() as prog:
@@ -775,9 +777,9 @@ def _print_table(tab: dict, time_limit: float, with_paper: bool, what: str) -> N
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    from ipgsim import io
+    from ipgsim.storage import run_folder
 
-    io.write_text(path, text)
+    run_folder.write_text(path, text)
 
 
 # The runs log of a bench (<json>.runs.jsonl): the first line is {"bench_settings": {...}},
@@ -812,7 +814,7 @@ CASES_DIFFER = "other cases (an edited scenario file, or other --agents or --jit
 def _case_digest(case_list) -> str:
     import hashlib
 
-    from ipgsim.perception import PerceptionConfig
+    from ipgsim.core.perception import PerceptionConfig
 
     def key(sc) -> tuple:
         k = (sc.name, sc.agents, sc.world, sc.ts, sc.horizon)
@@ -827,7 +829,9 @@ def _case_digest(case_list) -> str:
 def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     """Start the runs log of a bench, or (``resume``) read the finished runs of an interrupted
     one recorded with the same ``settings``."""
-    from ipgsim import __version__, experiments, io
+    from ipgsim import __version__
+    from ipgsim.analysis import experiments
+    from ipgsim.storage import run_folder
 
     settings = {**settings, "ipgsim": __version__}
     header = json.dumps({"bench_settings": settings})
@@ -836,7 +840,7 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
     if not runs_path.exists():
         if resume:  # nothing to continue: a mistyped --json would otherwise pass unnoticed
             _print_error(f"note: --resume: there is no runs log {runs_path}; starting afresh")
-        io.write_text(runs_path, header + "\n")
+        run_folder.write_text(runs_path, header + "\n")
         return {}
     if not resume:
         raise UsageError(
@@ -881,7 +885,7 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
             "rerun with those settings or delete the file"
         )
     if cut:  # appends must start on a fresh line
-        io.write_text(runs_path, "\n".join(kept) + "\n")
+        run_folder.write_text(runs_path, "\n".join(kept) + "\n")
         _print_error(f"note: dropped a partly written last line of {runs_path}")
     done = {(r.case, r.method): r for r in records[1:]}
     mine = experiments.policy_identity(settings.get("policy"))
@@ -895,7 +899,7 @@ def _bench_log(runs_path: Path, settings: dict, resume: bool) -> dict:
         lines = [header] + [
             line for line, r in zip(kept[1:], records[1:], strict=True) if r.method not in labels
         ]
-        io.write_text(runs_path, "\n".join(lines) + "\n")
+        run_folder.write_text(runs_path, "\n".join(lines) + "\n")
         if stale:
             what = (
                 "its source files changed"
@@ -978,13 +982,14 @@ def generate(
         str, typer.Option(help="Your policy's method name in the dataset.")
     ] = "policy",
 ) -> None:
-    """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.dataset).
+    """Run sampled cases x methods into a sharded Parquet dataset (see ipgsim.storage.dataset).
 
     With --policy, your policy also drives one agent of every case (the others plan with
     --policy-others), as the method --policy-label: its episodes are shards of their own."""
     _setup()
-    from ipgsim import dataset, experiments
-    from ipgsim.sim import SimConfig
+    from ipgsim.analysis import experiments
+    from ipgsim.sim.loop import SimConfig
+    from ipgsim.storage import dataset
 
     sim = SimConfig(record_plans=False, planner=_planner(row_solves, obstacle_agents, neighbors))
     _check_policy_options(policy, policy_agent, policy_others, policy_label)
@@ -1049,7 +1054,7 @@ def generate(
         where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
         # a scheduler nobody answers at is refused only after --dask-timeout
         if jobs is not None and (not dask or dask == "local"):
-            from ipgsim.executors import check_jobs
+            from ipgsim.runtime.executors import check_jobs
 
             try:
                 check_jobs(jobs)
@@ -1108,7 +1113,7 @@ def demo(
     _check_out(out, force or _an_earlier_demo(out), given=given)
     _setup()
     from ipgsim import scenarios
-    from ipgsim.sim import run
+    from ipgsim.sim.loop import run
 
     sc = scenarios.load_scenario("narrow_way")
     with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
@@ -1181,9 +1186,10 @@ def _write_outputs(
     ep, out: Path, method: str, seed: int | None, animation: bool, mp4: bool = True
 ) -> dict[str, Path]:
     """Data files, the snapshot figure and (optionally) the animation of one run."""
-    from ipgsim import io, viz
+    from ipgsim import viz
+    from ipgsim.storage import run_folder
 
-    files = io.write_run(ep, out, method=method, seed=seed)
+    files = run_folder.write_run(ep, out, method=method, seed=seed)
     files["figure"] = out / "snapshot.png"
     fig = viz.snapshot(ep, path=files["figure"])
     fig.clear()
@@ -1235,15 +1241,15 @@ def run_cmd(
 ) -> None:
     """Simulate one scenario: figure, animation, summary.json and data into a folder."""
     _setup()
-    from ipgsim import io
-    from ipgsim.sim import SimConfig, run
+    from ipgsim.sim.loop import SimConfig, run
+    from ipgsim.storage import run_folder
 
     if seed is not None:
         _check_seed(seed)
     planner = _planner(row_solves, obstacle_agents, neighbors)
     sc = _load_for_cli(scenario, method, time_limit)
     _note_ipg_only(planner, sc.planners)
-    label = method or io.method_label(sc)
+    label = method or run_folder.method_label(sc)
     given = out is not None
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
     _check_out(out, force, given=given)
@@ -1263,11 +1269,11 @@ def run_cmd(
 
 def _check_seed(seed: int) -> None:
     """A seed the files can record: SeedSequence takes >= 0, the seed columns are int64
-    (``generate`` checks the same in :meth:`ipgsim.dataset.DatasetSpec.validate`)."""
-    from ipgsim import io
+    (``generate`` checks the same in :meth:`ipgsim.storage.dataset.DatasetSpec.validate`)."""
+    from ipgsim.storage import run_folder
 
-    if not 0 <= seed <= io.MAX_SEED:
-        raise UsageError(f"--seed must be a whole number in 0..{io.MAX_SEED}, not {seed}")
+    if not 0 <= seed <= run_folder.MAX_SEED:
+        raise UsageError(f"--seed must be a whole number in 0..{run_folder.MAX_SEED}, not {seed}")
 
 
 def _value_folder(param: str, v: float) -> str:
@@ -1350,15 +1356,16 @@ def sweep(
     # an empty --values (an unset shell variable) is refused, not taken for the defaults
     vals = _parse_values(SWEEP_DEFAULTS[param] if values is None else values)
     _setup()
-    from ipgsim import io, viz
-    from ipgsim.sim import SimConfig, run
+    from ipgsim import viz
+    from ipgsim.sim.loop import SimConfig, run
+    from ipgsim.storage import run_folder
 
     planner = _planner(row_solves, obstacle_agents, neighbors)
     sc = _load_for_cli(scenario, method, time_limit)
     _note_ipg_only(planner, sc.planners)
     if not 0 <= agent < sc.n_agents:
         raise UsageError(f"--agent must be in 0..{sc.n_agents - 1}, not {agent}")
-    label = method or io.method_label(sc)
+    label = method or run_folder.method_label(sc)
     given = out is not None
     out = out or Path("ipgsim-sweep") / f"{sc.name}-{param}"
     _check_out(out, force, given=given)
@@ -1392,11 +1399,11 @@ def sweep(
     rows = []
     with _staged(out, SWEEP_FILES) as stage:
         for v, ep in zip(vals, episodes, strict=True):
-            s = io.summary(ep, method=label)
+            s = run_folder.summary(ep, method=label)
             rows.append({"value": v, "outcome": s["outcome"], "agents": s["agents"]})
             if data:
-                io.write_run(ep, stage / _value_folder(param, v), method=label)
-        io.write_json(
+                run_folder.write_run(ep, stage / _value_folder(param, v), method=label)
+        run_folder.write_json(
             stage / "sweep.json",
             {"scenario": sc.name, "method": label, "param": param, "agent": agent, "runs": rows},
         )
@@ -1484,7 +1491,8 @@ def plot(
     A dataset's episode (ipgsim generate records no plans) shows the paths, and with
     --agent what that agent saw."""
     _setup()
-    from ipgsim import dataset, io, viz
+    from ipgsim import viz
+    from ipgsim.storage import dataset, run_folder
 
     if prediction_colors not in ("predicted", "predictor"):
         raise UsageError(
@@ -1521,8 +1529,8 @@ def plot(
         out = Path(f"{ep.scenario.name}-{ep.info['method']}.png") if ep else run_dir / "plot.png"
     if ep is None:
         try:
-            ep = io.load_run(run_dir)
-        except io.RunFolderError as e:
+            ep = run_folder.load_run(run_dir)
+        except run_folder.RunFolderError as e:
             raise UsageError(str(e)) from None
     n = ep.scenario.n_agents
     if agent is not None and not 0 <= agent < n:
@@ -1592,9 +1600,9 @@ def cache(
     traces are not bounded, and a new ipgsim or JAX version writes new ones. Clearing is safe
     at any time: the next run compiles again (tens of seconds for a first narrow-way run on
     two cores)."""
-    from ipgsim import executors
+    from ipgsim.runtime import compile_cache
 
-    folder = executors.default_cache()
+    folder = compile_cache.default_cache()
     if not folder:
         console.print("the compilation cache is switched off (IPGSIM_CACHE is empty)")
         return
@@ -1603,7 +1611,7 @@ def cache(
         raise UsageError(f"the compilation cache {path} is not a folder")
     if clear:
         try:
-            gone = executors.clear_cache(path)
+            gone = compile_cache.clear_cache(path)
         except OSError as e:
             raise UsageError(f"cannot clear the compilation cache {path}: {e.strerror}") from None
         console.print(
@@ -1614,14 +1622,14 @@ def cache(
         )
         return
     try:
-        use = executors.cache_usage(path)
+        use = compile_cache.cache_usage(path)
     except OSError as e:
         raise UsageError(f"cannot read the compilation cache {path}: {e.strerror}") from None
     where = "IPGSIM_CACHE" if "IPGSIM_CACHE" in os.environ else "the default; IPGSIM_CACHE moves it"
     console.print(f"compilation cache: {path} ({where})", soft_wrap=True, highlight=False)
     console.print(
         f"  compiled functions: {use.compiled_entries} ({_mb(use.compiled_bytes)}; at most "
-        f"{executors.cache_max_bytes() // 2**20} MiB, IPGSIM_CACHE_MAX_MB)\n"
+        f"{compile_cache.cache_max_bytes() // 2**20} MiB, IPGSIM_CACHE_MAX_MB)\n"
         f"  stored traces:      {use.traced_entries} ({_mb(use.traced_bytes)})\n"
         f"  total:              {_mb(use.compiled_bytes + use.traced_bytes)}"
         + ("" if path.exists() else " (not created yet)"),
@@ -1667,7 +1675,7 @@ def schema(
     if out is None:
         sys.stdout.write(text)
         return
-    from ipgsim import io
+    from ipgsim.storage import run_folder
 
     _check_names(out, "--out")
     if out.is_dir():
@@ -1676,7 +1684,7 @@ def schema(
         # like every other output: a mistyped --out must not replace a scenario file
         raise UsageError(f"--out {out} exists; pass --force to overwrite it")
     _check_writable(out, "--out")
-    io.write_text(out, text)
+    run_folder.write_text(out, text)
     err.print(f"schema written to {out}", highlight=False, soft_wrap=True)
 
 
@@ -1878,8 +1886,8 @@ def _main(debug: bool) -> None:
             path = getattr(ctx, "command_path", "") or "ipgsim"
             _print_error(f"error: {e.format_message()} (see '{path} --help')")
             sys.exit(e.exit_code if isinstance(e.exit_code, int) and e.exit_code else 2)
-        from ipgsim.executors import WorkerDied
-        from ipgsim.scenarios import ScenarioError
+        from ipgsim.runtime.executors import WorkerDied
+        from ipgsim.scenarios.model import ScenarioError
 
         if isinstance(e, ScenarioError):
             _print_error(_scenario_error_line(e))

@@ -14,7 +14,7 @@ also so that the speed stays within the agent's ``v_bounds`` (which the planning
 assume of everyone). Observation of an agent (float32, ``8 + 5 (N-1)``): its own state
 ``[px, py, theta, v]`` (m, m, rad, m/s), its goal state, then for every other agent in index
 order ``[px, py, theta, v, seen]``: zeros and ``seen = 0`` where perception hides it (blind
-area, occlusion; :mod:`ipgsim.perception`), as the planners would not see it either.
+area, occlusion; :mod:`ipgsim.core.perception`), as the planners would not see it either.
 
 Reward of an agent per step: the metres it came closer to its goal position, minus
 ``collision_penalty`` when the step ends in a collision it is part of, plus
@@ -66,14 +66,17 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ipgsim.io import MAX_SEED
-from ipgsim.metrics import OutcomeRules, goal_distances, is_number, overlaps, steps_in
-from ipgsim.planners import brake_accel
-from ipgsim.scenarios import Scenario, load_scenario
-from ipgsim.sim import ClosedLoop, SimConfig
-from ipgsim.world import plain
+from ipgsim.core.world import is_number, plain
+from ipgsim.planning.planners import brake_accel
+from ipgsim.scenarios.model import Scenario
+from ipgsim.scenarios.schema import load_scenario
+from ipgsim.sim.loop import ClosedLoop, SimConfig
+from ipgsim.sim.observation import observation
+from ipgsim.sim.outcome import OutcomeRules, goal_distances, overlaps, steps_in
+from ipgsim.storage.run_folder import MAX_SEED
 
 ScenarioSource = Scenario | str | os.PathLike | Callable[[np.random.Generator], Scenario]
+
 
 #: The environments' default closed-loop settings: success counted per agent (every agent
 #: within ``success_tol`` of its goal, ``success_rule="each"``), so that a run never ends as
@@ -98,6 +101,8 @@ def _jax_started() -> bool:
 # AsyncVectorEnv forks by default on Linux). Set in the parent just before a fork, restored
 # there just after, so only the child keeps it.
 _FORKED_AFTER_JAX = False
+
+
 _BEFORE_THIS_FORK: list[bool] = []  # the parent's own flag, restored after each fork
 
 
@@ -114,6 +119,7 @@ def _after_fork_in_parent() -> None:
 
 
 os.register_at_fork(before=_before_fork, after_in_parent=_after_fork_in_parent)
+
 
 FORK_MESSAGE = (
     "this process was forked after JAX had started in its parent, and JAX would hang here: "
@@ -139,14 +145,6 @@ def _resolve(source: ScenarioSource, rng: np.random.Generator | None) -> Scenari
     if not isinstance(sc, Scenario):
         raise TypeError(f"the scenario function returned {type(sc).__name__}, not a Scenario")
     return sc
-
-
-def observation(x: np.ndarray, goals: np.ndarray, seen: np.ndarray, i: int) -> np.ndarray:
-    """Agent ``i``'s observation ``(8 + 5 (N-1),)`` from the joint state ``x (N, 4)``, the
-    goals ``(N, 4)`` and ``seen (N,)`` (whom agent ``i`` sees); see the module docstring."""
-    others = [j for j in range(len(x)) if j != i]
-    rows = [np.concatenate([x[j], [1.0]]) if seen[j] else np.zeros(5) for j in others]
-    return np.concatenate([x[i], goals[i], *rows]).astype(np.float32)
 
 
 def _observation_space(n: int) -> spaces.Box:
@@ -325,7 +323,8 @@ class NavEnv(gymnasium.Env):
         scenario: a built-in name, a YAML file, a Scenario, or ``rng -> Scenario``.
         agent: the index of your agent.
         config: closed-loop settings of the other agents (planner settings, outcome rules).
-        collision_penalty, arrival_bonus: reward terms.
+        collision_penalty: subtracted from the reward at a collision.
+        arrival_bonus: added to the reward at arrival.
         render_mode: ``None`` or ``"rgb_array"``: the paper-style figure of the current step,
             with the latest plan of every planning agent and its predictions of the others
             (yours included; your agent plans nothing, so it has none).
@@ -395,7 +394,7 @@ class NavEnv(gymnasium.Env):
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far (plans, predictions, outcome),
         for the figures, animations and trajectory files of :mod:`ipgsim.viz` and
-        :mod:`ipgsim.io`."""
+        :mod:`ipgsim.storage.run_folder`."""
         if self._ep is None:
             raise RuntimeError("call reset() first")
         return self._ep.recording()
@@ -407,7 +406,10 @@ class ParallelNavEnv(ParallelEnv):
     Args:
         scenario: a built-in name, a YAML file, a Scenario, or ``rng -> Scenario``.
         controlled: indices of your agents (default: all); the others plan with their method.
-        config, collision_penalty, arrival_bonus, render_mode: as in :class:`NavEnv`.
+        config: as in :class:`NavEnv`.
+        collision_penalty: as in :class:`NavEnv`.
+        arrival_bonus: as in :class:`NavEnv`.
+        render_mode: as in :class:`NavEnv`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "name": "ipgsim_nav_v0"}

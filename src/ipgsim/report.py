@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from ipgsim import io  # noqa: E402
+from ipgsim.storage import run_folder
 
 OUTCOMES = ("success", "deadlock", "collision")
 # Okabe-Ito: bluish green, orange, vermillion (colour-blind safe, as in ipgsim.viz)
@@ -91,7 +91,7 @@ def _limit_key(t: float) -> str:
 
 def _status(run: Mapping[str, Any], time_limit: float) -> str:
     """A run's outcome under ``time_limit`` (s), re-derived from its recorded times (the rule
-    of :meth:`ipgsim.experiments.CaseResult.status`)."""
+    of :meth:`ipgsim.analysis.experiments.CaseResult.status`)."""
     ct, col = run.get("completion_time"), run.get("collision_time")
     if col is not None and col <= time_limit + 1e-9 and (ct is None or col <= ct):
         return "collision"
@@ -400,5 +400,5 @@ def write_report(
             lines += [f"### {key} s", "", *_table_md(limits[key], None), ""]
     lines += [f"## Cases ({t:g} s)", "", *_cases_md(payload, t), ""]
     files["report"] = out / "report.md"
-    io.write_text(files["report"], "\n".join(lines))
+    run_folder.write_text(files["report"], "\n".join(lines))
     return files

@@ -51,9 +51,9 @@ from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 
-from ipgsim.io import atomic_path  # noqa: E402
-from ipgsim.sim import Episode  # noqa: E402
-from ipgsim.world import World  # noqa: E402
+from ipgsim.core.world import World
+from ipgsim.sim.loop import Episode
+from ipgsim.storage.run_folder import atomic_path, method_label
 
 #: Okabe-Ito colours (blue, vermillion, bluish green, reddish purple, orange, sky blue,
 #: yellow), then black; agents cycle through these and then ``_MORE``, 20 colours in all
@@ -659,7 +659,6 @@ def animate_compare(
     """Several runs of one case side by side (e.g. one per method), one frame per step of the
     longest run; a run that ended holds its last state. ``titles`` default to each run's
     method label."""
-    from ipgsim.io import method_label
 
     if not episodes:
         raise ValueError("animate_compare needs at least one episode")

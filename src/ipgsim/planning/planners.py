@@ -39,10 +39,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ipgsim import ilqr
-from ipgsim.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_pairs
-from ipgsim.dynamics import constant_velocity, rollout
-from ipgsim.game import (
+from ipgsim.core.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_pairs
+from ipgsim.core.dynamics import constant_velocity, rollout
+from ipgsim.game.potential import (
     GAME,
     GameOptions,
     GameParams,
@@ -50,8 +49,9 @@ from ipgsim.game import (
     build_game,
     goal_headings_near,
 )
-from ipgsim.scenarios import PLANNER_NAMES, Scenario
-from ipgsim.tracecache import DiskJit
+from ipgsim.planning.tracecache import DiskJit
+from ipgsim.scenarios.model import PLANNER_NAMES, Scenario
+from ipgsim.solver import ilqr
 
 log = logging.getLogger(__name__)
 
@@ -529,7 +529,7 @@ class Planner:
     def init_memory(self) -> Memory:
         raise NotImplementedError
 
-    def _slow(self, ctx: StepContext) -> np.ndarray:
+    def slow_agents(self, ctx: StepContext) -> np.ndarray:
         """Per agent ``(N,)``: it stands still (below ``stall_speed``) farther than
         ``stall_distance`` from its goal, after the first step."""
         if ctx.step == 0:
@@ -541,13 +541,13 @@ class Planner:
         )
 
     def _stalled(self, ctx: StepContext) -> np.ndarray:
-        """Per solve row: its ego(s) are stalled (see :meth:`_slow`)."""
-        return self._rows_stalled(self._slow(ctx))
+        """Per solve row: its ego(s) are stalled (see :meth:`slow_agents`)."""
+        return self.rows_stalled(self.slow_agents(ctx))
 
     def _n_rows(self) -> int:
         return len(self.egos)
 
-    def _rows_stalled(self, slow: np.ndarray) -> np.ndarray:
+    def rows_stalled(self, slow: np.ndarray) -> np.ndarray:
         return slow[list(self.egos)]
 
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
@@ -562,7 +562,7 @@ class GamePlanner(Planner):
     """``ipg`` and ``centralized``: plans are joint games.
 
     A game has ``S`` *slots*; each step every solve row decides which agent sits in which slot
-    (:meth:`_slots`). The parameters of all ``N`` agents as the row believes them are kept in
+    (:meth:`game_slots`). The parameters of all ``N`` agents as the row believes them are kept in
     full and gathered into the slots, and the warm start follows each agent to its new slot
     (a newly seen agent starts from zero controls; multipliers restart when the layout
     changes). With ``S = N`` the slots are simply the agents in index order.
@@ -589,14 +589,14 @@ class GamePlanner(Planner):
     def _n_slots(self) -> int:
         return self.scenario.n_agents
 
-    def _slots(self, ctx: StepContext) -> np.ndarray:
+    def game_slots(self, ctx: StepContext) -> np.ndarray:
         """``(rows, S)`` agent index of each slot."""
         return np.tile(np.arange(self.scenario.n_agents), (self.n_solves, 1))
 
     def init_memory(self) -> Memory:
         slots = self._initial_slots()
         ext = self.externals(None, slots)
-        params = _gather_slots(self.full, self.pair_d, self.pair_w, slots, *ext)
+        params = gather_slots(self.full, self.pair_d, self.pair_w, slots, *ext)
         return _init_memory(
             params,
             self.n_solves,
@@ -609,7 +609,7 @@ class GamePlanner(Planner):
     def _initial_slots(self) -> np.ndarray:
         return np.tile(np.arange(self.n_slots), (self.n_solves, 1))
 
-    def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
+    def active_in_game(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def _n_external(self) -> int:
@@ -644,23 +644,23 @@ class GamePlanner(Planner):
 
     def plan(self, ctx: StepContext, memory: Memory) -> tuple[list[PlanOutput], Memory]:
         T, S = self.scenario.horizon, self.n_slots
-        slots = self._slots(ctx)
-        active = self._active(ctx, slots)
+        slots = self.game_slots(ctx)
+        active = self.active_in_game(ctx, slots)
         ext = self.externals(ctx, slots)
-        memory = _follow_slots(memory, slots, ext.idx)
+        memory = follow_slots(memory, slots, ext.idx)
         # numpy arrays go straight into the jitted calls (no eager jnp.asarray: ~25 us each)
-        params = _gather_slots(self.full, self.pair_d, self.pair_w, slots, *ext)
+        params = gather_slots(self.full, self.pair_d, self.pair_w, slots, *ext)
         params = params._replace(active=np.asarray(active, float))
         x0 = ctx.states[slots].reshape(self.n_solves, 4 * S)
         t0 = time.perf_counter()
-        slow = self._slow(ctx)
+        slow = self.slow_agents(ctx)
         sol, viol, _ = solve_rows(
             params,
             x0,
             memory,
             self.config,
-            self._rows_stalled(slow),
-            self._detour_slots(slots, slow),
+            self.rows_stalled(slow),
+            self.detour_slots(slots, slow),
         )
         X = np.asarray(sol.X).reshape(self.n_solves, T + 1, S, 4)
         U = np.asarray(sol.U).reshape(self.n_solves, T, S, 2)
@@ -679,9 +679,9 @@ class GamePlanner(Planner):
     def _row_of(self, e: int) -> int:
         return e
 
-    def _detour_slots(self, slots: np.ndarray, slow: np.ndarray) -> np.ndarray:
+    def detour_slots(self, slots: np.ndarray, slow: np.ndarray) -> np.ndarray:
         """Per solve row ``(rows,)``: the slot of the agent that a stall rescue's detours
-        start moving (:func:`solve_rows`): the row's ego. ``slow``: :meth:`_slow`."""
+        start moving (:func:`solve_rows`): the row's ego. ``slow``: :meth:`slow_agents`."""
         return np.array(
             [int(np.flatnonzero(slots[e] == ego)[0]) for e, ego in enumerate(self.egos)]
         )
@@ -748,7 +748,7 @@ _PER_AGENT = (
 
 
 @jax.jit
-def _gather_slots(
+def gather_slots(
     full: GameParams,
     pair_d: jax.Array,
     pair_w: jax.Array,
@@ -796,7 +796,7 @@ def _layout(slots: np.ndarray, ext_idx: np.ndarray | None = None) -> np.ndarray:
     return np.concatenate([slots, ext_idx], axis=1)
 
 
-def _follow_slots(memory: Memory, slots: np.ndarray, ext_idx: np.ndarray | None = None) -> Memory:
+def follow_slots(memory: Memory, slots: np.ndarray, ext_idx: np.ndarray | None = None) -> Memory:
     """Move each agent's warm-start controls to its new slot; zeros for newcomers. The
     multipliers restart in a row whose slots or external agents (``ext_idx (rows, P)``)
     changed: they belong to the constraints of the old layout."""
@@ -867,19 +867,19 @@ class IPGPlanner(GamePlanner):
             ]
         )
 
-    def _slots(self, ctx: StepContext) -> np.ndarray:
+    def game_slots(self, ctx: StepContext) -> np.ndarray:
         """All agents in index order when they fit; otherwise the ego and its
         ``max_neighbors`` nearest *seen* agents (then the nearest unseen, switched off)."""
         n = self.scenario.n_agents
         if self.n_slots == n:
-            return super()._slots(ctx)
+            return super().game_slots(ctx)
         rows = []
         for ego in self.egos:
             others = [j for j in _nearest_seen_first(ctx, ego) if j != ego]
             rows.append([ego] + others[: self.n_slots - 1])
         return np.asarray(rows)
 
-    def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
+    def active_in_game(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
         vis = np.stack([ctx.visible[ego] for ego in self.egos])
         return np.take_along_axis(vis, slots, axis=1)
 
@@ -901,7 +901,7 @@ class CentralizedPlanner(GamePlanner):
             )
         ]
 
-    def _active(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
+    def active_in_game(self, ctx: StepContext, slots: np.ndarray) -> np.ndarray:
         return np.ones((1, self.scenario.n_agents))
 
     def _row_of(self, e: int) -> int:
@@ -910,10 +910,10 @@ class CentralizedPlanner(GamePlanner):
     def _n_rows(self) -> int:
         return 1
 
-    def _rows_stalled(self, slow: np.ndarray) -> np.ndarray:
+    def rows_stalled(self, slow: np.ndarray) -> np.ndarray:
         return np.array([slow[list(self.egos)].any()])
 
-    def _detour_slots(self, slots: np.ndarray, slow: np.ndarray) -> np.ndarray:
+    def detour_slots(self, slots: np.ndarray, slow: np.ndarray) -> np.ndarray:
         # the one joint row is stalled when any agent is: nudge the first stalled agent, not
         # always the first agent (who may be on its way while another stands in a standoff)
         stuck = [ego for ego in self.egos if slow[ego]]

@@ -1,6 +1,6 @@
 """The closed loop (the paper's Algorithm 1), written once for every method.
 
-Each step: every agent observes (:mod:`ipgsim.perception`), every planner plans from the same
+Each step: every agent observes (:mod:`ipgsim.core.perception`), every planner plans from the same
 joint state (all egos of one method in one batched solve), controls are clipped to their
 bounds, the state advances with the unicycle step, and everything is recorded in an
 :class:`Episode`. The run stops at success, at a collision, or at ``max_time``.
@@ -18,8 +18,13 @@ from typing import Any
 import jax
 import numpy as np
 
-from ipgsim.dynamics import unicycle_step
-from ipgsim.metrics import (
+from ipgsim.core.dynamics import unicycle_step
+from ipgsim.core.perception import visibility
+from ipgsim.core.world import plain
+from ipgsim.planning.planners import Memory, PlannerConfig, StepContext, brake_accel, make_planners
+from ipgsim.scenarios.model import Scenario
+from ipgsim.scenarios.schema import check_scenario
+from ipgsim.sim.outcome import (
     Outcome,
     OutcomeRules,
     check_time_limit,
@@ -28,10 +33,6 @@ from ipgsim.metrics import (
     outcome,
     steps_in,
 )
-from ipgsim.perception import visibility
-from ipgsim.planners import Memory, PlannerConfig, StepContext, brake_accel, make_planners
-from ipgsim.scenarios import Scenario, check_scenario
-from ipgsim.world import plain
 
 log = logging.getLogger(__name__)
 _step = jax.jit(unicycle_step)

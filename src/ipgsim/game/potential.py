@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ipgsim import costs
-from ipgsim.agents import (
+from ipgsim.core import costs
+from ipgsim.core.agents import (
     ESTIMATORS,
     AgentParams,
     Estimator,
@@ -40,9 +40,9 @@ from ipgsim.agents import (
     estimate_copy_own,
     imagined_pairs,
 )
-from ipgsim.dynamics import joint_step
-from ipgsim.ilqr import Problem, SolverConfig, make_solver
-from ipgsim.world import World, WorldArrays, obstacle_sdf_grad, safe_norm
+from ipgsim.core.dynamics import joint_step
+from ipgsim.core.world import World, WorldArrays, obstacle_sdf_grad, safe_norm
+from ipgsim.solver.ilqr import Problem, SolverConfig, make_solver
 
 TerminalMode = Literal["cost", "constraint"]
 INACTIVE = -1.0  # value given to switched-off inequality constraints (comfortably satisfied)
@@ -273,7 +273,7 @@ def _state_constraint_jacobian(xs: jax.Array, k: jax.Array, p: GameParams) -> ja
 
 
 def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
-    """Closed-form derivatives of one stage, what :mod:`ipgsim.ilqr` would get by autodiff
+    """Closed-form derivatives of one stage, what :mod:`ipgsim.solver.ilqr` would get by autodiff
     (including JAX's convention at kinks; tests compare the two): gradient ``(nz,)`` and
     Hessian ``(nz, nz)`` of :func:`stage_cost` in ``z = (x, u)``, the constraints ``(nc,)``
     and their transposed Jacobian for the state, ``(4N, nc)`` (they do not depend on ``u``),
@@ -332,7 +332,7 @@ def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
 
 
 def _dynamics_jacobian_t(xs: jax.Array, ts: jax.Array) -> jax.Array:
-    """``[A B]^T (6N, 4N)`` of :func:`ipgsim.dynamics.joint_step` at states ``xs (N, 4)``."""
+    """``[A B]^T (6N, 4N)`` of :func:`ipgsim.core.dynamics.joint_step` at states ``xs (N, 4)``."""
     n = xs.shape[0]
     th, v = xs[:, 2], xs[:, 3]
     one, zero = jnp.ones_like(th), jnp.zeros_like(th)
@@ -490,7 +490,7 @@ def solve_game(
     duals0=None,
     reg0=None,
 ):
-    """Solve a game from joint state ``x0 (N, 4)``; returns :class:`ipgsim.ilqr.Solution`
+    """Solve a game from joint state ``x0 (N, 4)``; returns :class:`ipgsim.solver.ilqr.Solution`
     whose ``X (T+1, 4N)`` and ``U (T, 2N)`` are flattened joint arrays."""
     x0 = jnp.asarray(x0, dtype=float).reshape(-1)
     n = x0.shape[0] // 4

@@ -1,6 +1,6 @@
 """Traced functions kept on disk, so that a new process does not trace them again.
 
-JAX's persistent compilation cache (``IPGSIM_CACHE``, see :mod:`ipgsim.executors`) keeps the
+JAX's persistent compilation cache (``IPGSIM_CACHE``, see :mod:`ipgsim.runtime.executors`) keeps the
 compiled executables, but a new process still traces and lowers every function before it can
 look one up. For the batched iLQR solve that is 2-3 s per shape on 2 cores, most of what is
 left of a cached run's start, and every worker process of a pool or a Dask cluster pays it
@@ -34,7 +34,7 @@ from typing import Any
 
 import jax
 
-from ipgsim.executors import TRACED_SUBDIR
+from ipgsim.runtime.compile_cache import TRACED_SUBDIR
 
 log = logging.getLogger(__name__)
 
@@ -79,8 +79,9 @@ def _import_class(path: str) -> type:
 
 def _source_digest() -> str:
     h = hashlib.sha256()
-    for p in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(p.name.encode())
+    root = Path(__file__).parents[1]  # the ipgsim package, every subpackage included
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode())
         h.update(p.read_bytes())
     return h.hexdigest()
 

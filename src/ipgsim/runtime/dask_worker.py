@@ -1,5 +1,5 @@
 """What a local Dask worker process of ipgsim's sets up for itself (imported by the workers
-only, so that :mod:`ipgsim.executors` does not import Dask)."""
+only, so that :mod:`ipgsim.runtime.executors` does not import Dask)."""
 
 from __future__ import annotations
 

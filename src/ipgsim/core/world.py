@@ -8,6 +8,7 @@ obstacle and negative inside it.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -274,3 +275,28 @@ def boundary_margin(boundary: jax.Array, p: jax.Array, xp: Any = jnp) -> jax.Arr
     return xp.stack(
         [p[0] - boundary[0], p[1] - boundary[1], boundary[2] - p[0], boundary[3] - p[1]]
     )
+
+
+def obstacle_distances_np(world: World, q: np.ndarray) -> np.ndarray:
+    """Signed distances from point ``q`` to every obstacle, in numpy (kept independent of the
+    JAX signed distance functions the planners use)."""
+    out = [math.dist(q, c.center) - c.radius for c in world.circles]
+    out += [polygon_sdf_np(np.asarray(pg.vertices), q) for pg in world.polygons]
+    return np.asarray(out, float)
+
+
+def polygon_sdf_np(v: np.ndarray, q: np.ndarray) -> float:
+    """Signed distance from ``q`` to the convex polygon ``v (K, 2)`` (any orientation)."""
+    a, b = v, np.roll(v, -1, axis=0)
+    d = b - a
+    t = np.clip(np.sum((q - a) * d, axis=1) / np.sum(d * d, axis=1), 0, 1)
+    seg = np.linalg.norm(q - (a + t[:, None] * d), axis=1).min()
+    cross = d[:, 0] * (q[1] - a[:, 1]) - d[:, 1] * (q[0] - a[:, 0])
+    inside = np.all(cross >= 0) or np.all(cross <= 0)
+    return -seg if inside else seg
+
+
+def is_number(v: object) -> bool:
+    """A real number (NumPy's too), not a boolean and not text that looks like one."""
+    v = plain(v)
+    return not isinstance(v, bool | np.bool_) and isinstance(v, int | float)

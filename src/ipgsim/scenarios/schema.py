@@ -31,15 +31,13 @@ is valid on its own.
 from __future__ import annotations
 
 import difflib
-import hashlib
-import json
 import math
 import typing
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, fields
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, NamedTuple
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -55,35 +53,33 @@ from pydantic import (
     model_validator,
 )
 
-from ipgsim.agents import AgentParams
-from ipgsim.perception import PerceptionConfig
-from ipgsim.world import Circle, Polygon, World, is_convex_simple, plain, plain_floats
-
-PLANNER_NAMES = ("ipg", "centralized", "vanilla", "brake", "ignore")
-# the method that keeps each agent's planner as its scenario names it (a heterogeneous mix)
-AS_SCENARIO = "scenario"
-
-
-def split_methods(text: str) -> list[str]:
-    """``--methods`` as given on the command line (``"ipg, vanilla"``): the names, stripped;
-    a ``ValueError`` for an empty list or an empty item (``"ipg,,vanilla"``, ``"ipg,"``),
-    which is a typo rather than a wish."""
-    parts = [m.strip() for m in text.split(",")]
-    if not any(parts):
-        raise ValueError("--methods names no method")
-    if not all(parts):
-        raise ValueError(f"--methods has an empty item: {text!r}")
-    return parts
-
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.perception import PerceptionConfig
+from ipgsim.core.world import Circle, Polygon, World, is_convex_simple, polygon_sdf_np
+from ipgsim.scenarios.model import (
+    PLANNER_NAMES,
+    AgentSpec,
+    Problem,
+    Scenario,
+    ScenarioError,
+)
 
 DATA = resources.files("ipgsim") / "data"
+
 
 # Numbers are strict: a number or an integer, never a string or a boolean; NaN and infinities
 # are refused wherever they are not explicitly allowed (``front_range`` may be ``.inf``).
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+
+
 Positive = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+
+
 NonNeg = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+
+
 Planner = Literal[PLANNER_NAMES]  # type: ignore[valid-type]
+
 
 # The vectors of the format: their components, for the messages and the schema.
 VECTORS = {
@@ -106,44 +102,9 @@ def _vec(item: Any, n: int) -> Any:
 
 
 Vec2 = _vec(Finite, 2)
+
+
 Vec4 = _vec(Finite, 4)
-
-
-class Problem(NamedTuple):
-    """One problem of a scenario: the field path (``agents.1.start``; empty for the file as a
-    whole) and what is wrong with it."""
-
-    path: str
-    message: str
-
-    def __str__(self) -> str:
-        return f"{self.path}: {self.message}" if self.path else self.message
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be used. ``str()`` is a summary line followed by every problem,
-    one per line (indented); ``summary``, ``problems`` and ``source`` hold the parts."""
-
-    def __init__(
-        self, summary: str, problems: Sequence[Problem] = (), source: str | None = None
-    ) -> None:
-        self.summary = summary
-        self.problems = tuple(problems)
-        self.source = source
-        super().__init__(summary + "".join(f"\n  {p}" for p in self.problems))
-
-    def one_line(self) -> str:
-        """The error in one line: its first problem, how many more, and the command that
-        lists them all (``ipgsim validate``, one per line)."""
-        if not self.problems:
-            return self.summary
-        line = f"{self.source}: " if self.source else ""
-        line += str(self.problems[0])
-        more = len(self.problems) - 1
-        if more:
-            hint = f"; 'ipgsim validate {self.source}' lists them all" if self.source else ""
-            line += f" (and {more} more problem{'s' if more > 1 else ''}{hint})"
-        return line
 
 
 def _box(what: str):
@@ -159,6 +120,8 @@ def _box(what: str):
 
 
 Boundary = Annotated[Vec4, _box("inverted bounds")]
+
+
 Rectangle = Annotated[Vec4, _box("inverted bounds")]
 
 
@@ -203,7 +166,7 @@ class WorldModel(_Strict):
 
 
 class PerceptionModel(_Strict):
-    """Who sees whom (see :mod:`ipgsim.perception`)."""
+    """Who sees whom (see :mod:`ipgsim.core.perception`)."""
 
     enabled: bool = Field(default=True, strict=True)
     sensing_range: NonNeg = Field(default=1.5, description="m; agents behind are seen this close")
@@ -314,94 +277,6 @@ def _finite_only(node: Any) -> Any:
     return node
 
 
-@dataclass(frozen=True)
-class AgentSpec:
-    """One agent of a scenario: its parameters, start state ``[px, py, theta, v]`` and the
-    planner that drives it."""
-
-    params: AgentParams
-    start: tuple[float, float, float, float]
-    planner: str = "ipg"
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.params, AgentParams):
-            raise TypeError(
-                "params must be an AgentParams (goal, radius, ...), not "
-                f"{type(self.params).__name__}"
-            )
-        object.__setattr__(self, "start", plain_floats(self.start))
-        if isinstance(self.planner, np.str_):
-            object.__setattr__(self, "planner", str(self.planner))
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A world, its agents and the simulation settings (``ts`` s, ``horizon`` steps,
-    ``time_limit`` s)."""
-
-    name: str
-    world: World
-    agents: tuple[AgentSpec, ...]
-    ts: float = 0.1
-    horizon: int = 40
-    time_limit: float = 10.0
-    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
-    description: str = ""
-
-    def __post_init__(self) -> None:
-        # NumPy numbers (a sampler's draws) become Python ones: the scenario then compares,
-        # hashes and writes to YAML like one built from literals
-        for name in ("ts", "time_limit"):
-            object.__setattr__(self, name, plain_floats(getattr(self, name)))
-        object.__setattr__(self, "horizon", plain(self.horizon))
-        if isinstance(self.agents, list):
-            object.__setattr__(self, "agents", tuple(self.agents))
-        # the wrong kind of part fails here, named, not deep inside a check or a solve
-        for name, cls in (("world", World), ("perception", PerceptionConfig)):
-            v = getattr(self, name)
-            if not isinstance(v, cls):
-                raise TypeError(f"{name} must be a {cls.__name__}, not {type(v).__name__}")
-        if not isinstance(self.agents, tuple) or not all(
-            isinstance(a, AgentSpec) for a in self.agents
-        ):
-            raise TypeError("agents must be a tuple (or list) of AgentSpec")
-
-    @property
-    def n_agents(self) -> int:
-        """Number of agents ``N``."""
-        return len(self.agents)
-
-    @property
-    def params(self) -> tuple[AgentParams, ...]:
-        """Each agent's parameters, in agent order."""
-        return tuple(a.params for a in self.agents)
-
-    @property
-    def starts(self) -> np.ndarray:
-        """Start states ``(N, 4)``."""
-        return np.array([a.start for a in self.agents], float)
-
-    @property
-    def goals(self) -> np.ndarray:
-        """Goal states ``(N, 4)``."""
-        return np.array([a.params.goal for a in self.agents], float)
-
-    @property
-    def planners(self) -> tuple[str, ...]:
-        """Each agent's planner name (``ipg``, ``vanilla``, ...), in agent order."""
-        return tuple(a.planner for a in self.agents)
-
-    def with_method(self, method: str) -> Scenario:
-        """The same scenario with every agent driven by ``method``."""
-        if method not in PLANNER_NAMES:
-            raise ScenarioError(f"unknown method {method!r}; valid: {', '.join(PLANNER_NAMES)}")
-        return replace(self, agents=tuple(replace(a, planner=method) for a in self.agents))
-
-
-# ---------------------------------------------------------------------------------------------
-# From validated models to a Scenario, and the placement checks
-
-
 def _fmt(v: Any) -> str:
     if isinstance(v, bool):
         return str(v).lower()
@@ -461,7 +336,6 @@ def _to_scenario(m: ScenarioModel) -> Scenario:
 def _clearance(obstacle: Circle | Polygon, q: tuple[float, float]) -> float:
     if isinstance(obstacle, Circle):
         return math.dist(q, obstacle.center) - obstacle.radius
-    from ipgsim.metrics import polygon_sdf_np  # metrics imports this module
 
     return polygon_sdf_np(np.asarray(obstacle.vertices, float), np.asarray(q, float))
 
@@ -559,8 +433,6 @@ def check_scenario(sc: Scenario, source: str | None = None) -> None:
     file could not hold: the checks and messages of :func:`scenario_from_dict`, applied to
     its file form (NaN or negative parameters, ``ts <= 0``, no agents, an unknown planner, a
     start inside an obstacle, ...). Raises :class:`ScenarioError` listing every problem."""
-    from ipgsim.io import scenario_to_dict  # io builds on this module
-
     problems = _validate(scenario_to_dict(sc))[1]
     if problems:
         raise _invalid(source or f"scenario {sc.name!r}", problems)
@@ -582,10 +454,6 @@ def geometry_problems(s: Scenario) -> list[str]:
     return [str(p) for p in problems + _placement_problems(w.boundary, obstacles, agents)]
 
 
-# ---------------------------------------------------------------------------------------------
-# Every problem of scenario data
-
-
 def _ok(adapter: TypeAdapter, value: Any) -> Any:
     try:
         return adapter.validate_python(value)
@@ -594,7 +462,11 @@ def _ok(adapter: TypeAdapter, value: Any) -> Any:
 
 
 _BOUNDARY = TypeAdapter(Boundary)
+
+
 _RECTANGLE = TypeAdapter(Rectangle)
+
+
 _POSITIVE = TypeAdapter(Positive)
 
 
@@ -1045,143 +917,60 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return scenario_from_dict(read_scenario_data(path), str(path))
 
 
-# ---------------------------------------------------------------------------------------------
-# The published narrow-way cases and the random sampler
+def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
+    """The scenario as scenario-file data (every agent parameter spelled out, every polygon as
+    vertices), readable by :func:`ipgsim.scenarios.scenario_from_dict`."""
+    w = sc.world
+    return {
+        "name": sc.name,
+        "description": sc.description,
+        "ts": sc.ts,
+        "horizon": sc.horizon,
+        "time_limit": sc.time_limit,
+        "world": {
+            "boundary": list(w.boundary),
+            "circles": [{"center": list(c.center), "radius": c.radius} for c in w.circles],
+            "polygons": [{"vertices": [list(v) for v in p.vertices]} for p in w.polygons],
+        },
+        "perception": asdict(sc.perception),
+        "agents": [
+            {
+                "start": list(a.start),
+                **{
+                    k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(a.params).items()
+                },
+                "planner": a.planner,
+            }
+            for a in sc.agents
+        ],
+    }
 
-NARROW_WAY_BOUNDARY = (-2.0, -3.0, 10.0, 3.0)
-NARROW_WAY_CIRCLES = (Circle((4.0, 2.5), 2.0), Circle((4.0, -2.5), 2.0))
-GAP_X = 4.0
 
-
-def narrow_way_world() -> World:
-    """The paper's narrow way: two circles of radius 2 m at (4, +-2.5) leave a 1 m gap."""
-    return World(NARROW_WAY_BOUNDARY, NARROW_WAY_CIRCLES)
-
-
-def _case_to_scenario(c: dict, planner: str = "ipg") -> Scenario:
+def scenario_from_data(d: dict[str, Any]) -> Scenario:
+    """Inverse of :func:`scenario_to_dict`, without re-validation (a recorded run is read back
+    as it was, even if today's validation rules would reject it)."""
+    w = d["world"]
     world = World(
-        tuple(c["boundary"]),
-        tuple(Circle(tuple(o["center"]), o["radius"]) for o in c["circle_obstacles"]),
+        boundary=tuple(float(v) for v in w["boundary"]),
+        circles=tuple(Circle(tuple(c["center"]), float(c["radius"])) for c in w["circles"]),
+        polygons=tuple(Polygon(tuple(map(tuple, p["vertices"]))) for p in w["polygons"]),
     )
-    agents = []
-    for a in c["agents"]:
-        params = AgentParams(
-            goal=a["target_state"],
-            radius=a["radius"],
-            safety=a["safety_distance"],
-            Q=a["Q"],
-            R=a["R"],
-            D=a["D"],
-            B=a["B"],
-            v_bounds=a["v_bounds"],
-            u_min=a["u_min"],
-            u_max=a["u_max"],
+    names = {f.name for f in fields(AgentParams)}
+    agents = tuple(
+        AgentSpec(
+            AgentParams(**{k: v for k, v in a.items() if k in names}),
+            tuple(float(v) for v in a["start"]),
+            a["planner"],
         )
-        agents.append(AgentSpec(params, tuple(a["initial_state"]), planner))
+        for a in d["agents"]
+    )
     return Scenario(
-        name=c["name"],
+        name=d["name"],
         world=world,
-        agents=tuple(agents),
-        ts=c["sampling_time"],
-        horizon=c["horizon"],
-        description="published narrow-way case",
+        agents=agents,
+        ts=float(d["ts"]),
+        horizon=int(d["horizon"]),
+        time_limit=float(d["time_limit"]),
+        perception=PerceptionConfig(**d["perception"]),
+        description=d.get("description", ""),
     )
-
-
-def paper_cases() -> list[Scenario]:
-    """The 20 published narrow-way cases behind the paper's Table I, in published order."""
-    cases = json.loads((DATA / "narrow_way_paper_cases.json").read_text())
-    return [_case_to_scenario(c) for c in cases]
-
-
-@dataclass(frozen=True)
-class NarrowWaySampler:
-    """The random sampler for narrow-way cases (the published cases' layout; README, "The
-    model, and the choices we made").
-
-    Each agent's start and goal lie on opposite sides of the gap (``x < 4`` vs ``x > 4``), the
-    side of each agent's start drawn on its own: the two agents meet head-on or travel the
-    same way, as in the published cases (7 of the 20 start on one side); start and goal
-    headings are within +-90 degrees of the start-to-goal bearing; the safety parameter ``s``
-    is drawn uniformly from ``safety_range`` and rounded to 0.1 m as in the published cases
-    (so the two end values, 0.8 and 2.3, come half as often as each value between); placements
-    whose bodies overlap an obstacle or leave the boundary, and starts (goals) closer than
-    ``min_separation`` (default 0.8 m: two bodies of 0.4 m touching) to another agent's start
-    (goal), are
-    rejected and redrawn. (The published cases come within 0.005 m of an obstacle and their
-    starts within 0.95 m of each other.)
-    """
-
-    safety_range: tuple[float, float] = (0.8, 2.3)
-    x_left: tuple[float, float] = (-1.4, 3.9)
-    x_right: tuple[float, float] = (4.1, 9.4)
-    y_range: tuple[float, float] = (-2.4, 2.4)
-    min_separation: float = 0.8
-    radius: float = 0.4
-
-    def __post_init__(self) -> None:
-        for name in ("safety_range", "x_left", "x_right", "y_range"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise ValueError(
-                    f"{name} must be finite (low, high) with low <= high, not {(lo, hi)}"
-                )
-        if not (math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"radius must be a finite number > 0 (m), not {self.radius}")
-        if not (math.isfinite(self.min_separation) and self.min_separation >= 0):
-            raise ValueError(
-                f"min_separation must be a finite distance >= 0 (m), not {self.min_separation}"
-            )
-        if self.safety_range[0] < 0:
-            raise ValueError(f"safety_range must be >= 0 (m), not {self.safety_range}")
-
-    def sample(self, rng: np.random.Generator, name: str | None = None) -> Scenario:
-        """A random case (see the class docstring) drawn from ``rng``, named ``name``
-        (default ``narrow_way_<12 hex digits>``, a hash of the case's starts, goals and
-        safety parameters: the same case always gets the same name, and two cases the same
-        one by chance about once in 10^14 pairs)."""
-        world = narrow_way_world()
-        agents: list[AgentSpec] = []
-        for _ in range(2):
-            start_left = bool(rng.integers(2))
-            start = self._point(rng, world, start_left, [a.start[:2] for a in agents])
-            goal = self._point(rng, world, not start_left, [a.params.goal[:2] for a in agents])
-            bearing = math.atan2(goal[1] - start[1], goal[0] - start[0])
-            th0 = bearing + rng.uniform(-math.pi / 2, math.pi / 2)
-            thg = bearing + rng.uniform(-math.pi / 2, math.pi / 2)
-            s = round(float(rng.uniform(*self.safety_range)), 1)
-            params = AgentParams(goal=(goal[0], goal[1], thg, 0.0), radius=self.radius, safety=s)
-            agents.append(AgentSpec(params, (start[0], start[1], th0, 0.0), "ipg"))
-        if name is None:  # e.g. an environment's new case at every reset: told apart by name
-            drawn = repr([(a.start, a.params.goal, a.params.safety) for a in agents])
-            name = "narrow_way_" + hashlib.sha256(drawn.encode()).hexdigest()[:12]
-        return Scenario(
-            name=name,
-            world=world,
-            agents=tuple(agents),
-            description="random narrow-way case (published sampler)",
-        )
-
-    def _point(self, rng, world: World, left: bool, others: Sequence) -> tuple[float, float]:
-        xr = self.x_left if left else self.x_right
-        for _ in range(10_000):
-            p = (round(float(rng.uniform(*xr)), 2), round(float(rng.uniform(*self.y_range)), 2))
-            if world.boundary_clearance(p) < self.radius or world.sdf(p) < self.radius:
-                continue
-            if any(math.dist(p, q) < self.min_separation for q in others):
-                continue
-            return p
-        raise RuntimeError("could not place an agent")
-
-
-def random_narrow_way(count: int, seed: int) -> list[Scenario]:
-    """``count`` random narrow-way cases; case ``k`` uses its own child of
-    ``SeedSequence(seed)``, so a case does not depend on how many are drawn."""
-    if count < 0 or seed < 0:
-        raise ValueError(f"count and seed must be whole numbers >= 0, not {count}, {seed}")
-    children = np.random.SeedSequence(seed).spawn(count)
-    sampler = NarrowWaySampler()
-    return [
-        sampler.sample(np.random.default_rng(c), name=f"narrow_way_s{seed}_{k:04d}")
-        for k, c in enumerate(children)
-    ]

@@ -28,9 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from ipgsim.metrics import check_time_limit, min_clearance, path_length, wilson_interval
-from ipgsim.scenarios import AS_SCENARIO, PLANNER_NAMES, Scenario
-from ipgsim.sim import Episode, SimConfig, run
+from ipgsim.analysis.metrics import min_clearance, path_length, wilson_interval
+from ipgsim.planning.planners import brake_accel, row_mode
+from ipgsim.runtime.provenance import versions
+from ipgsim.scenarios.model import AS_SCENARIO, PLANNER_NAMES, Scenario
+from ipgsim.scenarios.paper import paper_cases
+from ipgsim.sim.loop import ClosedLoop, Episode, SimConfig, external_control, run
+from ipgsim.sim.observation import observation
+from ipgsim.sim.outcome import check_time_limit, goal_distances
 
 log = logging.getLogger(__name__)
 
@@ -471,10 +476,6 @@ def run_policy_case(
     A policy that raises, or returns anything but two finite numbers, ends the run with a
     :class:`PolicyError` naming the case and the time.
     """
-    from ipgsim.env import observation
-    from ipgsim.metrics import goal_distances
-    from ipgsim.planners import brake_accel
-    from ipgsim.sim import ClosedLoop, external_control
 
     if others not in (None, AS_SCENARIO):
         scenario = scenario.with_method(others)
@@ -536,7 +537,6 @@ def evaluate_policy(
     ``agent``, ``others``). ``progress(done, total)`` is called after each run. Settings
     are checked before the first run.
     """
-    from ipgsim.scenarios import paper_cases
 
     cases = list(cases)
     if not cases:
@@ -584,8 +584,6 @@ def evaluate_policy(
         for m in methods:
             finished(run_case(sc, m, config, limits))
         log.info("policy evaluation: %s done (%d of %d runs)", sc.name, len(results), total)
-    from ipgsim.dataset import versions
-    from ipgsim.planners import row_mode
 
     published = [c.name for c in paper_cases()] == [c.name for c in cases]
     return {

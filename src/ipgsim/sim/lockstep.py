@@ -3,8 +3,8 @@
 :func:`run_lockstep` runs episodes of one shape (same number of agents, horizon, planners per
 agent, obstacle counts and perception settings; e.g. the cases of one sampled family) step by
 step together. At each step the game rows (IPG: one per ego; centralized: one per episode) of
-*all* episodes are stacked into one batched solve (:func:`ipgsim.planners.solve_rows`, the
-same compiled pieces :class:`ipgsim.planners.GamePlanner` uses, ``vmap`` or ``map`` as
+*all* episodes are stacked into one batched solve (:func:`ipgsim.planning.planners.solve_rows`, the
+same compiled pieces :class:`ipgsim.planning.planners.GamePlanner` uses, ``vmap`` or ``map`` as
 ``PlannerConfig.row_solves`` resolves), so ``B`` episodes
 cost one call of ``B`` times the rows instead of ``B`` calls. The single-agent baselines
 (``vanilla``, ``brake``, ``ignore``) step in lockstep too but plan episode by episode.
@@ -44,22 +44,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ipgsim.dynamics import unicycle_step
-from ipgsim.metrics import collision_at, is_success, steps_in
-from ipgsim.perception import visibility
-from ipgsim.planners import (
+from ipgsim.core.dynamics import unicycle_step
+from ipgsim.core.perception import visibility
+from ipgsim.planning.planners import (
     Externals,
     GamePlanner,
     Memory,
     PlanOutput,
     StepContext,
-    _follow_slots,
-    _gather_slots,
+    follow_slots,
+    gather_slots,
     make_planners,
     solve_rows,
 )
-from ipgsim.scenarios import Scenario, check_scenario
-from ipgsim.sim import STEP_STATS, Episode, SimConfig, build_episode, gather_outputs
+from ipgsim.scenarios.model import Scenario
+from ipgsim.scenarios.schema import check_scenario
+from ipgsim.sim.loop import STEP_STATS, Episode, SimConfig, build_episode, gather_outputs
+from ipgsim.sim.outcome import collision_at, is_success, steps_in
 
 # ``--engine auto``: lockstep only on an accelerator, for shards of at least this many
 # episodes. On CPU a batched solve costs as much per row as separate solves (the rows are
@@ -135,15 +136,15 @@ class _GameGroup:
                 src[rows] = np.arange(k * r, (k + 1) * r)
                 continue
             p, ctx = self.planners[e], ctxs[e]
-            sl = p._slots(ctx)
+            sl = p.game_slots(ctx)
             slots[rows] = sl
-            active[rows] = p._active(ctx, sl)
+            active[rows] = p.active_in_game(ctx, sl)
             for part, val in zip(ext, p.externals(ctx, sl), strict=True):
                 part[rows] = val
             x0[rows] = ctx.states[sl].reshape(r, 4 * S)
-            slow = p._slow(ctx)
-            stalled[rows] = p._rows_stalled(slow)
-            ego_slot[rows] = p._detour_slots(sl, slow)
+            slow = p.slow_agents(ctx)
+            stalled[rows] = p.rows_stalled(slow)
+            ego_slot[rows] = p.detour_slots(sl, slow)
         full, pair_d, pair_w, memory = self.full, self.pair_d, self.pair_w, self.memory
         if len(live) < B:  # ended episodes: copies of a running one's rows
             slots, active, x0, stalled, ego_slot = (
@@ -152,8 +153,8 @@ class _GameGroup:
             ext = Externals(*(a[src] for a in ext))
             full, pair_d, pair_w = _take(full, src), pair_d[src], pair_w[src]
             memory = _take(memory._replace(slots=None), src)._replace(slots=memory.slots[src])
-        memory = _follow_slots(memory, slots, ext.idx)
-        params = _gather_slots(full, pair_d, pair_w, slots, *ext)
+        memory = follow_slots(memory, slots, ext.idx)
+        params = gather_slots(full, pair_d, pair_w, slots, *ext)
         params = params._replace(active=jnp.asarray(active, float))
         t0 = time.perf_counter()
         sol, viol, _ = solve_rows(

@@ -41,18 +41,16 @@ from typing import Any
 
 import numpy as np
 
-from ipgsim.agents import AgentParams
-from ipgsim.scenarios import (
-    AgentSpec,
-    NarrowWaySampler,
-    Scenario,
-    ScenarioError,
+from ipgsim.core.agents import AgentParams
+from ipgsim.core.world import Circle, World
+from ipgsim.scenarios.model import AgentSpec, Scenario, ScenarioError
+from ipgsim.scenarios.paper import NarrowWaySampler
+from ipgsim.scenarios.schema import (
     builtin_names,
     geometry_problems,
     load_scenario,
     scenario_from_text,
 )
-from ipgsim.world import Circle, World
 
 # ---------------------------------------------------------------------------------------------
 # Seeds

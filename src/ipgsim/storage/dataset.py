@@ -1,7 +1,7 @@
 """Datasets: ``count`` sampled cases x methods, as sharded Parquet with a manifest.
 
 ``ipgsim generate SCENARIO --count K --seed S --methods ipg,vanilla --out DIR`` runs case
-``k = 0 .. K-1`` of the scenario family (:mod:`ipgsim.families`; case ``k`` draws from
+``k = 0 .. K-1`` of the scenario family (:mod:`ipgsim.scenarios.families`; case ``k`` draws from
 ``SeedSequence(S).spawn(K)[k]``) with every method and writes, per method and per batch of
 ``B`` consecutive cases (a *shard*), two Parquet files into ``DIR``::
 
@@ -30,16 +30,17 @@ on), ``path_length`` per agent and
 ``path_length_total``, ``min_distance`` (smallest body-to-body gap, m; inf for one agent),
 ``min_obstacle_distance`` (smallest gap to obstacles or the boundary, m), ``stuck_time``
 (most time any agent spent slower than 0.2 m/s away from its goal, s), ``jerk_mean`` per
-agent (mean norm of the path's third derivative, m/s^3, :func:`ipgsim.metrics.path_jerk`),
+agent (mean norm of the path's third derivative, m/s^3, :func:`ipgsim.analysis.metrics.path_jerk`),
 ``personal_space_time`` per agent (s with another body's edge within 0.45 m of its own,
-:func:`ipgsim.metrics.personal_space_time`), solver figures
+:func:`ipgsim.analysis.metrics.personal_space_time`), solver figures
 (``solver_iterations_mean``, ``solver_iterations_max``, ``converged_fraction``,
 ``fallback_steps``, ``faults``, ``violation_max``), ``safety`` per agent, ``failure`` (why a
 run ended as solver_failure) and ``scenario_yaml`` (the case in the scenario-file format:
 ``ipgsim run`` reruns it). Wall-clock figures are left out of the shards, so equal seeds give
 byte-identical shards; they are in the manifest.
 
-``trajectories-*``: :data:`ipgsim.io.TRAJECTORY_SCHEMA`, the episodes concatenated in
+``trajectories-*``: :data:`ipgsim.storage.run_folder.TRAJECTORY_SCHEMA`, the episodes concatenated
+in
 ``case_id`` order; ``scenario`` is the case name (``<scenario>_s<S>_<k:04d>``) and ``seed``
 the ``case_seed``, so ``(scenario, method)`` joins with ``(case_name, method)``.
 
@@ -80,7 +81,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -88,54 +89,64 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import yaml
 
-from ipgsim import io
-from ipgsim.executors import (
-    Executor,
-    SerialExecutor,
-    check_jobs,
-    default_cache,
-    worker_env,
-)
-from ipgsim.families import Family, case_seed, family_names, file_family, get_family
-from ipgsim.io import MAX_SEED
-from ipgsim.metrics import (
-    check_time_limit,
-    goal_distances,
+from ipgsim.analysis.experiments import PolicyRun, check_label, policy_identity, run_case
+from ipgsim.analysis.metrics import (
     min_clearance,
     obstacle_clearance,
-    overlaps,
     path_jerk,
     path_length,
     personal_space_time,
-    steps_in,
 )
-from ipgsim.scenarios import (
+from ipgsim.core.perception import visibility
+from ipgsim.runtime.compile_cache import default_cache
+from ipgsim.runtime.executors import Executor, SerialExecutor, check_jobs, make_executor
+from ipgsim.runtime.process import worker_setup
+from ipgsim.runtime.provenance import versions
+from ipgsim.scenarios import schema
+from ipgsim.scenarios.families import Family, case_seed, family_names, file_family, get_family
+from ipgsim.scenarios.model import (
     AS_SCENARIO,
     PLANNER_NAMES,
     Scenario,
     ScenarioError,
     split_methods,
 )
-from ipgsim.sim import Episode, SimConfig
+from ipgsim.scenarios.schema import read_scenario_data, resolve_scenario_path
+from ipgsim.sim.lockstep import choose_engine, run_lockstep
+from ipgsim.sim.loop import Episode, SimConfig, run
+from ipgsim.sim.outcome import OutcomeRules, check_time_limit, goal_distances, overlaps, steps_in
+from ipgsim.storage import run_folder
+from ipgsim.storage.run_folder import MAX_SEED
 
 log = logging.getLogger(__name__)
 
-if TYPE_CHECKING:  # experiments imports this module's executors lazily, and back
-    from ipgsim.experiments import PolicyRun
 
 FORMAT = "ipgsim-dataset"
+
+
 # 2 (2026-12-18): the episode table gained ``jerk_mean`` and ``personal_space_time``; 3
 # (2026-12-24): ``goal_distance_end``. A dataset of another format is not resumed (its
 # shards have other columns).
 FORMAT_VERSION = 3
+
+
 MANIFEST = "manifest.json"
+
+
 MAX_COUNT = 10_000_000  # cases in one dataset: a larger one is several datasets (seeds)
+
+
 ENGINES = ("loop", "lockstep")
+
+
 #: The methods of a dataset: each planner driving all agents, and ``AS_SCENARIO``, which
 #: keeps each agent's planner as the scenario (family) names it (``hetero_vanilla``: IPG and
 #: vanilla).
 DATASET_METHODS = (*PLANNER_NAMES, AS_SCENARIO)
+
+
 STUCK_SPEED = 0.2  # m/s
+
 
 EPISODE_SCHEMA = pa.schema(
     [
@@ -190,14 +201,14 @@ class DatasetSpec:
     (``agents``, ``jitter``); ``time_limit``: run and judge every case this long (s; default
     each case's own); ``engine``: ``loop`` (one episode at a time, :func:`ipgsim.sim.run`) or
     ``lockstep`` (a shard's episodes stepped together, their solves in one batched call;
-    :mod:`ipgsim.batched`), or ``auto``, resolved when the spec is made by
-    :func:`ipgsim.batched.choose_engine` (the definition records the resolved one). Errors
+    :mod:`ipgsim.sim.lockstep`), or ``auto``, resolved when the spec is made by
+    :func:`ipgsim.sim.lockstep.choose_engine` (the definition records the resolved one). Errors
     name the settings as ``ipgsim generate``'s options (``--count`` for ``count``).
     ``base``: a scenario file's contents; the cases are then jittered copies of it
-    (:func:`ipgsim.families.file_family`, option ``jitter``) and ``scenario`` is its name
+    (:func:`ipgsim.scenarios.families.file_family`, option ``jitter``) and ``scenario`` is its name
     (:meth:`from_file` sets both). The text goes into the definition, so a dataset of a
     file is the same on every machine and resumes only with the same file. ``policy``: your
-    policy (an :class:`ipgsim.experiments.PolicyRun`) also drives one agent of every case,
+    policy (an :class:`ipgsim.analysis.experiments.PolicyRun`) also drives one agent of every case,
     as the method ``policy.label``, beside ``methods`` (which may then be empty); each
     worker loads it from its reference."""
 
@@ -225,8 +236,6 @@ class DatasetSpec:
             methods = [m.strip() for m in methods.split(",") if m.strip()]
         object.__setattr__(self, "methods", tuple(methods))
         if self.engine == "auto" and isinstance(self.batch, int | np.integer):
-            from ipgsim.batched import choose_engine
-
             object.__setattr__(self, "engine", choose_engine(self.batch))
         object.__setattr__(
             self,
@@ -238,7 +247,6 @@ class DatasetSpec:
     def from_file(cls, path: str | Path, **kw: Any) -> DatasetSpec:
         """A spec of jittered copies of the scenario file ``path`` (``kw``: the other fields);
         a :class:`DatasetError` for a file that cannot be read or is not a valid scenario."""
-        from ipgsim.scenarios import read_scenario_data, resolve_scenario_path
 
         try:
             path = resolve_scenario_path(path)
@@ -284,11 +292,9 @@ class DatasetSpec:
         if len(set(self.methods)) != len(self.methods):
             raise DatasetError("--methods lists a method twice")
         if self.policy is not None:
-            from ipgsim.experiments import PolicyRun, check_label
-
             if not isinstance(self.policy, PolicyRun):
                 raise DatasetError(
-                    f"policy must be an ipgsim.experiments.PolicyRun, not {self.policy!r}"
+                    f"policy must be an ipgsim.analysis.experiments.PolicyRun, not {self.policy!r}"
                 )
             try:
                 check_label(self.policy.label, "--policy-label")
@@ -339,8 +345,7 @@ class DatasetSpec:
     def definition(self) -> dict[str, Any]:
         """The JSON form of everything that determines the shards' content (``base`` only
         where there is one: the definitions of earlier datasets have no such key; ``policy``
-        likewise: :func:`ipgsim.experiments.policy_identity`)."""
-        from ipgsim.experiments import policy_identity
+        likewise: :func:`ipgsim.analysis.experiments.policy_identity`)."""
 
         return {
             "scenario": self.scenario,
@@ -392,10 +397,6 @@ class ShardTask:
     @property
     def files(self) -> dict[str, str]:
         return {kind: f"{kind}-{self.name}.parquet" for kind in ("episodes", "trajectories")}
-
-
-# ---------------------------------------------------------------------------------------------
-# One episode's row
 
 
 def _plain(x: Any) -> Any:
@@ -495,13 +496,9 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
         "safety": [a.safety for a in sc.params],
         "failure": ep.failure,
         "scenario_yaml": yaml.safe_dump(
-            io.scenario_to_dict(sc), sort_keys=False, default_flow_style=None
+            schema.scenario_to_dict(sc), sort_keys=False, default_flow_style=None
         ),
     }
-
-
-# ---------------------------------------------------------------------------------------------
-# One shard (runs in a worker)
 
 
 def parquet_bytes(table: pa.Table) -> bytes:
@@ -514,10 +511,7 @@ def parquet_bytes(table: pa.Table) -> bytes:
 def run_episodes(scenarios: Sequence[Scenario], config: SimConfig, engine: str) -> list[Episode]:
     """Run the cases one after another (``loop``) or stepped together (``lockstep``)."""
     if engine == "lockstep":
-        from ipgsim.batched import run_lockstep
-
         return run_lockstep(list(scenarios), config)
-    from ipgsim.sim import run
 
     return [run(sc, config) for sc in scenarios]
 
@@ -539,7 +533,7 @@ def run_shard(task: ShardTask) -> dict[str, Any]:
     rows, trajs = [], []
     for k, ep in zip(range(task.first, task.stop), episodes, strict=True):
         rows.append(episode_record(ep, spec, k, task.method))
-        trajs.append(io.trajectory_table(ep, task.method, case_seed(spec.seed, k)))
+        trajs.append(run_folder.trajectory_table(ep, task.method, case_seed(spec.seed, k)))
     tables = {
         "episodes": pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA),
         "trajectories": pa.concat_tables(trajs),
@@ -573,7 +567,7 @@ def run_shard(task: ShardTask) -> dict[str, Any]:
 
 
 def _write_bytes(path: Path, blob: bytes) -> None:
-    with io.atomic_path(path) as tmp:
+    with run_folder.atomic_path(path) as tmp:
         tmp.write_bytes(blob)
 
 
@@ -583,58 +577,6 @@ def sha256_file(path: Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
-
-
-# ---------------------------------------------------------------------------------------------
-# The whole dataset (runs in the client)
-
-
-# CPU features that change how XLA:CPU vectorises, and so the rounding of every solve
-_SIMD_FEATURES = ("avx512f", "avx2", "avx", "fma", "sse4_2", "asimd", "sve")
-
-
-def cpu_info() -> dict[str, str]:
-    """``cpu`` (model name) and ``cpu_features`` (the SIMD features of
-    :data:`_SIMD_FEATURES` it has, space-separated), from ``/proc/cpuinfo`` where it exists."""
-    model, feats = platform.processor(), set()
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, val = line.partition(":")
-            key = key.strip().lower()
-            if key == "model name":
-                model = val.strip()
-            elif key in ("flags", "features"):
-                feats |= set(val.split())
-    return {
-        "cpu": model or platform.machine(),
-        "cpu_features": " ".join(f for f in _SIMD_FEATURES if f in feats),
-    }
-
-
-def versions() -> dict[str, str]:
-    """Software versions and the machine, recorded with results (a dataset's manifest, a
-    bench's JSON): results agree to the bit only where these do. Knife-edge cases can
-    change outcome between CPUs (README, "Same seed, same result", Determinism)."""
-    import jax
-    import jaxlib
-
-    import ipgsim
-
-    out = {
-        "python": platform.python_version(),
-        "ipgsim": ipgsim.__version__,
-        "jax": jax.__version__,
-        "jaxlib": jaxlib.__version__,
-        "numpy": np.__version__,
-        "pyarrow": pa.__version__,
-        "platform": platform.platform(),
-        **cpu_info(),
-        "xla_flags": worker_env(cache="")["XLA_FLAGS"],  # those the worker processes run with
-    }
-    for mod in ("dask", "distributed"):
-        with contextlib.suppress(ImportError):
-            out[mod] = __import__(mod).__version__
-    return out
 
 
 def _verified(out: Path, entry: dict[str, Any]) -> bool:
@@ -896,7 +838,7 @@ def _generate(
         "created": (old or {}).get("created", _now()),
         "updated": _now(),
     }
-    io.write_json(out / MANIFEST, manifest)
+    run_folder.write_json(out / MANIFEST, manifest)
     if on_start:
         on_start(total, n_done)
     t0 = time.perf_counter()
@@ -910,14 +852,14 @@ def _generate(
         manifest["shards"].append(entry)
         manifest["shards"].sort(key=lambda e: order[e["name"]])
         manifest["updated"] = _now()
-        io.write_json(out / MANIFEST, manifest)
+        run_folder.write_json(out / MANIFEST, manifest)
         n_done += entry["last"] - entry["first"] + 1
         if on_shard:
             on_shard(entry, n_done, total)
     manifest["complete"] = True
     manifest["wall_s"] = round(time.perf_counter() - t0, 3)
     manifest["updated"] = _now()
-    io.write_json(out / MANIFEST, manifest)
+    run_folder.write_json(out / MANIFEST, manifest)
     return manifest
 
 
@@ -978,7 +920,7 @@ def load_dataset(out: str | Path, verify: bool = True) -> tuple[pa.Table, pa.Tab
             planned,
         )
     if not eps:
-        return EPISODE_SCHEMA.empty_table(), io.TRAJECTORY_SCHEMA.empty_table()
+        return EPISODE_SCHEMA.empty_table(), run_folder.TRAJECTORY_SCHEMA.empty_table()
     return pa.concat_tables(eps), pa.concat_tables(trs)
 
 
@@ -986,7 +928,7 @@ def load_episode(
     out: str | Path, case: int | str, method: str | None = None, verify: bool = True
 ) -> Episode:
     """One episode of the dataset in ``out`` as an :class:`~ipgsim.sim.Episode`, for
-    :mod:`ipgsim.viz` (``ipgsim plot DATASET --episode``) and :mod:`ipgsim.metrics`.
+    :mod:`ipgsim.viz` (``ipgsim plot DATASET --episode``) and :mod:`ipgsim.sim.outcome`.
 
     ``case`` is the episode's ``case_id`` (an int, or a string of digits) or its
     ``case_name`` (``narrow_way_s0_0017``); ``method`` may be left out when the dataset has
@@ -1001,8 +943,6 @@ def load_episode(
     policy's episode, ``external`` (the agent it drove). Raises
     :class:`DatasetError` (one line) for an unknown episode or method and for damaged files.
     """
-    from ipgsim.metrics import OutcomeRules
-    from ipgsim.perception import visibility
 
     out = Path(out)
     try:
@@ -1063,7 +1003,7 @@ def load_episode(
         raise DatasetError(f"{out}: shard {shard['name']} holds {len(rows)} rows of case {k}")
     row = rows[0]
     try:
-        sc = io.scenario_from_data(yaml.safe_load(row["scenario_yaml"]))
+        sc = schema.scenario_from_data(yaml.safe_load(row["scenario_yaml"]))
         rules = OutcomeRules(**m["definition"]["sim"]["rules"])
     except (ScenarioError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
         raise DatasetError(f"{out}: case {k} cannot be rebuilt ({e})") from None
@@ -1121,10 +1061,6 @@ def load_episode(
     )
 
 
-# ---------------------------------------------------------------------------------------------
-# Command-line helpers (``ipgsim generate``, ``ipgsim bench --jobs``)
-
-
 def spec_from_options(
     scenario: str,
     count: int,
@@ -1139,7 +1075,7 @@ def spec_from_options(
     policy: PolicyRun | None = None,
 ) -> DatasetSpec:
     """A validated :class:`DatasetSpec` from command-line values (``methods`` comma
-    separated; ``engine = "auto"`` resolved by :func:`ipgsim.batched.choose_engine`).
+    separated; ``engine = "auto"`` resolved by :func:`ipgsim.sim.lockstep.choose_engine`).
     ``scenario`` is a family or built-in name, or a scenario file (:meth:`DatasetSpec.from_file`:
     a path that exists or ends in ``.yaml``, ``.yml`` or ``.json``). ``methods`` may be
     empty (``""``) where a ``policy`` gives the dataset its runs."""
@@ -1181,7 +1117,6 @@ def open_executor(
     scheduler to answer): ``--dask local`` defaults to one worker per CPU, everything else to
     one process. With one local process the work runs here, with the workers' single-thread
     settings (so it shares their compilation cache entries)."""
-    from ipgsim.executors import make_executor, worker_setup
 
     if jobs is not None and (not dask or dask == "local"):
         try:
@@ -1215,7 +1150,6 @@ class CaseTask:
 
 
 def run_case_task(task: CaseTask) -> list:
-    from ipgsim.experiments import run_case
 
     def one(sc: Scenario, m: str):
         if task.policy is not None and m == task.policy.label:
@@ -1234,9 +1168,10 @@ def run_cases(
     policy: PolicyRun | None = None,
 ) -> dict[tuple[str, str], Any]:
     """Run ``(case, method)`` pairs on ``executor`` (several per task); returns their
-    :class:`ipgsim.experiments.CaseResult` by ``(case name, method)``, the same whichever
+    :class:`ipgsim.analysis.experiments.CaseResult` by ``(case name, method)``, the same whichever
     executor ran them. ``on_result`` sees each result as it arrives. With ``policy`` (an
-    :class:`ipgsim.experiments.PolicyRun`), the pairs whose method is its label run it; each
+    :class:`ipgsim.analysis.experiments.PolicyRun`), the pairs whose method is its label run it;
+    each
     worker loads it from its reference."""
     executor = executor or SerialExecutor()
     per_task = 1 if executor.workers <= 1 else max(1, len(pairs) // (4 * executor.workers))

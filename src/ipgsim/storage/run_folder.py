@@ -80,30 +80,39 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
-from ipgsim.agents import AgentParams
-from ipgsim.metrics import (
-    OutcomeRules,
+from ipgsim.analysis.metrics import (
     min_clearance,
     obstacle_clearance,
     path_jerk,
     path_length,
     personal_space_time,
 )
-from ipgsim.perception import PerceptionConfig
-from ipgsim.scenarios import AgentSpec, Scenario
-from ipgsim.sim import Episode
-from ipgsim.world import Circle, Polygon, World
+from ipgsim.scenarios.model import Scenario
+from ipgsim.scenarios.schema import scenario_from_data, scenario_to_dict
+from ipgsim.sim.loop import Episode
+from ipgsim.sim.outcome import OutcomeRules
 
 FORMAT_VERSION = 1
 
+
 TRAJECTORIES = "trajectories.parquet"
+
+
 PLANS = "plans.npz"
+
+
 ETH_UCY = "eth_ucy.txt"
+
+
 SCENARIO = "scenario.yaml"
+
+
 SUMMARY = "summary.json"
+
 
 #: The largest seed a file can record: the ``seed`` columns are 64-bit integers.
 MAX_SEED = 2**63 - 1
+
 
 TRAJECTORY_SCHEMA = pa.schema(
     [
@@ -123,14 +132,14 @@ TRAJECTORY_SCHEMA = pa.schema(
     ]
 )
 
+
 _UMASK = os.umask(0)
+
+
 os.umask(_UMASK)
 
+
 STAT_ARRAYS = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
-
-
-# ---------------------------------------------------------------------------------------------
-# Atomic writes
 
 
 @contextlib.contextmanager
@@ -182,10 +191,6 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
-# ---------------------------------------------------------------------------------------------
-# Method labels
-
-
 def method_label(scenario: Scenario) -> str:
     """``ipg`` when every agent uses one planner, else the planners in order of first use
     joined with ``+`` (``ipg+vanilla``)."""
@@ -216,10 +221,6 @@ def _check_label(method: Any, seed: Any) -> None:
         or not 0 <= int(seed) <= MAX_SEED
     ):
         raise ValueError(f"seed must be a whole number in 0..{MAX_SEED} or None, not {seed!r}")
-
-
-# ---------------------------------------------------------------------------------------------
-# Trajectories
 
 
 def trajectory_table(ep: Episode, method: str | None = None, seed: int | None = None) -> pa.Table:
@@ -302,10 +303,6 @@ def read_eth_ucy(path: str | Path) -> np.ndarray:
     return out
 
 
-# ---------------------------------------------------------------------------------------------
-# Plans
-
-
 def _episode_arrays(ep: Episode) -> dict[str, np.ndarray]:
     """Every array field of the episode except ``states`` and ``controls`` (those live in the
     trajectories file): the documented planner records plus any that later versions of
@@ -339,78 +336,11 @@ def write_plans(ep: Episode, path: str | Path) -> Path:
     return Path(path)
 
 
-# ---------------------------------------------------------------------------------------------
-# Scenario files
-
-
-def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
-    """The scenario as scenario-file data (every agent parameter spelled out, every polygon as
-    vertices), readable by :func:`ipgsim.scenarios.scenario_from_dict`."""
-    w = sc.world
-    return {
-        "name": sc.name,
-        "description": sc.description,
-        "ts": sc.ts,
-        "horizon": sc.horizon,
-        "time_limit": sc.time_limit,
-        "world": {
-            "boundary": list(w.boundary),
-            "circles": [{"center": list(c.center), "radius": c.radius} for c in w.circles],
-            "polygons": [{"vertices": [list(v) for v in p.vertices]} for p in w.polygons],
-        },
-        "perception": asdict(sc.perception),
-        "agents": [
-            {
-                "start": list(a.start),
-                **{
-                    k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(a.params).items()
-                },
-                "planner": a.planner,
-            }
-            for a in sc.agents
-        ],
-    }
-
-
-def scenario_from_data(d: dict[str, Any]) -> Scenario:
-    """Inverse of :func:`scenario_to_dict`, without re-validation (a recorded run is read back
-    as it was, even if today's validation rules would reject it)."""
-    w = d["world"]
-    world = World(
-        boundary=tuple(float(v) for v in w["boundary"]),
-        circles=tuple(Circle(tuple(c["center"]), float(c["radius"])) for c in w["circles"]),
-        polygons=tuple(Polygon(tuple(map(tuple, p["vertices"]))) for p in w["polygons"]),
-    )
-    names = {f.name for f in fields(AgentParams)}
-    agents = tuple(
-        AgentSpec(
-            AgentParams(**{k: v for k, v in a.items() if k in names}),
-            tuple(float(v) for v in a["start"]),
-            a["planner"],
-        )
-        for a in d["agents"]
-    )
-    return Scenario(
-        name=d["name"],
-        world=world,
-        agents=agents,
-        ts=float(d["ts"]),
-        horizon=int(d["horizon"]),
-        time_limit=float(d["time_limit"]),
-        perception=PerceptionConfig(**d["perception"]),
-        description=d.get("description", ""),
-    )
-
-
 def write_scenario(sc: Scenario, path: str | Path) -> Path:
     """``sc`` as a scenario file (YAML, every parameter spelled out), written atomically."""
     return write_text(
         path, yaml.safe_dump(scenario_to_dict(sc), sort_keys=False, default_flow_style=None)
     )
-
-
-# ---------------------------------------------------------------------------------------------
-# Summary
 
 
 def _none_if_nan(x: float) -> float | None:
@@ -524,10 +454,6 @@ def summary(
 def write_summary(ep: Episode, path: str | Path, **kw: Any) -> Path:
     """:func:`summary` of ``ep`` (``kw``: its options) as JSON, written atomically."""
     return write_json(path, summary(ep, **kw))
-
-
-# ---------------------------------------------------------------------------------------------
-# Whole runs
 
 
 def write_run(

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from ipgsim.world import WorldArrays
+from ipgsim.core.world import WorldArrays
 
 _EPS = 1e-12
 

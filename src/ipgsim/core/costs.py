@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ipgsim.world import WorldArrays, boundary_margin, obstacle_sdf, safe_norm
+from ipgsim.core.world import WorldArrays, boundary_margin, obstacle_sdf, safe_norm
 
 
 def tracking(x: jax.Array, u: jax.Array, goal: jax.Array, Q: jax.Array, R: jax.Array) -> jax.Array:

@@ -1,0 +1,51 @@
+"""The potential game of Theorem 1 (paper Sec. III-B, IV-A) as one joint optimal control
+problem: :mod:`ipgsim.game.potential`, whose public names are importable from here.
+"""
+
+from ipgsim.game.potential import (
+    GAME,
+    INACTIVE,
+    GameOptions,
+    GameParams,
+    TerminalMode,
+    agent_costs,
+    build_game,
+    centralized_game,
+    control_bounds,
+    game_solver,
+    goal_headings_near,
+    imagined_game,
+    n_agents,
+    solve_game,
+    stage_cost,
+    stage_derivatives,
+    stage_ineq,
+    terminal_cost,
+    terminal_derivatives,
+    terminal_eq,
+    terminal_ineq,
+)
+
+__all__ = [
+    "GAME",
+    "GameOptions",
+    "GameParams",
+    "INACTIVE",
+    "TerminalMode",
+    "agent_costs",
+    "build_game",
+    "centralized_game",
+    "control_bounds",
+    "game_solver",
+    "goal_headings_near",
+    "imagined_game",
+    "n_agents",
+    "solve_game",
+    "stage_cost",
+    "stage_derivatives",
+    "stage_ineq",
+    "terminal_cost",
+    "terminal_derivatives",
+    "terminal_eq",
+    "terminal_ineq",
+]
