@@ -418,16 +418,16 @@ def test_an_agent_with_an_invalid_field_still_gets_its_other_checks():
         [4.0, 2.0, 3.14, 0.0],
     )(d)
     assert scenario_problems(d) == [
-        scenarios.Problem("agents.0.start", "expected 4 numbers [px, py, theta, v], got 3"),
-        scenarios.Problem(
+        scenarios.ScenarioProblem("agents.0.start", "expected 4 numbers [px, py, theta, v], got 3"),
+        scenarios.ScenarioProblem(
             "agents.1.Q", "expected a list of 4 numbers [q_px, q_py, q_theta, q_v], got text 'high'"
         ),
-        scenarios.Problem(
+        scenarios.ScenarioProblem(
             "agents.0.u_min/u_max",
             "lower input bound exceeds the upper one: accel 2 > -2, yaw_rate 2 > -2",
         ),
-        scenarios.Problem("agents.1.start", "speed 9 outside v_bounds [-5, 5]"),
-        scenarios.Problem(
+        scenarios.ScenarioProblem("agents.1.start", "speed 9 outside v_bounds [-5, 5]"),
+        scenarios.ScenarioProblem(
             "agents.1.goal",
             "body (radius 0.4 m) at (4, 2) overlaps an obstacle (world.circles.0)",
         ),

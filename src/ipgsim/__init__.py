@@ -1,7 +1,7 @@
 """ipgsim: multi-agent navigation interactions generated with Imagined Potential Games.
 
 Importing the package switches JAX to float64: the iLQR games converge to far worse optima in
-float32 (README, "The model, and the choices we made"), so double precision is part of the method.
+float32 (docs/model.md, "Solver"), so double precision is part of the method.
 """
 
 import jax
@@ -17,10 +17,11 @@ def setup(cache: str | None = None) -> None:
     The same as :func:`ipgsim.runtime.process.worker_setup`: one thread in XLA's CPU pool, the
     solver's small loops compiled whole, XLA's elemental fusion emitters on jaxlib 0.10, and
     the persistent compilation cache (``cache``; default ``IPGSIM_CACHE`` or
-    ``~/.cache/ipgsim/jax``). Without it a script ran about 2x slower on 2 cores (1.8-2.4x),
-    compiles anew in every process, and rounds differently from the CLI in the last bits,
-    which can move an outcome that is a knife edge. Idempotent; called after JAX has
-    started, it warns that the XLA settings need a new process."""
+    ``~/.cache/ipgsim/jax``). Without it a script runs slower (measured in
+    docs/getting-started.md, "Use"), compiles anew in every process, and rounds differently
+    from the CLI in the last bits, which can move an outcome that is a knife edge.
+    Idempotent; called after JAX has started, it warns that the XLA settings need a new
+    process."""
     from ipgsim.runtime.process import worker_setup
 
     worker_setup(cache)

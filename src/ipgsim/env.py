@@ -9,48 +9,18 @@ else, so a learned or hand-written navigation policy meets agents that react to 
   (default all) are yours, named ``agent_<index>``.
 
 Action of an agent: ``[accel (m/s^2), yaw_rate (rad/s)]``, shape ``(2,)``, a ``Box`` between
-its ``u_min`` and ``u_max``; an action outside is clipped to the box, and the acceleration
-also so that the speed stays within the agent's ``v_bounds`` (which the planning agents
-assume of everyone). Observation of an agent (float32, ``8 + 5 (N-1)``): its own state
-``[px, py, theta, v]`` (m, m, rad, m/s), its goal state, then for every other agent in index
-order ``[px, py, theta, v, seen]``: zeros and ``seen = 0`` where perception hides it (blind
-area, occlusion; :mod:`ipgsim.core.perception`), as the planners would not see it either.
-
-Reward of an agent per step: the metres it came closer to its goal position, minus
-``collision_penalty`` when the step ends in a collision it is part of, plus
-``arrival_bonus`` on the step it arrives (within ``OutcomeRules.arrive_tol`` of its goal).
-An episode ends (``terminated``) for everyone at any collision, when the success rule holds
-or at a solver failure, as :func:`ipgsim.sim.run` ends a run, and for an agent when it
-arrives; it is ``truncated`` at the time limit (``SimConfig.max_time``, default the
-scenario's). The default settings (:data:`ENV_CONFIG`) count success per agent: every agent
-within ``success_tol`` (0.5 m, ``success_rule="each"``) of its goal, not the published sum
-rule of Table I. A ``config`` replaces them whole (``SimConfig()`` has the sum rule): to
-change one setting and keep the per-agent rule, start from them,
-``dataclasses.replace(ENV_CONFIG, max_time=30)``.
-``info`` says ``collision`` (this agent is in one), ``arrived``,
-``is_success`` (the same: the key Stable-Baselines3 logs), ``distance_to_goal_m``,
-``time_s`` and ``stop`` (why the run ended, else None: also when only your agent's arrival
-ended your episode, since the others plan on). In :class:`ParallelNavEnv` an
-arrived agent leaves ``env.agents`` and brakes to a stop where it is (one that arrives fast
-stops past its goal: at 4 m/s, 4 m past, and then the recorded run's outcome, which needs
-every agent within 0.5 m at once, can read deadlock at the time limit, or ``unfinished``
-before it; its ``arrived`` stays true), a step
-with no agent left changes nothing, and an action for an agent that is not yours is refused
-(one for an agent of yours that has finished is ignored; one that starts within
-``arrive_tol`` of its goal is finished from the start); :class:`NavEnv` refuses a step after
-the end. A case in which none of your agents has anywhere to go (each starts within
-``arrive_tol`` of its goal) is refused at ``reset``.
-
-Vector environments: ``gymnasium.vector.SyncVectorEnv`` works as it is; an
-``AsyncVectorEnv`` must start its workers with ``context="spawn"`` (or ``"forkserver"``)
-once JAX has run in the parent, since a child forked from a JAX process hangs at its first
-computation. An environment made in such a child says so (:data:`FORK_MESSAGE`) instead.
-
-``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario` or a
-function ``rng -> Scenario`` (e.g. ``scenarios.NarrowWaySampler().sample``) that ``reset``
-calls with the environment's seeded generator for a fresh case each episode; every case must
-have the same number of agents and the same input bounds for yours (the spaces depend on
-them).
+its ``u_min`` and ``u_max``, clipped to it (and the acceleration so that the speed stays
+within ``v_bounds``). Observation (float32, ``8 + 5 (N-1)``): its own state ``[px, py,
+theta, v]`` (m, m, rad, m/s), its goal, then every other agent's ``[px, py, theta, v,
+seen]`` in index order (zeros and ``seen = 0`` where :mod:`ipgsim.core.perception` hides
+it). Reward per step: the metres it came closer to its goal, minus ``collision_penalty`` at
+a collision it is part of, plus ``arrival_bonus`` on arrival. An episode ends for everyone
+as :func:`ipgsim.sim.run` ends a run, and for an agent when it arrives; it is truncated at
+the time limit. Success is counted per agent (:data:`ENV_CONFIG`), not by Table I's sum
+rule. ``scenario`` is a built-in name, a YAML file, a :class:`~ipgsim.scenarios.Scenario`
+or a function ``rng -> Scenario`` called at each ``reset``; every case must have the same
+number of agents and the same input bounds for yours. The whole contract (``info``, arrived
+agents, vector environments): docs/test-bed.md, "The contract".
 """
 
 from __future__ import annotations

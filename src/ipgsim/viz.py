@@ -3,30 +3,23 @@
 What a panel draws at state index ``k`` (time ``k * Ts``):
 
 * the world: boundary (black outline), circle and polygon obstacles (grey);
-* per agent, in its colour (Okabe-Ito palette, safe for colour-blind readers, for the first
-  eight agents; twelve further distinct colours after them): the start
-  (hollow square), the goal (star), the past path ``states[:k+1]`` (solid), the body (filled
-  circle of the agent's radius) with a heading arrow, and the **safety circle** (dashed) of
-  radius ``s/2``: agent i keeps every other agent j at centre distance ``s_i/2 + r_j``, i.e.
-  it keeps the other *bodies* out of this dashed circle;
+* per agent, in its colour (:func:`agent_color`): the start (hollow square), the goal (star),
+  the past path ``states[:k+1]`` (solid), the body (filled circle of the agent's radius) with
+  a heading arrow, and the **safety circle** (dashed) of radius ``s/2``, out of which the
+  agent keeps the other *bodies* (:mod:`ipgsim.core.agents`);
 * the planners' view at step ``k``: each agent's own plan ``plans[k, i]`` as a **dark dotted**
-  line, and its predictions of the others ``predictions[k, i, j]`` as **light dotted** lines.
-  By default a prediction takes the (light) colour of the agent it predicts
-  (``prediction_colors="predicted"``), so each agent's colour shows where others expect it
-  to go; ``prediction_colors="predictor"`` follows the paper's figures instead ("the light
-  blue line is the predicted green agent behaviour by the blue agent"): the colour of the
-  agent whose planner made it. Agents an ego did not see have no prediction (NaN) and no line.
-  The final state (``k = K``) has no plan: nothing was planned from it. A recording still in
-  progress (``episode.info["in_progress"]``, as the environments of :mod:`ipgsim.env` render
-  it) shows at its latest state the latest plans, made one step earlier, and no outcome in
-  its title.
+  line, and its predictions ``predictions[k, i, j]`` as **light dotted** lines, in the
+  colour of the agent predicted (``prediction_colors="predicted"``, default) or of the one
+  predicting (``"predictor"``, the paper's figures). Unseen agents have no prediction (NaN)
+  and no line; the final state (``k = K``) has no plan. A recording still in progress
+  (``episode.info["in_progress"]``) shows at its latest state the latest plans, made one
+  step earlier, and no outcome in its title.
 
-``ego=i`` shows agent i's planner view only: its own plan and its predictions, with the agents
-it did not see at that step drawn faded (body, heading arrow, safety circle and past path).
-
+``ego=i`` shows agent i's planner view only, the agents it did not see drawn faded.
 Everything renders with the Agg canvas (no display needed). :func:`snapshot`,
 :func:`animate`, :func:`animate_compare` and :func:`sweep_figure` share one panel-drawing
 class, :class:`Panel`, so a figure and an animation frame of the same step are identical.
+What each mark means, with examples: docs/figures.md.
 """
 
 from __future__ import annotations

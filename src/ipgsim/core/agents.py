@@ -3,8 +3,11 @@
 Defaults are the paper's Table of notation: ``Q = [0.01, 0.01, 0, 0]``, ``R = [1, 1]``,
 ``D = 40``, ``B = 10``; body radius 0.4 m and velocity/input bounds as in the published cases.
 
-The *safety parameter* ``s`` acts like a diameter, as in the authors' published records: the
-distance agent i wants to keep to agent j is ``s_i / 2 + radius_j`` (metres).
+The *safety parameter* ``s`` (``AgentParams.safety``; metres, diameter-like, as in the
+authors' published records): the distance agent i keeps to agent j is ``s_i/2 + r_j``
+(centre to centre, :meth:`AgentParams.keep_distance`). A game's per-pair distance ``d_safe``
+is built from it (:func:`centralized_pairs`, :func:`imagined_pairs`). Its other names:
+docs/glossary.md, "Safety parameter s".
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ class AgentParams:
     Attributes:
         goal: target state ``[px, py, theta, v]`` (m, m, rad, m/s).
         radius: body radius, metres.
-        safety: safety parameter ``s`` (metres, diameter-like).
+        safety: the safety parameter ``s`` (m; see the module docstring).
         Q: state weights ``(4,)`` of ``(x - g)^T diag(Q) (x - g)``.
         R: input weights ``(2,)`` of ``u^T diag(R) u``.
         D: safety (collision-cost) weight.
@@ -50,7 +53,7 @@ class AgentParams:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def keep_distance(self, other: AgentParams) -> float:
-        """Distance (m) this agent wants between its centre and ``other``'s: ``s/2 + r_other``."""
+        """Distance (m) this agent keeps between its centre and ``other``'s: ``s/2 + r_other``."""
         return self.safety / 2.0 + other.radius
 
 

@@ -125,8 +125,9 @@ class World:
 
     def sdf(self, p: Sequence[float] | np.ndarray) -> float:
         """Distance from point ``p`` (metres) to the nearest obstacle (not the boundary): the
-        planners' signed distance, evaluated in NumPy (the same operations, the same bits;
-        on the host, JAX's op-by-op dispatch made a sampled case cost 50 ms)."""
+        planners' signed distance, evaluated in NumPy with the same operations (the same
+        bits), since host-side checks of single points are slow through JAX's op-by-op
+        dispatch (docs/performance.md, "Moved from the docstrings")."""
         w = self._host_arrays
         return float(obstacle_sdf(w, np.asarray(p, dtype=float), xp=np).min(initial=np.inf))
 

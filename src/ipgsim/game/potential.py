@@ -280,8 +280,8 @@ def stage_derivatives(x: jax.Array, u: jax.Array, k: jax.Array, p: GameParams):
     and the transposed dynamics Jacobian ``(nz, 4N)``. ``nz = 6N``.
 
     Autodiff builds these from ``nz`` forward passes through the whole stage; written out,
-    they are a few small arrays (2 agents, 40 stages: 21 us instead of 53 us;
-    docs/performance.md, "Solver").
+    they are a few small arrays, computed faster (measured in docs/performance.md,
+    "Solver").
     """
     n = n_agents(p)
     xs, us = x.reshape(n, 4), u.reshape(n, 2)

@@ -132,7 +132,8 @@ def backfill_access_times(folder: Path) -> None:
 
     A bounded cache prices its entries by their ``-atime`` files, and JAX fails every write
     into a folder holding an entry without one (one written while the cache was unbounded,
-    as ipgsim's was until 2026-12-18, or by another program): it warns and keeps nothing."""
+    by an older ipgsim or another program): it warns and keeps nothing. Since when ipgsim
+    bounds it: docs/performance.md, "Moved from the docstrings"."""
     import filelock
 
     try:

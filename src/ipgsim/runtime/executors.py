@@ -14,16 +14,13 @@ order of completion:
   submitted with ``pure=False`` (identical specs never collapse into one task).
 
 Worker processes are set up by :func:`worker_setup` before they compute anything: one thread
-for XLA, OpenMP, MKL and OpenBLAS (so ``J`` workers on ``J`` cores do not oversubscribe them),
-and JAX's persistent compilation cache in ``IPGSIM_CACHE`` (default ``~/.cache/ipgsim/jax``; an
-empty value switches it off), the directory the CLI uses, so each worker compiles a solver
-shape once per machine, not once per process. The cache is size-bounded
-(``IPGSIM_CACHE_MAX_MB``, default 2048; least recently used entries go first), which also makes
-JAX take a file lock around each read and write: unbounded, JAX writes entries unlocked, and a
-process reading an entry another is still writing warned and compiled it again. The parent's
-``IPGSIM_CACHE`` (and ``IPGSIM_CACHE_MAX_MB``) is passed on to local workers. Local workers
-(the pool's, a ``LocalCluster``'s) are each pinned to a CPU of their own when there are at
-least as many CPUs as workers; workers of a remote scheduler are not pinned.
+for XLA, OpenMP, MKL and OpenBLAS (``J`` workers on ``J`` cores do not oversubscribe them),
+and the CLI's compilation cache (:mod:`ipgsim.runtime.compile_cache`; the parent's
+``IPGSIM_CACHE`` and ``IPGSIM_CACHE_MAX_MB`` are passed on to local workers), so a solver
+shape compiles once per machine. The cache is size-bounded, which also makes JAX lock each
+entry's read and write (unbounded, it writes them unlocked: docs/performance.md, "Caches").
+Local workers are each pinned to a CPU of their own when there are at least as many CPUs as
+workers; workers of a remote scheduler are not pinned.
 
 This module imports neither JAX nor Dask at import time.
 """

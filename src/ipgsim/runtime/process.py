@@ -38,20 +38,19 @@ XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 
 # XLA:CPU compiles a while loop (a ``scan``, a line search) into one function instead of
 # running its body op by op when the loop touches fewer bytes than this (default 1 KiB).
-# The solver's loops are small but touch more; measured on 2 cores, 5 narrow-way IPG
-# episodes ran ~20 % faster with the loops compiled whole (same outcomes).
+# The solver's loops are small but touch more, and run faster compiled whole, with the same
+# outcomes (measured in docs/performance.md, "Moved from the docstrings").
 XLA_SMALL_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=100000000"
 
 
 # XLA:CPU's older (elemental) fusion emitters instead of its MLIR fusion emitters. A solver
 # compiles into hundreds of tiny fusions, each its own kernel; the older emitters compile
-# them ~40 % faster (a 2-agent solver 4.2 s instead of 7.5 s) and ran the circle swap's
-# 4- to 16-agent steps 10-25 % faster, 2-agent steps as fast (docs/performance.md, "Compiling").
+# them faster and run them at least as fast (measured in docs/performance.md, "Compiling").
 XLA_ELEMENTAL_FUSIONS = "--xla_cpu_use_fusion_emitters=false"
 
 
-# jaxlib releases on which that flag was measured. XLA aborts a process whose XLA_FLAGS name
-# a flag it does not know, so on any other release XLA's default stays.
+# jaxlib releases that get that flag (those it was tried on). XLA aborts a process whose
+# XLA_FLAGS name a flag it does not know, so on any other release XLA's default stays.
 _ELEMENTAL_FUSIONS_JAXLIB = ((0, 10),)
 
 
@@ -111,8 +110,8 @@ def _start_cpu_backend(core: int | None) -> None:
 
     XLA sizes the pool that runs every computation by the CPUs this process may use. With
     two or more, consecutive small computations of a step hop between pool threads on
-    different cores; measured on 2 cores (5 narrow-way IPG episodes), that made the run
-    1.2-1.4x slower than one thread. So the backend starts while this thread may use one CPU
+    different cores, which is slower than one thread (measured in docs/performance.md,
+    "Moved from the docstrings"). So the backend starts while this thread may use one CPU
     only; afterwards the process gets its CPUs back, unless ``core`` pins it to that CPU
     (a local worker with a core of its own: no migration, no sharing).
     """
@@ -145,10 +144,9 @@ def _restore_malloc_thresholds() -> bool:
     glibc normally raises its mmap threshold once large blocks are freed, so the buffers of
     repeated computations are reused from the heap. Fixing the trim threshold by environment
     variable also freezes the mmap threshold at 128 KiB: every solver call then maps and
-    unmaps its larger buffers and page-faults them in again. Measured on 2 cores, Dask
-    workers spent 27 % more CPU than pool workers in XLA's compute thread on the same
-    narrow-way episodes; with the variable unset they were within 5-10 %. Returns whether
-    the thresholds were changed (glibc only; elsewhere nothing is done).
+    unmaps its larger buffers and page-faults them in again (what that cost Dask workers:
+    docs/performance.md, "Moved from the docstrings"). Returns whether the thresholds were
+    changed (glibc only; elsewhere nothing is done).
     """
     if "MALLOC_TRIM_THRESHOLD_" not in os.environ and "MALLOC_MMAP_THRESHOLD_" not in os.environ:
         return False
@@ -211,9 +209,10 @@ def worker_setup(cache: str | None = None, threads: bool = True, core: int | Non
     if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
         # every executable, not only those over JAX's default second: a step compiles ~45,
-        # most in well under a second, and together they were half of a cached run's start
+        # most in well under a second, which together cost a cached run's start much
+        # (docs/performance.md, "Caches")
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        # a bound makes JAX lock each entry's read and write (see the module's docstring)
+        # a bound makes JAX lock each entry's read and write (ipgsim.runtime.executors)
         backfill_access_times(Path(cache))
         jax.config.update("jax_compilation_cache_max_size", cache_max_bytes())
     if threads and jax.config.jax_platforms in (None, "", "cpu"):

@@ -42,7 +42,8 @@ def cpu_info() -> dict[str, str]:
 def versions() -> dict[str, str]:
     """Software versions and the machine, recorded with results (a dataset's manifest, a
     bench's JSON): results agree to the bit only where these do. Knife-edge cases can
-    change outcome between CPUs (README, "Same seed, same result", Determinism)."""
+    change outcome between CPUs (docs/datasets.md, "Same seed, same result; nothing
+    lost")."""
     import jax
     import jaxlib
 

@@ -9,9 +9,9 @@ from ipgsim.scenarios.model import (
     AS_SCENARIO,
     PLANNER_NAMES,
     AgentSpec,
-    Problem,
     Scenario,
     ScenarioError,
+    ScenarioProblem,
     split_methods,
 )
 from ipgsim.scenarios.paper import (
@@ -78,10 +78,10 @@ __all__ = [
     "Planner",
     "PolygonModel",
     "Positive",
-    "Problem",
     "Rectangle",
     "Scenario",
     "ScenarioError",
+    "ScenarioProblem",
     "ScenarioModel",
     "VECTORS",
     "Vec2",

@@ -5,30 +5,13 @@ child of ``numpy.random.SeedSequence(seed)`` (``SeedSequence(seed).spawn(count)[
 directly as ``SeedSequence(seed, spawn_key=(k,))``), so a case never depends on how many
 cases are drawn or on how the work is split between processes or machines.
 
-Families (:data:`FAMILIES`):
-
-``narrow_way``
-    The published narrow-way sampler (:class:`ipgsim.scenarios.NarrowWaySampler`), 2 agents;
-    case ``k`` of seed ``S`` is exactly case ``k`` of :func:`ipgsim.scenarios.random_narrow_way`
-    (so ``ipgsim bench --cases random --seed S`` runs the same cases).
-``circle_swap``
-    ``agents`` agents (default 8) evenly spaced on a circle of radius ``3 + N/8`` m in the open
-    swap to their antipodes; each start is jittered (angle +-0.25 of the spacing, radius
-    +-0.2 m, heading +-0.2 rad), the goal is the antipode of the jittered start, and the
-    safety parameter ``s`` is drawn from ``[1.0, 1.4]`` (rounded to 0.1 m).
-``corridor``
-    ``agents`` agents (default 6, even) in two groups that pass each other through a 5 m wide
-    corridor with two pillars; lanes at ``y = -1.2, 0, 1.2`` (the right-hand group's shifted by
-    0.3 m), starts jittered by +-0.15 m and +-0.15 rad, ``s`` from ``[0.9, 1.3]``.
-any built-in scenario name (``ipgsim scenarios``)
-    Jittered copies of the built-in: each start position moves by up to ``jitter`` m (default
-    0.15) in x and y and its heading by up to ``jitter`` rad; goals and parameters unchanged.
-    ``jitter = 0`` gives exact copies (``--count 1 --jitter 0``: the scenario itself).
-
-Family names win over built-in names (``narrow_way`` is the sampler, not the built-in case).
-The built-in scenarios ``circle_swap_8``, ``circle_swap_16`` and ``corridor_crowd`` are the
-un-jittered members of the two many-agent families (:func:`circle_swap` and
-:func:`corridor`, written out as YAML).
+Families (:data:`FAMILIES`): ``narrow_way`` (the published sampler, 2 agents; case ``k`` of
+seed ``S`` is case ``k`` of :func:`ipgsim.scenarios.random_narrow_way`), ``circle_swap``
+(:func:`circle_swap`), ``corridor`` (:func:`corridor`), and any built-in scenario name
+(jittered copies: start positions by up to ``jitter`` m, headings by up to ``jitter`` rad;
+``jitter = 0`` gives exact copies). Family names win over built-in names. Each family's
+ranges, and which built-ins are its un-jittered members: docs/datasets.md, "Families and
+methods".
 """
 
 from __future__ import annotations
@@ -94,8 +77,9 @@ def circle_swap(
     safety: float = 1.2,
     time_limit: float | None = None,
 ) -> Scenario:
-    """``n`` agents on a circle swapping to their antipodes (un-jittered when ``rng`` is
-    None, with ``safety`` for everyone; jittered and with drawn safety parameters otherwise).
+    """``n`` agents on a circle of radius :func:`circle_radius` (m) swapping to their
+    antipodes (un-jittered when ``rng`` is None, with ``safety`` for everyone; jittered and
+    with drawn safety parameters otherwise).
     """
     _check_agents("circle_swap", n)
     R = circle_radius(n)
@@ -257,7 +241,8 @@ def _jittered(base: str | Scenario) -> Callable[..., Scenario]:
 
 
 FAMILIES: dict[str, Family] = {
-    # version 2 (2026-12-16): each start's side drawn on its own, touching placements allowed
+    # version 2: each start's side drawn on its own, touching placements allowed (when it
+    # changed: docs/datasets.md, "Families and methods")
     "narrow_way": Family(
         "narrow_way", "the published narrow-way sampler (2 agents)", _narrow_way, version=2
     ),

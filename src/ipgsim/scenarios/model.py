@@ -33,7 +33,7 @@ def split_methods(text: str) -> list[str]:
     return parts
 
 
-class Problem(NamedTuple):
+class ScenarioProblem(NamedTuple):
     """One problem of a scenario: the field path (``agents.1.start``; empty for the file as a
     whole) and what is wrong with it."""
 
@@ -49,7 +49,7 @@ class ScenarioError(ValueError):
     one per line (indented); ``summary``, ``problems`` and ``source`` hold the parts."""
 
     def __init__(
-        self, summary: str, problems: Sequence[Problem] = (), source: str | None = None
+        self, summary: str, problems: Sequence[ScenarioProblem] = (), source: str | None = None
     ) -> None:
         self.summary = summary
         self.problems = tuple(problems)

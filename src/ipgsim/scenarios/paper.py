@@ -69,8 +69,8 @@ def paper_cases() -> list[Scenario]:
 
 @dataclass(frozen=True)
 class NarrowWaySampler:
-    """The random sampler for narrow-way cases (the published cases' layout; README, "The
-    model, and the choices we made").
+    """The random sampler for narrow-way cases (the published cases' layout; the ranges
+    chosen: docs/model.md, "Random narrow-way cases").
 
     Each agent's start and goal lie on opposite sides of the gap (``x < 4`` vs ``x > 4``), the
     side of each agent's start drawn on its own: the two agents meet head-on or travel the

@@ -2,27 +2,13 @@
 the simulation settings. Loaded from YAML files (the built-ins ship as such files under
 ``ipgsim/data/scenarios``), from the 20 published narrow-way cases, or sampled at random.
 
-A YAML scenario looks like::
-
-    name: narrow_way
-    ts: 0.1            # sampling time, s
-    horizon: 40        # planning horizon, steps
-    time_limit: 10.0   # s; reaching it counts as a deadlock
-    world:
-      boundary: [-2, -3, 10, 3]            # xmin, ymin, xmax, ymax (m)
-      circles: [{center: [4, 2.5], radius: 2}]
-      rectangles: [[-1, -1, 0, 0]]         # xmin, ymin, xmax, ymax (m)
-      polygons: [{vertices: [[0, 0], [1, 0], [0, 1]]}]   # convex
-    perception: {enabled: true, sensing_range: 1.5, front_range: .inf, occlusion: true}
-    agent_defaults: {radius: 0.4, D: 40}   # any agent key but start and goal
-    agents:
-      - {start: [8.78, -1.04, 2.31, 0], goal: [-0.7, -0.67, 1.64, 0], safety: 1.8, planner: ipg}
+The file format, key by key, with an example: docs/scenario-format.md, "The keys".
 
 Validation happens in the pydantic models below (:class:`ScenarioModel`; its JSON Schema is
 :func:`json_schema`, ``ipgsim schema``) and in the placement checks of
 :func:`scenario_problems`; every loader goes through them, so a bad file gives the same
-messages wherever it is read. A :class:`ScenarioError` lists *every* problem, each as a
-:class:`Problem` ``path: message`` where ``path`` names the field (``agents.1.start``).
+messages wherever it is read. A :class:`ScenarioError` lists *every* problem, each a
+:class:`ScenarioProblem` ``path: message`` where ``path`` names the field (``agents.1.start``).
 Placement problems (bodies outside the boundary, inside an obstacle, overlapping each other)
 are reported together with field problems: they are checked for every part of the file that
 is valid on its own.
@@ -59,9 +45,9 @@ from ipgsim.core.world import Circle, Polygon, World, is_convex_simple, polygon_
 from ipgsim.scenarios.model import (
     PLANNER_NAMES,
     AgentSpec,
-    Problem,
     Scenario,
     ScenarioError,
+    ScenarioProblem,
 )
 
 DATA = resources.files("ipgsim") / "data"
@@ -345,7 +331,7 @@ def _placement_problems(
     obstacles: Sequence[tuple[str, Circle | Polygon]],
     agents: Sequence[tuple[int, AgentSpec, str]],
     partial: Sequence[tuple[int, AgentSpec, str | None, tuple[str, ...]]] = (),
-) -> list[Problem]:
+) -> list[ScenarioProblem]:
     """Bounds that contradict each other once defaults are merged, start and goal speeds
     outside ``v_bounds``, bodies outside ``boundary`` or overlapping an obstacle, start bodies
     overlapping each other. ``agents`` are ``(index, spec, where u_min/u_max came from)``;
@@ -353,7 +339,7 @@ def _placement_problems(
     which checks of their ``start``/``goal`` can be made (``"start:speed"``,
     ``"goal:body"``, ...): only those are, and one whose start body cannot be placed is
     left out of the start-overlap check."""
-    out: list[Problem] = []
+    out: list[ScenarioProblem] = []
     u_reported = set()
     whole = ("start:speed", "start:body", "goal:speed", "goal:body")
     every = [(i, a, u, whole) for i, a, u in agents] + list(partial)
@@ -364,7 +350,7 @@ def _placement_problems(
             u_reported.add(u_path)
             names = ("accel", "yaw_rate")
             out.append(
-                Problem(
+                ScenarioProblem(
                     u_path,
                     "lower input bound exceeds the upper one: "
                     + ", ".join(f"{names[k]} {p.u_min[k]:g} > {p.u_max[k]:g}" for k in bad),
@@ -375,17 +361,21 @@ def _placement_problems(
             body = f"body (radius {r:g} m) at ({q[0]:g}, {q[1]:g})"
             speed_ok = p.v_bounds[0] <= state[3] <= p.v_bounds[1]
             if f"{what}:speed" in placed and not speed_ok:
-                out.append(Problem(path, f"speed {state[3]:g} outside v_bounds {_fmt(p.v_bounds)}"))
+                out.append(
+                    ScenarioProblem(path, f"speed {state[3]:g} outside v_bounds {_fmt(p.v_bounds)}")
+                )
             if f"{what}:body" not in placed:
                 continue
             if boundary is not None:
                 b = boundary
                 margin = min(q[0] - b[0], q[1] - b[1], b[2] - q[0], b[3] - q[1])
                 if margin < r:
-                    out.append(Problem(path, f"{body} is not inside the boundary {_fmt(list(b))}"))
+                    out.append(
+                        ScenarioProblem(path, f"{body} is not inside the boundary {_fmt(list(b))}")
+                    )
             for opath, o in obstacles:
                 if _clearance(o, q) < r:
-                    out.append(Problem(path, f"{body} overlaps an obstacle ({opath})"))
+                    out.append(ScenarioProblem(path, f"{body} overlaps an obstacle ({opath})"))
     # an agent with a malformed field (a planner name, Q) still has a body at its start,
     # where its start and radius are valid
     bodies = sorted(
@@ -400,7 +390,7 @@ def _placement_problems(
             need = a.params.radius + b.params.radius
             if d < need:
                 out.append(
-                    Problem(
+                    ScenarioProblem(
                         f"agents.{j}.start",
                         f"body overlaps agents.{i}'s at the start ({d:.3g} m apart, "
                         f"radii add up to {need:g} m)",
@@ -414,13 +404,17 @@ def _u_path(i: int, a: AgentModel) -> str:
     return f"agents.{i}.u_min/u_max" if own else "agent_defaults.u_min/u_max"
 
 
-def _time_problems(ts: float | None, time_limit: float | None) -> list[Problem]:
+def _time_problems(ts: float | None, time_limit: float | None) -> list[ScenarioProblem]:
     if ts is not None and time_limit is not None and time_limit < ts:
-        return [Problem("time_limit", f"{time_limit:g} s is shorter than one step (ts = {ts:g} s)")]
+        return [
+            ScenarioProblem(
+                "time_limit", f"{time_limit:g} s is shorter than one step (ts = {ts:g} s)"
+            )
+        ]
     return []
 
 
-def _model_problems(m: ScenarioModel) -> list[Problem]:
+def _model_problems(m: ScenarioModel) -> list[ScenarioProblem]:
     defaults = m.agent_defaults.model_dump(exclude_none=True)
     agents = [(i, _agent_spec(defaults, a), _u_path(i, a)) for i, a in enumerate(m.agents)]
     return _time_problems(m.ts, m.time_limit) + _placement_problems(
@@ -450,7 +444,7 @@ def geometry_problems(s: Scenario) -> list[str]:
     problems = _time_problems(s.ts, s.time_limit)
     for i, a in enumerate(s.agents):
         if a.params.v_bounds[0] > a.params.v_bounds[1]:
-            problems.append(Problem(f"agents.{i}.v_bounds", "v_min > v_max"))
+            problems.append(ScenarioProblem(f"agents.{i}.v_bounds", "v_min > v_max"))
     return [str(p) for p in problems + _placement_problems(w.boundary, obstacles, agents)]
 
 
@@ -470,7 +464,7 @@ _RECTANGLE = TypeAdapter(Rectangle)
 _POSITIVE = TypeAdapter(Positive)
 
 
-def _partial_problems(data: dict[str, Any]) -> list[Problem]:
+def _partial_problems(data: dict[str, Any]) -> list[ScenarioProblem]:
     """Placement problems of the parts of invalid scenario data that are valid on their own:
     the boundary and each obstacle, the defaults key by key, each agent."""
     w = data.get("world")
@@ -699,13 +693,13 @@ def _yaml_text(x: Any) -> str:
     return yaml.safe_dump(x).removesuffix("\n").removesuffix("\n...").strip()
 
 
-def _problems_of(e: ValidationError) -> list[Problem]:
+def _problems_of(e: ValidationError) -> list[ScenarioProblem]:
     out = []
     for err in e.errors(include_url=False):
         loc = [str(p) for p in err["loc"]]
         if err["type"] == "invalid_key" and loc:  # the key as written, not as pydantic shows it
             loc[-1] = _yaml_text(err.get("input"))
-        out.append(Problem(".".join(loc), _message(err)))
+        out.append(ScenarioProblem(".".join(loc), _message(err)))
     return out
 
 
@@ -722,11 +716,11 @@ def _native(x: Any) -> Any:
     return x
 
 
-def _validate(data: Any) -> tuple[ScenarioModel | None, list[Problem]]:
+def _validate(data: Any) -> tuple[ScenarioModel | None, list[ScenarioProblem]]:
     data = _native(data)
     if not isinstance(data, dict):
         return None, [
-            Problem("", f"a scenario must be a mapping (key: value, ...), got {_got(data)}")
+            ScenarioProblem("", f"a scenario must be a mapping (key: value, ...), got {_got(data)}")
         ]
     try:
         m = ScenarioModel.model_validate(data, context={"fields_only": True})
@@ -735,13 +729,13 @@ def _validate(data: Any) -> tuple[ScenarioModel | None, list[Problem]]:
     return m, _model_problems(m)
 
 
-def scenario_problems(data: Any) -> list[Problem]:
+def scenario_problems(data: Any) -> list[ScenarioProblem]:
     """Every problem of scenario data (e.g. parsed YAML), field problems first, then placement
     problems; empty when the data is a valid scenario."""
     return _validate(data)[1]
 
 
-def _invalid(source: str, problems: Sequence[Problem]) -> ScenarioError:
+def _invalid(source: str, problems: Sequence[ScenarioProblem]) -> ScenarioError:
     n = len(problems)
     return ScenarioError(
         f"{source}: invalid scenario, {n} problem{'s' if n != 1 else ''}", problems, source
@@ -868,7 +862,7 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     return path
 
 
-def validate_file(name_or_path: str | Path) -> tuple[Scenario | None, list[Problem]]:
+def validate_file(name_or_path: str | Path) -> tuple[Scenario | None, list[ScenarioProblem]]:
     """``(scenario, [])`` for a valid scenario file or built-in name, ``(None, problems)`` for
     an invalid one; a :class:`ScenarioError` when it cannot be read at all."""
     path = resolve_scenario_path(name_or_path)
@@ -876,19 +870,19 @@ def validate_file(name_or_path: str | Path) -> tuple[Scenario | None, list[Probl
     return (_to_scenario(m) if m is not None and not problems else None), problems
 
 
-def scenario_notes(scenario: Scenario, arrive_tol: float = 0.5) -> list[Problem]:
+def scenario_notes(scenario: Scenario, arrive_tol: float = 0.5) -> list[ScenarioProblem]:
     """What is valid but likely not meant (``ipgsim validate`` and ``ipgsim run`` print these
     as notes): two agents whose bodies would overlap at their goals (both cannot arrive:
     the run ends in a collision or a deadlock), and an agent that starts within
     ``arrive_tol`` (m) of its goal (it counts as arrived before it moves). Not problems:
     a sampler may draw such cases, and a scenario of them still runs."""
-    out: list[Problem] = []
+    out: list[ScenarioProblem] = []
     agents = scenario.agents
     for i, a in enumerate(agents):
         d = math.dist(a.start[:2], a.params.goal[:2])
         if d < arrive_tol:
             out.append(
-                Problem(
+                ScenarioProblem(
                     f"agents.{i}.goal",
                     f"{d:.3g} m from its start, within {arrive_tol:g} m: it has arrived "
                     "before it moves",
@@ -901,7 +895,7 @@ def scenario_notes(scenario: Scenario, arrive_tol: float = 0.5) -> list[Problem]
             need = agents[i].params.radius + agents[j].params.radius
             if d < need:
                 out.append(
-                    Problem(
+                    ScenarioProblem(
                         f"agents.{j}.goal",
                         f"body at its goal overlaps agents.{i}'s at theirs ({d:.3g} m apart, "
                         f"radii add up to {need:g} m): both cannot arrive",

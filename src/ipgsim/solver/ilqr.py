@@ -18,8 +18,7 @@ Method (see google/trajax and ALTRO for the same structure):
   lowered after a successful step).
 * The line search tries the step sizes ``1, 1/2, 1/4, ...`` one forward pass after another
   and takes the first (largest) that satisfies the Armijo condition; a NaN or inf merit counts
-  as failure. (Pricing all of them in one vmapped pass was slower on CPU: the passes cost in
-  proportion to their width, and most searches accept the first step.)
+  as failure. (Not all in one vmapped pass: most searches accept the first step.)
 * When the inner iLQR stalls (relative decrease below ``rel_tol``) the multipliers are updated
   and penalties raised where a constraint is still violated, until every constraint holds to
   ``constraint_tol`` or ``max_outer`` updates are spent.
@@ -175,8 +174,8 @@ class Problem:
 
 # Largest broadcast intermediate (elements) for which a small matrix product is written as a
 # multiply-and-sum rather than a ``dot``: XLA on CPU fuses the former into one loop, whereas a
-# ``dot`` on tiny matrices pays a kernel call (5x slower in the backward pass at 2 agents); for
-# larger matrices the broadcast intermediate costs more than the call (2-3x slower at 8 agents).
+# ``dot`` on tiny matrices pays a kernel call; for larger matrices the broadcast intermediate
+# costs more than the call (docs/performance.md, "Moved from the docstrings").
 _MM_MAX = 4096
 
 
@@ -195,7 +194,8 @@ def _gram(Jt: jax.Array, w: jax.Array) -> jax.Array:
     """``Jt diag(w) Jt^T`` for ``Jt (..., p, c)``, ``w (..., c)``.
 
     A ``dot`` at every size: XLA on CPU hands a broadcast multiply-and-sum of this shape
-    (outside a loop) to a library reduction that was 2x slower than the ``dot`` at 2 agents.
+    (outside a loop) to a library reduction slower than the ``dot`` (docs/performance.md,
+    "Moved from the docstrings").
     """
     return jnp.einsum("...zc,...yc->...zy", Jt * w[..., None, :], Jt)
 

@@ -1,62 +1,25 @@
 """Datasets: ``count`` sampled cases x methods, as sharded Parquet with a manifest.
 
 ``ipgsim generate SCENARIO --count K --seed S --methods ipg,vanilla --out DIR`` runs case
-``k = 0 .. K-1`` of the scenario family (:mod:`ipgsim.scenarios.families`; case ``k`` draws from
-``SeedSequence(S).spawn(K)[k]``) with every method and writes, per method and per batch of
-``B`` consecutive cases (a *shard*), two Parquet files into ``DIR``::
+``k = 0 .. K-1`` of the family (:mod:`ipgsim.scenarios.families`) with every method (and a
+``policy``'s, named by its label) and writes, per method and per *shard* of ``B``
+consecutive cases (``first``..``last``, inclusive), into ``DIR``
+``episodes-<scenario>-<method>-s<S>-<first:05d>-<last:05d>.parquet``, the same named
+``trajectories-...``, and ``manifest.json``.
 
-    episodes-<scenario>-<method>-s<S>-<first:05d>-<last:05d>.parquet
-    trajectories-<scenario>-<method>-s<S>-<first:05d>-<last:05d>.parquet
-
-(``first`` and ``last`` are the shard's case indices, inclusive), and ``manifest.json``.
-A method drives every agent of a case; the method ``scenario`` keeps each agent's planner as
-the family names it (``hetero_vanilla``: an IPG and a vanilla agent), and the trajectories'
-``planner`` column says which agent had which.
-With a ``policy`` (``ipgsim generate --policy REF``), your policy also drives one agent of
-every case, as a method of its own named by its label; that agent's ``planner`` is
-``external``.
-
-``episodes-*`` (:data:`EPISODE_SCHEMA`): one row per episode (Arena-Rosnav style), ordered by
-``case_id``: the case (``scenario`` family, ``case_id``, ``case_name``, ``dataset_seed``,
-``case_seed``, ``method``, ``n_agents``), the outcome (``status``: success / collision /
-deadlock / solver_failure under ``time_limit``; ``completion_time``, ``end_time``,
-``collision_time``, ``collision_kind``, ``collisions``: distinct colliding agent pairs and
-agent-obstacle/boundary contacts), times to goal (``time_to_goal`` per agent, null when the
-agent never arrived within ``arrive_tol``; ``arrived``, ``time_to_goal_mean`` over the agents
-that arrived, ``time_to_goal_max`` null unless all arrived; a success ends the run once
-the *sum* of the goal distances is below 1 m, so an agent may have no time to goal in a
-success), ``goal_distance_end`` per agent (m, from its last position to its goal's; format 3
-on), ``path_length`` per agent and
-``path_length_total``, ``min_distance`` (smallest body-to-body gap, m; inf for one agent),
-``min_obstacle_distance`` (smallest gap to obstacles or the boundary, m), ``stuck_time``
-(most time any agent spent slower than 0.2 m/s away from its goal, s), ``jerk_mean`` per
-agent (mean norm of the path's third derivative, m/s^3, :func:`ipgsim.analysis.metrics.path_jerk`),
-``personal_space_time`` per agent (s with another body's edge within 0.45 m of its own,
-:func:`ipgsim.analysis.metrics.personal_space_time`), solver figures
-(``solver_iterations_mean``, ``solver_iterations_max``, ``converged_fraction``,
-``fallback_steps``, ``faults``, ``violation_max``), ``safety`` per agent, ``failure`` (why a
-run ended as solver_failure) and ``scenario_yaml`` (the case in the scenario-file format:
-``ipgsim run`` reruns it). Wall-clock figures are left out of the shards, so equal seeds give
-byte-identical shards; they are in the manifest.
-
-``trajectories-*``: :data:`ipgsim.storage.run_folder.TRAJECTORY_SCHEMA`, the episodes concatenated
-in
-``case_id`` order; ``scenario`` is the case name (``<scenario>_s<S>_<k:04d>``) and ``seed``
-the ``case_seed``, so ``(scenario, method)`` joins with ``(case_name, method)``.
+``episodes-*`` (:data:`EPISODE_SCHEMA`): one row per episode, ordered by ``case_id``: the
+case, the outcome, times to goal (s), path lengths and clearances (m), solver figures, the
+case as scenario-file YAML. Wall-clock figures are left out of the shards, so equal seeds
+give byte-identical shards; they are in the manifest. ``trajectories-*``:
+:data:`ipgsim.storage.run_folder.TRAJECTORY_SCHEMA`, the episodes concatenated in
+``case_id`` order, ``(scenario, method)`` joining with the episodes' ``(case_name,
+method)``. ``manifest.json``: the dataset's definition, its shards with sha256, the versions
+(:func:`ipgsim.runtime.provenance.versions`), the executor and timestamps, rewritten
+atomically after every finished shard. Every column and key: docs/data-formats.md,
+"Datasets".
 
 :func:`load_dataset` reads a dataset back as two tables, :func:`load_episode` one episode as
 an :class:`~ipgsim.sim.Episode` (for :mod:`ipgsim.viz`: ``ipgsim plot DIR --episode K``).
-
-``manifest.json``: ``format``, ``format_version``, the dataset's definition (``scenario``,
-``family_version`` (raised when a family's seeds start giving other cases), ``options``,
-``seed``, ``count``, ``methods``, ``batch``, ``time_limit``, ``engine``, ``sim``: the full
-simulation settings, ``policy`` where there is one), ``methods`` (the shards' methods, the
-policy's label last), ``policy`` (its reference and digest), ``shards`` (per shard:
-``method``, ``first``, ``last``, ``episodes`` and ``trajectories`` each with ``file``,
-``rows``, ``bytes`` and ``sha256``, and ``wall_s``), ``complete``, ``versions`` (python,
-ipgsim, jax, jaxlib, numpy, pyarrow, dask/distributed when installed, the CPU and its SIMD
-features, the workers' ``XLA_FLAGS``: :func:`versions`), the executor and timestamps. It is
-rewritten atomically after every finished shard.
 
 Shards are written atomically (temporary file + ``os.replace``) by the worker that computed
 them (or, for a remote Dask scheduler, returned as bytes and written here), one task per
@@ -124,9 +87,8 @@ log = logging.getLogger(__name__)
 FORMAT = "ipgsim-dataset"
 
 
-# 2 (2026-12-18): the episode table gained ``jerk_mean`` and ``personal_space_time``; 3
-# (2026-12-24): ``goal_distance_end``. A dataset of another format is not resumed (its
-# shards have other columns).
+# The episode table's format (what each version added: docs/data-formats.md, "Datasets"). A
+# dataset of another format is not resumed (its shards have other columns).
 FORMAT_VERSION = 3
 
 

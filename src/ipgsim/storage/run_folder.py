@@ -1,63 +1,25 @@
 """Trajectory data: write a closed-loop run to a folder and read it back exactly.
 
-A run folder (:func:`write_run`) holds
+A run folder (:func:`write_run`) holds five files; every column, array, shape and unit is
+listed in docs/data-formats.md, "Run folders":
 
 ``trajectories.parquet``
     One row per agent per recorded state, ``(K+1) * N`` rows ordered by ``step`` then
-    ``agent``. Columns and their Arrow types (:data:`TRAJECTORY_SCHEMA`):
-
-    ============ ========= ==========================================================
-    ``scenario`` string    scenario name
-    ``method``   string    method label of the run (e.g. ``ipg``, ``ipg+vanilla``)
-    ``seed``     int64     seed recorded with the run; null when none was given
-    ``step``     int32     step index ``k`` (0 = start state)
-    ``t``        float64   time ``k * Ts`` (s)
-    ``agent``    int32     agent index ``i``
-    ``planner``  string    the planner that drove this agent
-    ``x, y``     float64   position (m)
-    ``theta``    float64   heading (rad)
-    ``v``        float64   speed (m/s)
-    ``accel``    float64   acceleration applied from this state (m/s^2), after clipping
-    ``yaw_rate`` float64   yaw rate applied from this state (rad/s), after clipping
-    ============ ========= ==========================================================
-
-    The controls of row ``k`` are the ones applied *at* state ``k`` (taking it to ``k+1``);
-    the last state (``k = K``) has no control, so its ``accel`` and ``yaw_rate`` are NaN.
-
+    ``agent`` (:data:`TRAJECTORY_SCHEMA`): positions (m), heading (rad), speed (m/s), and the
+    controls applied *at* state ``k`` (m/s^2, rad/s; NaN at the last state).
 ``plans.npz``
-    Planner records (``K`` steps, ``N`` agents, horizon ``T``); uncompressed numpy arrays,
-    loadable with ``allow_pickle=False``:
-
-    =============== ===================== ======= =============================================
-    ``plans``       ``(K, N, T+1, 4)``    float64 agent i's own plan at step k
-    ``predictions`` ``(K, N, N, T+1, 4)`` float64 ``[k, i, j]``: i's prediction of j (NaN: none)
-    ``visible``     ``(K, N, N)``         bool    ``[k, i, j]``: i saw j at step k
-    ``iterations``  ``(K, N)``            int32   solver iterations
-    ``converged``   ``(K, N)``            bool    solver converged
-    ``violation``   ``(K, N)``            float64 largest constraint violation of the plan
-    ``cost``        ``(K, N)``            float64 cost of the plan
-    ``fallback``    ``(K, N)``            bool    a fallback plan was used
-    ``solve_ms``    ``(K, N)``            float64 solve wall time (ms)
-    =============== ===================== ======= =============================================
-
-    ``plans`` and ``predictions`` are absent when the run did not record plans. Any further
-    array field of :class:`~ipgsim.sim.Episode` is stored under its own name too (e.g.
-    ``faults (K, N) bool``: the planner output was non-finite and was replaced).
-
+    Planner records, uncompressed, loadable with ``allow_pickle=False``: ``plans (K, N, T+1,
+    4)``, ``predictions (K, N, N, T+1, 4)`` (NaN: none; both absent when the run did not
+    record plans), ``visible (K, N, N)`` and per-step solver figures ``(K, N)``
+    (:data:`STAT_ARRAYS`; ``solve_ms`` in ms), plus any further array of the episode.
 ``eth_ucy.txt``
-    The ETH/UCY raw format: tab separated ``frame_id track_id pos_x pos_y``, no header, one
-    line per agent per state ordered by frame then track. ``frame_id`` is the step index
-    ``k`` (time ``k * Ts``: multiply by ``Ts``; the original data sets count frames in steps
-    of 10 at 2.5 Hz, so do not assume their rate); ``track_id`` is the agent index;
-    positions in metres written as Python's shortest round-trip ``repr`` (they read back
-    exactly).
-
+    The ETH/UCY raw format ``frame_id track_id pos_x pos_y`` (tab separated, no header);
+    ``frame_id`` is the step index ``k`` (time ``k * Ts``), positions in metres as Python's
+    round-trip ``repr``.
 ``scenario.yaml``
     The scenario in the scenario-file format (``ipgsim run DIR/scenario.yaml`` reruns it).
-
 ``summary.json``
-    :func:`summary`: outcome, per-agent arrival time, clearances and path length, solver
-    statistics, and under ``"run"`` what :func:`load_run` needs besides the arrays.
+    :func:`summary`, and under ``"run"`` what :func:`load_run` needs besides the arrays.
 
 Every file is written atomically: to a temporary file in the same folder, then ``os.replace``.
 """
