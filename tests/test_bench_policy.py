@@ -23,6 +23,7 @@ from ipgsim.analysis import experiments
 from ipgsim.analysis.experiments import PolicyError, load_policy, policy_digest
 from ipgsim.scenarios.paper import random_narrow_way
 from ipgsim.sim.loop import SimConfig
+from ipgsim.storage import bench as storage_bench
 
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 
@@ -299,7 +300,7 @@ def test_bench_policy_row_is_evaluate_policys_on_any_number_of_workers(
 def test_bench_policy_options_are_checked_before_any_run(policy_dir, monkeypatch, capsys):
     monkeypatch.chdir(policy_dir)
     monkeypatch.setenv("IPGSIM_CACHE", "")
-    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
     base = [
         "bench",
         "--cases",
@@ -337,7 +338,7 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     the baselines'; the JSON records which source the rows came from."""
     monkeypatch.chdir(policy_dir)
     monkeypatch.setenv("IPGSIM_CACHE", "")
-    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
     argv = [
         *("bench", "--cases", "random", "--trials", "2", "--methods", "ignore"),
         *("--time-limit", "2", "--max-time", "2", "--policy", "pols.py:Flaky"),
@@ -364,19 +365,23 @@ def test_a_failing_policy_stops_the_bench_with_one_line_and_keeps_its_runs(
     settings = json.loads(copy.read_text().splitlines()[0])["bench_settings"]
     settings.pop("ipgsim")
     settings["policy"] = {**settings["policy"], "source_sha256": "another"}
-    first = cli._bench_log(copy, settings, True)
+    first = storage_bench.bench_log(copy, settings, True, cli.common.print_error)
     assert sorted(m for _, m in first) == ["ignore", "ignore"]
     assert "recorded 1 run of policy with its source files changed" in capsys.readouterr().err
     lines = copy.read_text().splitlines()
     assert json.loads(lines[0])["bench_settings"]["policy"]["source_sha256"] == "another"
     assert [json.loads(x)["method"] for x in lines[1:]] == ["ignore", "ignore"]
-    assert cli._bench_log(copy, settings, True).keys() == first.keys()
+    assert (
+        storage_bench.bench_log(copy, settings, True, cli.common.print_error).keys() == first.keys()
+    )
     assert capsys.readouterr().err == ""
     # a policy row under another label: the old label's runs leave the log too
     relabel = copy.with_name("relabel.jsonl")
     relabel.write_text(Path("r.json.runs.jsonl").read_text())
     renamed = {**settings, "policy": {**settings["policy"], "label": "mine"}}
-    assert sorted(m for _, m in cli._bench_log(relabel, renamed, True)) == ["ignore", "ignore"]
+    assert sorted(
+        m for _, m in storage_bench.bench_log(relabel, renamed, True, cli.common.print_error)
+    ) == ["ignore", "ignore"]
     assert "recorded 1 run of policy with another policy" in capsys.readouterr().err
     assert [json.loads(x)["method"] for x in relabel.read_text().splitlines()[1:]] == [
         "ignore",
@@ -434,7 +439,7 @@ def test_generate_policy_episodes_are_run_policy_cases_on_any_number_of_workers(
     from ipgsim.storage.dataset import DatasetSpec, load_dataset, load_episode
 
     monkeypatch.chdir(policy_dir)
-    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
     argv = [
         *("--count", "2", "--batch", "1", "--time-limit", "2", "--methods", "ignore"),
         *("--policy", "pols.py:to_goal", "--policy-agent", "1", "--policy-others", "ignore"),
@@ -494,7 +499,7 @@ def test_generate_policy_failure_is_one_line_and_an_edited_policy_is_run_again(
     line and exit 2 before any output."""
     monkeypatch.chdir(policy_dir)
     monkeypatch.setenv("IPGSIM_CACHE", "")
-    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
     argv = [
         *("--count", "2", "--batch", "1", "--time-limit", "2", "--methods", "ignore"),
         *("--policy", "pols.py:Flaky", "--policy-others", "ignore", "--out", "ds"),

@@ -579,7 +579,7 @@ def test_a_dataset_of_a_scenario_file(tmp_path, monkeypatch, capsys):
     assert _shas(tmp_path / "file") == _shas(tmp_path / "builtin")
     assert read_manifest(tmp_path / "file")["definition"]["base"] == mine.read_text()
     # the CLI, and a resume that needs no file but refuses another one
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     monkeypatch.chdir(tmp_path)
 
     def gen(*args):
@@ -660,7 +660,7 @@ def test_a_datasets_episode_loads_back_as_the_run_that_made_it(tmp_path, monkeyp
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("IPGSIM_CACHE", "")
-    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
 
     def plot(*args: str) -> tuple[int, str]:
         monkeypatch.setattr(sys, "argv", ["ipgsim", "plot", *args])

@@ -305,7 +305,7 @@ def test_atomic_writes_leave_nothing_behind_on_failure(tmp_path: Path) -> None:
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, monkeypatch, capsys) -> None:
     from ipgsim import cli
 
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     monkeypatch.chdir(tmp_path)
     cases = [
         ["run", "no_such_scenario"],
@@ -342,7 +342,7 @@ def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
     path = tmp_path / "tiny.yaml"
     path.write_text(yaml.safe_dump(schema.scenario_to_dict(sc)))
     out = tmp_path / "out"
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     monkeypatch.setattr(sys, "argv", ["ipgsim", "run", str(path), "--seed", "4", "--out", str(out)])
     cli.main()
     names = {p.name for p in out.iterdir()}
@@ -370,7 +370,7 @@ def test_cli_sweep_varies_the_named_parameter_of_the_named_agent(tmp_path, monke
 
     base = load_scenario("narrow_way")
     out = tmp_path / "sw"
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
 
     def sweep(values, *extra):
         argv = ["ipgsim", "sweep", "narrow_way", "--param", "s"]
@@ -419,7 +419,7 @@ def test_cli_sweep_of_q_and_d(tmp_path, monkeypatch, param, values, want):
 
     base = load_scenario("narrow_way")
     out = tmp_path / param
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     argv = ["ipgsim", "sweep", "narrow_way", "--param", param, "--values", values]
     monkeypatch.setattr(sys, "argv", [*argv, "--time-limit", "0.3", "--out", str(out)])
     cli.main()
@@ -450,11 +450,11 @@ def test_cli_neighbors_sets_the_size_of_each_egos_game(tmp_path, monkeypatch, ca
         params = inspect.signature(command).parameters
         assert params["neighbors"].default == str(PlannerConfig().max_neighbors)
         assert params["row_solves"].default == PlannerConfig().row_solves
-    assert cli._planner("vmap", "2", "all") == PlannerConfig(
+    assert cli.common.planner_config("vmap", "2", "all") == PlannerConfig(
         row_solves="vmap", max_obstacle_agents=2, max_neighbors=None
     )
     out = tmp_path / "out"
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     argv = ["ipgsim", "run", "open_area", "--neighbors", "1", "--time-limit", "0.3"]
     monkeypatch.setattr(sys, "argv", [*argv, "--no-animation", "--out", str(out)])
     cli.main()
@@ -505,7 +505,7 @@ def test_cli_scenarios_lists_every_shipped_file_with_its_agent_count(monkeypatch
     folder = Path(ipgsim.__file__).parent / "data" / "scenarios"
     files = sorted(folder.glob("*.yaml"))
     assert len(files) >= 9
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     monkeypatch.setattr(sys, "argv", ["ipgsim", "scenarios"])
     cli.main()
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
@@ -550,7 +550,7 @@ def test_cli_sweep_takes_runs_planner_options(tmp_path, monkeypatch, capsys):
 
     from ipgsim import cli
 
-    monkeypatch.setattr(cli, "_setup", lambda: None)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
     out = tmp_path / "sw"
     argv = ["ipgsim", "sweep", "narrow_way", "--param", "s", "--values", "1.0,2.0"]
     argv += ["--time-limit", "0.3", "--out", str(out)]

@@ -314,7 +314,7 @@ def test_extra_time_legend_when_the_first_method_has_no_success(payload, tmp_pat
 
 def test_the_printed_table_marks_centralized_as_the_baseline(payload, capsys):
     """In bench's table "-" means no success to measure: centralized is the baseline."""
-    cli._print_table(payload["methods"], 10.0, False, "Narrow way")
+    cli.tables.print_table(payload["methods"], 10.0, False, "Narrow way")
     out = capsys.readouterr().out
     rows = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith("│")}
     assert "baseline" in rows["centralized"] and "+0.350" in rows["ipg"]
@@ -322,7 +322,7 @@ def test_the_printed_table_marks_centralized_as_the_baseline(payload, capsys):
     # without centralized there is nothing to measure AET against: "n/a" and a caption
     tab = {m: row for m, row in payload["methods"].items() if m != "centralized"}
     tab = {**tab, "ipg": {**tab["ipg"], "aet_s": None}}
-    cli._print_table(tab, 10.0, False, "Narrow way")
+    cli.tables.print_table(tab, 10.0, False, "Narrow way")
     out = capsys.readouterr().out
     rows = {ln.split()[1]: ln for ln in out.splitlines() if ln.startswith("│")}
     assert rows["ipg"].split("│")[-2].strip() == "n/a"

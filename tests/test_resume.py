@@ -15,6 +15,7 @@ import pytest
 
 from ipgsim import cli
 from ipgsim.planning.planners import PlannerConfig, row_mode
+from ipgsim.storage import bench as storage_bench
 
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 BENCH = [
@@ -171,7 +172,7 @@ def test_resume_refuses_foreign_or_damaged_logs(monkeypatch, capsys, tmp_path):
     # 2026-12-18): refused naming the field, although every CLI option is the same
     from ipgsim.planning.planners import PlannerConfig
 
-    header = {**cli._planner_settings(PlannerConfig()), "planner.plan_tol": 0.15}
+    header = {**storage_bench.planner_settings(PlannerConfig()), "planner.plan_tol": 0.15}
     log.write_text(json.dumps({"bench_settings": header}) + "\n")
     code, err = bench("--resume")
     assert code == 2 and "planner.plan_tol 0.15, not 0.05" in err

@@ -18,6 +18,7 @@ import yaml
 from ipgsim import cli, scenarios
 from ipgsim.scenarios.model import ScenarioError
 from ipgsim.scenarios.schema import load_scenario, scenario_problems
+from ipgsim.storage import bench as storage_bench
 
 ROOT = Path(__file__).resolve().parent.parent
 IPGSIM = Path(sys.executable).with_name("ipgsim")
@@ -257,7 +258,7 @@ def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
     monkeypatch.setattr(sys, "argv", ["ipgsim", *args])
     monkeypatch.setenv("IPGSIM_CACHE", "")  # leave JAX's compilation cache settings alone
     # after a signal the console script exits at once (os._exit); here, as sys.exit does
-    monkeypatch.setattr(cli, "_exit_now", sys.exit)
+    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
     with pytest.raises(SystemExit) as e:
         cli.main()
         sys.exit(0)
@@ -524,24 +525,24 @@ def test_long_error_lines_are_not_wrapped(monkeypatch, capsys, tmp_path):
 
 def test_staged_output_is_all_or_nothing(tmp_path):
     out = tmp_path / "a" / "b" / "out"
-    with pytest.raises(RuntimeError), cli._staged(out) as stage:
+    with pytest.raises(RuntimeError), cli.common.staged(out) as stage:
         (stage / "half.txt").write_text("x")
         raise RuntimeError("fails half way")
     assert not (tmp_path / "a").exists()  # nor the parents it created
-    with cli._staged(out) as stage:
+    with cli.common.staged(out) as stage:
         (stage / "f.txt").write_text("1")
         (stage / "sub").mkdir()
         (stage / "sub" / "g.txt").write_text("1")
     assert sorted(p.name for p in out.iterdir()) == ["f.txt", "sub"]
     (out / "keep.txt").write_text("mine")
-    with cli._staged(out) as stage:  # --force: same names replaced, others kept
+    with cli.common.staged(out) as stage:  # --force: same names replaced, others kept
         (stage / "f.txt").write_text("2")
         (stage / "sub").mkdir()
     assert (out / "f.txt").read_text() == "2" and (out / "keep.txt").exists()
     assert not (out / "sub" / "g.txt").exists()
     assert sorted(p.name for p in out.parent.iterdir()) == ["out"]  # no staging folder left
     (out / "old=1").mkdir()
-    with cli._staged(out, ("f.txt", "sub", "old=*")) as stage:  # what this command writes
+    with cli.common.staged(out, ("f.txt", "sub", "old=*")) as stage:  # what this command writes
         (stage / "f.txt").write_text("3")
     # an earlier run's files that this one did not write are gone; the user's are kept
     assert sorted(p.name for p in out.iterdir()) == ["f.txt", "keep.txt"]
@@ -872,15 +873,15 @@ def test_a_signal_that_python_would_discard_comes_again():
             frames.append(sys._getframe())
 
     Finaliser()
-    assert cli._discarding(frames[-1])
+    assert cli.entry._discarding(frames[-1])
     got = []
     old = signal.signal(signal.SIGUSR1, lambda s, f: got.append(s))
     gc.callbacks.append(callback)
     try:
         gc.collect()
         in_gc = frames[-1]
-        assert cli._discarding(in_gc) and not cli._discarding(sys._getframe())
-        assert cli._on_signal(signal.SIGUSR1, in_gc) is None  # deferred, not raised
+        assert cli.entry._discarding(in_gc) and not cli.entry._discarding(sys._getframe())
+        assert cli.entry._on_signal(signal.SIGUSR1, in_gc) is None  # deferred, not raised
         deadline = time.monotonic() + 5
         while not got and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -889,26 +890,26 @@ def test_a_signal_that_python_would_discard_comes_again():
         signal.signal(signal.SIGUSR1, old)
     assert got == [signal.SIGUSR1]
     with pytest.raises(KeyboardInterrupt):
-        cli._on_signal(signal.SIGINT, sys._getframe())
-    with pytest.raises(cli._Terminated):
-        cli._on_signal(signal.SIGTERM, sys._getframe())
+        cli.entry._on_signal(signal.SIGINT, sys._getframe())
+    with pytest.raises(cli.entry._Terminated):
+        cli.entry._on_signal(signal.SIGTERM, sys._getframe())
     # a finaliser that never returns: after a second of re-sends the signal raises anyway
     got.clear()
     old = signal.signal(signal.SIGUSR1, lambda s, f: got.append(s))
     gc.callbacks.append(callback)
     try:
-        for _ in range(cli._MAX_DEFERRED):
-            assert cli._on_signal(signal.SIGUSR1, in_gc) is None
-        with pytest.raises(cli._Terminated):
-            cli._on_signal(signal.SIGUSR1, in_gc)
-        assert cli._on_signal(signal.SIGUSR1, in_gc) is None  # the count starts again
+        for _ in range(cli.entry._MAX_DEFERRED):
+            assert cli.entry._on_signal(signal.SIGUSR1, in_gc) is None
+        with pytest.raises(cli.entry._Terminated):
+            cli.entry._on_signal(signal.SIGUSR1, in_gc)
+        assert cli.entry._on_signal(signal.SIGUSR1, in_gc) is None  # the count starts again
         deadline = time.monotonic() + 5
-        while len(got) < cli._MAX_DEFERRED + 1 and time.monotonic() < deadline:
+        while len(got) < cli.entry._MAX_DEFERRED + 1 and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:
         gc.callbacks.remove(callback)
         signal.signal(signal.SIGUSR1, old)
-        cli._DEFERRED["count"] = 0
+        cli.entry._DEFERRED["count"] = 0
 
 
 def test_a_signal_the_caller_ignores_stays_ignored():
@@ -920,14 +921,14 @@ def test_a_signal_the_caller_ignores_stays_ignored():
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        cli._install_signal_handlers()
+        cli.entry._install_signal_handlers()
         assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
         assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        cli._install_signal_handlers()
-        assert signal.getsignal(signal.SIGINT) is cli._on_signal
-        assert signal.getsignal(signal.SIGTERM) is cli._on_signal
+        cli.entry._install_signal_handlers()
+        assert signal.getsignal(signal.SIGINT) is cli.entry._on_signal
+        assert signal.getsignal(signal.SIGTERM) is cli.entry._on_signal
     finally:
         signal.signal(signal.SIGINT, saved[0])
         signal.signal(signal.SIGTERM, saved[1])
@@ -985,17 +986,25 @@ def test_a_bare_ipgsim_prints_the_help_alone(tmp_path):
 def test_sweep_refuses_a_value_twice_and_keeps_every_digit_in_folder_names(monkeypatch, capsys):
     code, _, err = _main(monkeypatch, capsys, "sweep", "narrow_way", "--values", "10,10.0")
     assert code == 2 and err == "error: --values lists 10 twice\n"
-    assert cli._value_folder("D", 40.0) == "D=40"
-    assert cli._value_folder("D", 40.0000001) == "D=40.0000001" != cli._value_folder("D", 40.0)
-    assert cli._value_folder("D", 40.00000000000001) == "D=40.00000000000001"
-    assert cli._value_folder("s", 0.1) == "s=0.1" and cli._value_folder("Q", 1e-7) == "Q=1e-07"
+    assert cli.sweeps._value_folder("D", 40.0) == "D=40"
+    assert (
+        cli.sweeps._value_folder("D", 40.0000001)
+        == "D=40.0000001"
+        != cli.sweeps._value_folder("D", 40.0)
+    )
+    assert cli.sweeps._value_folder("D", 40.00000000000001) == "D=40.00000000000001"
+    assert (
+        cli.sweeps._value_folder("s", 0.1) == "s=0.1"
+        and cli.sweeps._value_folder("Q", 1e-7) == "Q=1e-07"
+    )
 
 
 def test_dask_info_logs_stay_out_of_the_cli_output_after_dask_is_imported():
     """The CLI sets up logging before ``--dask`` imports distributed, whose import sets its
     loggers to INFO again: its INFO records still stay out, its warnings do not."""
     code = (
-        "import logging; from ipgsim import cli; cli._logging(); import distributed; "
+        "import logging; from ipgsim.cli import common; common.configure_logging(); "
+        "import distributed; "
         "logging.getLogger('distributed.scheduler').info('noise'); "
         "logging.getLogger('distributed.nanny').warning('real trouble'); "
         "logging.getLogger('ipgsim.sim').info('ours, below warning')"
@@ -1013,7 +1022,7 @@ def test_dask_info_logs_stay_out_of_the_cli_output():
     saved = {n: logging.getLogger(n).level for n in ("distributed", "dask")}
     try:
         logging.getLogger("distributed").setLevel(logging.INFO)
-        cli._logging()
+        cli.common.configure_logging()
         assert not logging.getLogger("distributed.scheduler").isEnabledFor(logging.INFO)
         assert logging.getLogger("distributed.scheduler").isEnabledFor(logging.WARNING)
     finally:
@@ -1031,23 +1040,23 @@ def test_demo_run_again_replaces_its_own_earlier_output(monkeypatch, capsys, tmp
     summary = {"run": {"scenario": "narrow_way", "info": info}}
     (demo / "summary.json").write_text(json.dumps(summary))
     (demo / "snapshot.png").write_text("old")
-    assert cli._an_earlier_demo(demo)
+    assert cli.runs._an_earlier_demo(demo)
     (demo / "plot.png").write_text("old")  # `ipgsim plot ipgsim-demo`'s default output
     (demo / "plot.gif").write_text("old")
-    assert cli._an_earlier_demo(demo)
+    assert cli.runs._an_earlier_demo(demo)
     del info["command"]  # an `ipgsim run narrow_way --out ipgsim-demo` of the user's
     (demo / "summary.json").write_text(json.dumps(summary))
-    assert not cli._an_earlier_demo(demo)
+    assert not cli.runs._an_earlier_demo(demo)
     info["command"] = "demo"
     (demo / "summary.json").write_text(json.dumps(summary))
     (demo / "notes.txt").write_text("mine")
-    assert not cli._an_earlier_demo(demo)  # something of the user's: --force needed
+    assert not cli.runs._an_earlier_demo(demo)  # something of the user's: --force needed
     (demo / "notes.txt").unlink()
     summary["run"]["scenario"] = "t_intersection"  # an `ipgsim run` of another scenario
     (demo / "summary.json").write_text(json.dumps(summary))
-    assert not cli._an_earlier_demo(demo)
+    assert not cli.runs._an_earlier_demo(demo)
     (demo / "summary.json").write_text("{not json")
-    assert not cli._an_earlier_demo(demo)
+    assert not cli.runs._an_earlier_demo(demo)
     code, _, err = _main(monkeypatch, capsys, "demo")
     assert code == 2 and err.startswith(
         "error: the default output folder ipgsim-demo exists and is not empty; pass --force"
@@ -1126,7 +1135,7 @@ def test_an_interrupted_generate_says_how_to_complete_it(monkeypatch, capsys, tm
         (1, f"aborted; finished shards are kept in {out}; the same command with --resume "
          "completes it"),
     ):  # fmt: skip
-        monkeypatch.setattr(cli, "_ON_ABORT", {"hint": None})
+        monkeypatch.setitem(cli.common.ON_ABORT, "hint", None)
         monkeypatch.setattr(dataset, "generate", interrupted_after(shards))
         code, _, err = _main(monkeypatch, capsys, "generate", "narrow_way", "--out", str(out))
         assert code == 130
@@ -1165,20 +1174,20 @@ def test_planner_options_that_no_agent_of_the_run_reads_get_a_note(capsys):
     without one, they get a one-line note on stderr (the run goes on)."""
     from ipgsim.planning.planners import PlannerConfig
 
-    cli._note_ipg_only(PlannerConfig(max_neighbors=2), ["vanilla", "vanilla"])
+    cli.common.note_ipg_only(PlannerConfig(max_neighbors=2), ["vanilla", "vanilla"])
     err = capsys.readouterr().err
     assert err == (
         "note: --neighbors only shapes the games of ipg agents, and this run has none "
         "(vanilla): no effect\n"
     )
-    cli._note_ipg_only(PlannerConfig(max_neighbors=None, max_obstacle_agents=1), ["brake"])
+    cli.common.note_ipg_only(PlannerConfig(max_neighbors=None, max_obstacle_agents=1), ["brake"])
     assert capsys.readouterr().err.startswith("note: --neighbors and --obstacle-agents only shape")
     for planner, methods in (
         (PlannerConfig(max_neighbors=2), ["vanilla", "ipg"]),  # an IPG agent reads it
         (PlannerConfig(), ["vanilla"]),  # the defaults: nothing was asked for
         (PlannerConfig(row_solves="map"), ["brake"]),  # every planner reads --row-solves
     ):
-        cli._note_ipg_only(planner, methods)
+        cli.common.note_ipg_only(planner, methods)
         assert capsys.readouterr().err == ""
 
 
@@ -1317,17 +1326,20 @@ def test_resume_names_other_cases_and_a_scenario_files_perception_counts(tmp_pat
 
     log = tmp_path / "r.json.runs.jsonl"
     settings = {"scenario": "t_intersection", "case_digest": "a"}
-    assert cli._bench_log(log, settings, False) == {}
-    with pytest.raises(cli.UsageError) as e:
-        cli._bench_log(log, {**settings, "case_digest": "b"}, True)
-    assert f"recorded with other settings ({cli.CASES_DIFFER})" in str(e.value)
+    assert storage_bench.bench_log(log, settings, False, cli.common.print_error) == {}
+    with pytest.raises(storage_bench.BenchError) as e:
+        storage_bench.bench_log(log, {**settings, "case_digest": "b"}, True, cli.common.print_error)
+    assert f"recorded with other settings ({storage_bench.CASES_DIFFER})" in str(e.value)
     sc = load_scenario("t_intersection")
     blind = dataclasses.replace(sc, perception=PerceptionConfig(sensing_range=0.5))
-    assert cli._case_digest([sc]) != cli._case_digest([blind])
+    assert storage_bench.case_digest([sc]) != storage_bench.case_digest([blind])
     old_key = repr([(c.name, c.agents, c.world, c.ts, c.horizon) for c in paper_cases()])
     import hashlib
 
-    assert cli._case_digest(paper_cases()) == hashlib.sha256(old_key.encode()).hexdigest()[:16]
+    assert (
+        storage_bench.case_digest(paper_cases())
+        == hashlib.sha256(old_key.encode()).hexdigest()[:16]
+    )
 
 
 def test_a_full_disk_names_the_output_being_written(monkeypatch, capsys, tmp_path):

@@ -529,12 +529,13 @@ def evaluate_policy(
     """Your ``policy`` as a row of Table I: it drives ``agent`` in every case (the others
     planning with ``others``, see :func:`run_policy_case`), beside ``baselines`` run on the
     same cases with every agent driven by them; ``"centralized"`` is always among them, for
-    AET. Returns what ``ipgsim bench --json`` writes, so ``ipgsim report`` takes it saved
-    as JSON: ``methods`` (the table under ``time_limit``, s), ``runs`` (every run's
+    AET. Returns what ``ipgsim bench --json`` writes (:func:`bench_payload`), so ``ipgsim
+    report`` takes it saved as JSON: ``methods`` (the table under ``time_limit``, s),
+    ``by_time_limit`` (the same, under its one limit), ``runs`` (every run's
     :meth:`CaseResult.to_dict`), ``time_limit``, ``max_time``, ``cases`` (``"paper"`` for
-    the 20 published cases in order, else ``"custom"``), ``trials``, the settings
-    (``terminal``, ``row_solves``), ``wall_s``, ``environment`` and ``policy`` (``label``,
-    ``agent``, ``others``). ``progress(done, total)`` is called after each run. Settings
+    the 20 published cases in order, else ``"custom"``), ``trials``, ``seed`` (None), the
+    settings (``terminal``, ``row_solves``), ``wall_s``, ``environment`` and ``policy``
+    (``label``, ``agent``, ``others``). ``progress(done, total)`` is called after each run. Settings
     are checked before the first run.
     """
 
@@ -586,17 +587,66 @@ def evaluate_policy(
         log.info("policy evaluation: %s done (%d of %d runs)", sc.name, len(results), total)
 
     published = [c.name for c in paper_cases()] == [c.name for c in cases]
+    return bench_payload(
+        results,
+        scenario="narrow_way" if published else f"{len(cases)} cases of your own",
+        cases="paper" if published else "custom",
+        trials=len(cases),
+        time_limit=time_limit,
+        max_time=config.max_time,
+        limits=limits,
+        terminal=config.planner.terminal,
+        row_solves=row_mode(config.planner, max(sc.n_agents for sc in cases)),
+        rows=[label, *methods],
+        policy={"label": label, "agent": int(agent), "others": others},
+        wall_s=time.perf_counter() - t0,
+    )
+
+
+def bench_payload(
+    results: Sequence[CaseResult],
+    *,
+    scenario: str,
+    cases: str,
+    trials: int,
+    time_limit: float,
+    max_time: float,
+    limits: Sequence[float],
+    terminal: str,
+    row_solves: str,
+    rows: Sequence[str],
+    seed: int | None = None,
+    options: dict[str, Any] | None = None,
+    scenario_text: str | None = None,
+    scenario_planners: list[str] | None = None,
+    policy: dict[str, Any] | None = None,
+    wall_s: float,
+) -> dict[str, Any]:
+    """A bench's result, as ``ipgsim bench --json`` writes it and :func:`evaluate_policy`
+    returns it (``ipgsim report`` reads it): the settings, ``methods`` (:func:`table` of
+    ``results`` over ``rows`` at ``time_limit``), ``by_time_limit`` (the same at each of
+    ``limits``, by ``f"{t:g}"``), ``runs`` (every :meth:`CaseResult.to_dict`), ``wall_s``
+    and ``environment`` (:func:`~ipgsim.runtime.provenance.versions`). ``options``,
+    ``scenario_text`` (a scenario file's text), ``scenario_planners`` and ``policy`` are
+    left out where not given."""
+    rows = list(rows)
     return {
-        "scenario": "narrow_way" if published else f"{len(cases)} cases of your own",
-        "cases": "paper" if published else "custom",
-        "trials": len(cases),
+        "scenario": scenario,
+        "cases": cases,
+        "trials": trials,
+        "seed": seed,
         "time_limit": time_limit,
-        "max_time": config.max_time,
-        "terminal": config.planner.terminal,
-        "row_solves": row_mode(config.planner, max(sc.n_agents for sc in cases)),
-        "policy": {"label": label, "agent": int(agent), "others": others},
-        "methods": table(results, time_limit, [label, *methods]),
+        "max_time": max_time,
+        "terminal": terminal,
+        "row_solves": row_solves,
+        **({"options": options} if options else {}),
+        # a scenario file's text: the result says which cases it ran, file or no file
+        **({"scenario_text": scenario_text} if scenario_text else {}),
+        **({"scenario_planners": scenario_planners} if scenario_planners is not None else {}),
+        "methods": table(results, time_limit, rows),
+        "by_time_limit": {f"{t:g}": table(results, t, rows) for t in limits},
+        **({"policy": policy} if policy else {}),
         "runs": [r.to_dict() for r in results],
-        "wall_s": time.perf_counter() - t0,
-        "environment": versions(),
+        "wall_s": wall_s,
+        "environment": versions(),  # outcomes agree to the bit only on a like machine
     }
