@@ -460,10 +460,14 @@ def build_game(
 
 
 def centralized_game(
-    agents: Sequence[AgentParams], world: World, options: GameOptions = GameOptions()
+    agents: Sequence[AgentParams],
+    world: World,
+    options: GameOptions = GameOptions(),
+    world_arrays: WorldArrays | None = None,
 ) -> GameParams:
-    """The centralized potential game with every agent's true parameters."""
-    return build_game(agents, world, centralized_pairs(agents), options)
+    """The centralized potential game with every agent's true parameters (``world_arrays``:
+    ``world.arrays()`` computed once, if the caller has it)."""
+    return build_game(agents, world, centralized_pairs(agents), options, world_arrays=world_arrays)
 
 
 def imagined_game(
@@ -473,13 +477,22 @@ def imagined_game(
     options: GameOptions = GameOptions(),
     estimator: Estimator | str = estimate_copy_own,
     active: Sequence[float] | None = None,
+    world_arrays: WorldArrays | None = None,
 ) -> GameParams:
     """The game agent ``ego`` imagines: others' parameters replaced by the ego's estimates
-    (by default copies of its own ``Q, R, D, B, s``) and every pair using the ego's ``s, D``."""
+    (by default copies of its own ``Q, R, D, B, s``) and every pair using the ego's ``s, D``
+    (``world_arrays``: ``world.arrays()`` computed once, if the caller has it)."""
     est = ESTIMATORS[estimator] if isinstance(estimator, str) else estimator
     e = agents[ego]
     believed = [a if k == ego else est(e, a) for k, a in enumerate(agents)]
-    return build_game(believed, world, imagined_pairs(believed, ego), options, active=active)
+    return build_game(
+        believed,
+        world,
+        imagined_pairs(believed, ego),
+        options,
+        active=active,
+        world_arrays=world_arrays,
+    )
 
 
 def solve_game(

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ipgsim.core.agents import ESTIMATORS, AgentParams, centralized_pairs, imagined_pairs
+from ipgsim.core.agents import ESTIMATORS, AgentParams, imagined_pairs
 from ipgsim.core.dynamics import constant_velocity, rollout
 from ipgsim.game.potential import (
     GAME,
@@ -47,7 +47,9 @@ from ipgsim.game.potential import (
     GameParams,
     TerminalMode,
     build_game,
+    centralized_game,
     goal_headings_near,
+    imagined_game,
 )
 from ipgsim.planning.tracecache import DiskJit
 from ipgsim.scenarios.model import PLANNER_NAMES, Scenario
@@ -55,14 +57,11 @@ from ipgsim.solver import ilqr
 
 log = logging.getLogger(__name__)
 
-# Per-step solver budget of the closed loop: warm starts usually need a few iterations, and a
-# bounded budget keeps the worst step cheap (the solver notes: spikes when collision terms
-# switch on). The multipliers carry over between steps, so they keep converging over the
-# receding horizon; where only the terminal equality is violated (the goal out of reach, most
-# of a run) more than two updates per step only spend the budget, while violated safety
-# constraints keep up to eight. Measured on the published cases: 8 updates for both, 53
-# iterations per IPG step; 2 for both, 36, but 5 collisions in 200 random cases instead of 1;
-# this split, 43.
+# Per-step solver budget of the closed loop: at most 30 iterations a step (warm starts need a
+# few; a bound keeps the worst step cheap), multipliers carried over between steps, and two
+# multiplier updates a step where only the terminal equality is violated (the goal out of
+# reach, most of a run) against eight where a safety constraint is. How this split was chosen:
+# docs/results.md, "The multiplier budget".
 CLOSED_LOOP_SOLVER = ilqr.SolverConfig(
     max_iter=30, rel_tol=1e-4, max_outer=8, max_outer_eq=2, penalty_init=100.0
 )
@@ -93,26 +92,16 @@ class PlannerConfig:
         max_obstacle_agents: an IPG ego also keeps clear of at most this many more agents,
             the nearest it sees beyond its ``max_neighbors``, as moving obstacles on
             constant-velocity predictions (as the single-agent baselines treat everyone);
-            ``0`` (default, as every documented figure was measured): it leaves them out;
-            ``None``: all it sees. Only the ego avoids them (its imagined players do not), so
-            each adds one constraint per stage. Dense crowds are where it matters: in
-            16-agent circle swaps (agents rushing to the centre at up to 3.6 m/s) with ``0``
-            two agents first enter each other's game 2 m apart, 0.3 s before they collide;
-            see docs/performance.md ("Crowds") for what ``None`` and ``4`` gave, and at what cost.
+            ``0`` (default): it leaves them out; ``None``: all it sees. Only the ego avoids
+            them (its imagined players do not), so each adds one constraint per stage. What
+            it changes in dense crowds: docs/performance.md, "Crowds".
         row_solves: how one call solves a step's stacked games of equal shape: ``"vmap"``
             (vectorised: every row runs until the slowest is done), ``"map"`` (one row after
             another inside the same compiled call, each to its own stop) or ``"auto"`` (the
-            default: ``"map"`` on CPU when an episode's step stacks at least
-            :data:`AUTO_MAP_MIN_ROWS` (2) games, ``"vmap"`` for a single game and on an
-            accelerator, where vectorising is the usual choice; no GPU was measured). On 2 CPU
-            cores ``"map"`` made the narrow way's IPG steps 1.3x faster (2026-12-18: 9.0 against
-            12.1 ms on the published cases, 8.7 against 11.3 ms on 200 random ones, with the
-            same iterations), steps of 3 to 4 rows 1.4-3.0x faster (``open_area``: 33-38 ms
-            against 105-109 ms) and ``counterflow_16``'s 1.5-1.9x faster, and cost the same in
-            the 16-agent circle swap (2026-12-17). Each step's solutions agree to rounding
-            (~1e-14 m), but long runs amplify rounding where the outcome is a knife edge: see
-            docs/performance.md ("Row after row instead of vectorised"), which also has the
-            figures measured with ``"vmap"``, the default until 2026-12-18.
+            default: ``"map"`` on CPU when a step stacks at least :data:`AUTO_MAP_MIN_ROWS`
+            games, ``"vmap"`` for a single game and on an accelerator). Each step's solutions
+            agree to rounding (~1e-14 m); the speed of each is measured in
+            docs/performance.md, "Row after row instead of vectorised".
     """
 
     solver: ilqr.SolverConfig = CLOSED_LOOP_SOLVER
@@ -325,18 +314,7 @@ def _pick(a, b, take_b: jax.Array):
 
 def _merit(p: GameParams, X, U, duals: ilqr.Duals):
     """Augmented-Lagrangian merit of a plan under given multipliers, to rank candidates."""
-    c, ct, h = ilqr.constraint_values(GAME, p, X, U)
-
-    def phr(c, lam, mu):
-        return jnp.sum((jnp.maximum(0.0, lam + mu * c) ** 2 - lam**2) / (2.0 * mu))
-
-    eq = jnp.sum(duals.lam_eq * h + 0.5 * duals.mu_eq * h * h)
-    return (
-        ilqr.objective(GAME, p, X, U)
-        + phr(c, duals.lam, duals.mu)
-        + phr(ct, duals.lam_t, duals.mu_t)
-        + eq
-    )
+    return ilqr.merit(GAME, p, X, U, duals)
 
 
 _batched_merit = DiskJit(jax.vmap(_merit), "merit")
@@ -394,7 +372,7 @@ def solve_rows(
     st = None if stalled is None else stalled[sel]
     # row after row, the padding rows (copies of the first) get a budget of 0 (one
     # iteration): their candidates are dropped anyway, and the real rows' are the same bit
-    # for bit (measured on crowds: 16-agent circle-swap steps 7-9 % faster)
+    # for bit (and crowds' steps faster: docs/performance.md, "Crowds")
     budget = (
         config.rescue_iter
         if mode == "vmap"
@@ -829,21 +807,18 @@ class IPGPlanner(GamePlanner):
     name = "ipg"
 
     def _templates(self) -> list[GameParams]:
-        est = ESTIMATORS[self.config.estimator]
-        agents = self.scenario.params
-        out = []
-        for ego in self.egos:
-            believed = [a if k == ego else est(agents[ego], a) for k, a in enumerate(agents)]
-            out.append(
-                build_game(
-                    believed,
-                    self.scenario.world,
-                    imagined_pairs(believed, ego),
-                    self.options,
-                    world_arrays=self.world_arrays,
-                )
+        agents, world = self.scenario.params, self.scenario.world
+        return [
+            imagined_game(
+                agents,
+                ego,
+                world,
+                self.options,
+                estimator=self.config.estimator,
+                world_arrays=self.world_arrays,
             )
-        return out
+            for ego in self.egos
+        ]
 
     def _n_slots(self) -> int:
         k = self.config.max_neighbors
@@ -890,12 +865,10 @@ class CentralizedPlanner(GamePlanner):
     name = "centralized"
 
     def _templates(self) -> list[GameParams]:
-        agents = self.scenario.params
         return [
-            build_game(
-                agents,
+            centralized_game(
+                self.scenario.params,
                 self.scenario.world,
-                centralized_pairs(agents),
                 self.options,
                 world_arrays=self.world_arrays,
             )

@@ -3,42 +3,31 @@
 :func:`run_lockstep` runs episodes of one shape (same number of agents, horizon, planners per
 agent, obstacle counts and perception settings; e.g. the cases of one sampled family) step by
 step together. At each step the game rows (IPG: one per ego; centralized: one per episode) of
-*all* episodes are stacked into one batched solve (:func:`ipgsim.planning.planners.solve_rows`, the
-same compiled pieces :class:`ipgsim.planning.planners.GamePlanner` uses, ``vmap`` or ``map`` as
-``PlannerConfig.row_solves`` resolves), so ``B`` episodes
-cost one call of ``B`` times the rows instead of ``B`` calls. The single-agent baselines
-(``vanilla``, ``brake``, ``ignore``) step in lockstep too but plan episode by episode.
+*all* episodes are stacked into one batched solve (:func:`ipgsim.planning.planners.solve_rows`,
+the same compiled pieces :class:`ipgsim.planning.planners.GamePlanner` uses, ``vmap`` or
+``map`` as ``PlannerConfig.row_solves`` resolves), so ``B`` episodes cost one call of ``B``
+times the rows instead of ``B`` calls. The single-agent baselines (``vanilla``, ``brake``,
+``ignore``) step in lockstep too but plan episode by episode.
 
-The closed loop is :func:`ipgsim.sim.run`'s, step for step: same perception, planning, fault
-handling, clipping, dynamics and stopping rules, and each episode's rows are computed by the
-same row-wise functions, so every episode comes out as it does from ``sim.run`` up to
-floating-point rounding: XLA compiles a different kernel for each batch size, and the states
-differ in the last bits, which the closed loop can amplify a little (measured: up to 1.7e-8 m
-within 2 s of IPG narrow way; the test suite checks 1e-6 m and equal outcomes). Crowds
-amplify faster, since their solves stop unconverged at the iteration cap: two jittered
-7-agent circle swaps agreed to 1e-9 m over 3 steps and differed by up to 1.6e-2 m at the
-4th. So a dataset records its engine, and equal seeds give identical shards for equal
-engines.
+Each episode's step is the one closed loop's (:class:`ipgsim.sim.loop.EpisodeState`: fault
+handling, recording and the stopping rules), with the same perception, clipping and dynamics,
+so an episode comes out as :func:`ipgsim.sim.run` gives it up to floating-point rounding: XLA
+compiles a different kernel for each batch size, and a closed loop amplifies differences in
+the last bits (the test suite checks 1e-6 m and equal outcomes; docs/performance.md,
+"Lockstep", has the measured drift). A dataset therefore records its engine, and equal seeds
+give identical shards for equal engines.
 
 An episode that has ended stays in the batch as a copy of a running one (its rows are not
-used), so the batch shape, and with it the compiled solver, never changes.
-
-When does it pay? ``vmap`` runs an adaptive ``while_loop`` until its slowest row is done, and
-a rescue (up to four extra solves of 100 iterations for colliding or stalled plans) of one
-row is paid by every row of the batch. In the closed loop the 30-iteration budget is nearly
-always used in full (the terminal goal constraint is infeasible until the goal is in reach),
-so rows do finish together; but on CPU the rows are compute-bound: a batched solve costs as
-much per row as separate solves, and the shared rescues make lockstep *slower* than the
-loop (``batch_vs_loop`` of ``benchmarks/scale.py``). Batching is for accelerators, where the
-rows run in parallel (``benchmarks/gpu.py``). Rule used by ``ipgsim generate --engine auto``:
-:func:`choose_engine`.
+used), so the batch shape, and with it the compiled solver, never changes. A vectorised
+adaptive solve runs until its slowest row is done, and a rescue of one row is paid by every
+row of the batch: on CPU, where rows are compute-bound, lockstep is slower than the loop; it
+is for accelerators (:func:`choose_engine`, the rule of ``ipgsim generate --engine auto``).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
@@ -59,8 +48,7 @@ from ipgsim.planning.planners import (
 )
 from ipgsim.scenarios.model import Scenario
 from ipgsim.scenarios.schema import check_scenario
-from ipgsim.sim.loop import STEP_STATS, Episode, SimConfig, build_episode, gather_outputs
-from ipgsim.sim.outcome import collision_at, is_success, steps_in
+from ipgsim.sim.loop import Episode, EpisodeState, SimConfig
 
 # ``--engine auto``: lockstep only on an accelerator, for shards of at least this many
 # episodes. On CPU a batched solve costs as much per row as separate solves (the rows are
@@ -192,25 +180,6 @@ class _SingleGroup:
         return out
 
 
-@dataclass
-class _Run:
-    """One episode's closed-loop state and records (as in :func:`ipgsim.sim.run`)."""
-
-    scenario: Scenario
-    x: np.ndarray
-    last_plan: np.ndarray
-    has_plan: np.ndarray
-    streak: np.ndarray
-    states: list = field(default_factory=list)
-    rec: dict = field(default_factory=dict)
-    failure: str | None = None
-    done: bool = False
-    wall: float = 0.0
-
-
-_NAMES = STEP_STATS
-
-
 def run_lockstep(scenarios: Sequence[Scenario], config: SimConfig | None = None) -> list[Episode]:
     """Simulate every scenario in closed loop, all stepped together; returns their episodes
     in order. The scenarios must share their shape (agents, horizon, planners, obstacle
@@ -229,38 +198,30 @@ def run_lockstep(scenarios: Sequence[Scenario], config: SimConfig | None = None)
         check_scenario(sc)
     B = len(scenarios)
     sc0 = scenarios[0]
-    n, T, ts = sc0.n_agents, sc0.horizon, sc0.ts
+    n, ts = sc0.n_agents, sc0.ts
     per_ep = [make_planners(sc, config.planner) for sc in scenarios]
     groups = []
     for j in range(len(per_ep[0])):
         ps = [pl[j] for pl in per_ep]
         groups.append(_GameGroup(ps) if isinstance(ps[0], GamePlanner) else _SingleGroup(ps))
     radii = np.stack([[a.radius for a in sc.params] for sc in scenarios])
-    goals = [sc.goals for sc in scenarios]
     u_lo = np.stack([[a.u_min for a in sc.params] for sc in scenarios])
     u_hi = np.stack([[a.u_max for a in sc.params] for sc in scenarios])
     wa = _concat(
         [jax.tree.map(lambda a: jnp.asarray(a)[None], sc.world.arrays()) for sc in scenarios]
     )
     vis_fn = _batched_visibility(sc0.perception)
-    runs = []
-    for sc in scenarios:
-        r = _Run(sc, sc.starts.copy(), np.zeros((n, T, 2)), np.zeros(n, bool), np.zeros(n, int))
-        r.states.append(r.x)
-        r.rec = {k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *_NAMES)}
-        runs.append(r)
-    n_steps = [
-        steps_in(sc.time_limit if config.max_time is None else config.max_time, ts)
-        for sc in scenarios
-    ]
+    runs = [EpisodeState.start(sc, config) for sc in scenarios]
+    walls = [0.0] * B
+    done = [False] * B
     t_start = time.perf_counter()
     k = 0
     while True:
-        live = [e for e in range(B) if not runs[e].done and k < n_steps[e]]
+        live = [e for e in range(B) if not done[e] and k < runs[e].n_steps]
         for e in range(B):
-            if not runs[e].done and k >= n_steps[e]:
-                runs[e].done = True
-                runs[e].wall = time.perf_counter() - t_start
+            if not done[e] and k >= runs[e].n_steps:
+                done[e] = True
+                walls[e] = time.perf_counter() - t_start
         if not live:
             break
         xs = np.stack([r.x for r in runs])
@@ -271,28 +232,16 @@ def run_lockstep(scenarios: Sequence[Scenario], config: SimConfig | None = None)
         outs = [g.plan(ctxs, live) for g in groups]
         u_all = np.zeros((B, n, 2))
         for e in live:
-            u_all[e] = _apply(
-                runs[e],
-                [g.planners[e] for g in groups],
-                [o[e] for o in outs],
-                vis_all[e],
-                config,
-                n,
-                T,
-                ts,
-            )
+            planners = [g.planners[e] for g in groups]
+            u_all[e] = runs[e].controls(planners, [o[e] for o in outs], vis_all[e])
         u_all = np.clip(u_all, u_lo, u_hi)
         x_next = np.asarray(unicycle_step(jnp.asarray(xs), jnp.asarray(u_all), ts))
         for e in live:
-            r, sc = runs[e], scenarios[e]
-            r.x = x_next[e]
-            r.states.append(r.x)
-            r.rec["controls"].append(u_all[e])
-            if _finished(r, sc, radii[e], goals[e], config):
-                r.done = True
-                r.wall = time.perf_counter() - t_start
+            if runs[e].advance(u_all[e], x_next[e], radii[e]) is not None:
+                done[e] = True
+                walls[e] = time.perf_counter() - t_start
         k += 1
-    return [_episode(r, config, n, T) for r in runs]
+    return [r.episode(w) for r, w in zip(runs, walls, strict=True)]
 
 
 def _batched_visibility(cfg):
@@ -300,37 +249,3 @@ def _batched_visibility(cfg):
         return visibility(x, radii, w, cfg)
 
     return jax.jit(jax.vmap(one))
-
-
-def _apply(r: _Run, planners, outs, vis, config: SimConfig, n: int, T: int, ts: float):
-    """``sim.run``'s handling of one step's plans: record them, replace faulty ones."""
-    u, plans, preds, stats, fault = gather_outputs(
-        planners, outs, r.x, r.last_plan, r.has_plan, r.scenario
-    )
-    r.streak = np.where(fault, r.streak + 1, 0)
-    r.last_plan = np.concatenate([r.last_plan[:, 1:], r.last_plan[:, -1:]], axis=1)
-    r.rec["visible"].append(vis)
-    r.rec["faults"].append(fault)
-    if config.record_plans:
-        r.rec["plans"].append(plans)
-        r.rec["predictions"].append(preds)
-    for name, row in zip(_NAMES, stats, strict=True):
-        r.rec[name].append(row)
-    return u
-
-
-def _finished(r: _Run, sc: Scenario, radii, goals, config: SimConfig) -> bool:
-    if (r.streak >= config.max_consecutive_faults).any():
-        i = int(np.argmax(r.streak))
-        r.failure = (
-            f"agent {i} ({sc.planners[i]}): non-finite plan for "
-            f"{int(r.streak[i])} consecutive steps"
-        )
-        return True
-    if config.stop_on_collision and collision_at(r.x, radii, sc.world, config.rules.collision_tol):
-        return True
-    return bool(is_success(r.x[None], goals, config.rules)[0])
-
-
-def _episode(r: _Run, config: SimConfig, n: int, T: int) -> Episode:
-    return build_episode(r.scenario, r.states, r.rec, config, r.failure, r.wall)

@@ -186,6 +186,128 @@ def external_control(value: Any, who: str = "the agent") -> np.ndarray:
     return u
 
 
+@dataclass
+class EpisodeState:
+    """One episode's closed loop between two steps, and its records: what every engine (one
+    episode, :class:`ClosedLoop`; many in lockstep, :mod:`ipgsim.sim.lockstep`) keeps per
+    episode, and the rules of a step it applies the same way. An engine plans, calls
+    :meth:`controls`, clips the controls to the input bounds, advances the dynamics, and
+    calls :meth:`advance`.
+
+    Attributes:
+        x: the current joint state ``(N, 4)``; ``k``: steps taken; ``n_steps``: the steps of
+            its time limit (``SimConfig.max_time``, default the scenario's).
+        last_plan: each agent's last finite planned controls ``(N, T, 2)``, shifted a step
+            each step; ``has_plan (N,)``: whether it has one. ``streak (N,)``: consecutive
+            steps with a non-finite plan.
+        states: the joint states so far (``k + 1``); ``rec``: one entry per step of each
+            per-step record (``controls``, ``plans``, ``predictions``, ``visible``, ``faults``
+            and :data:`STEP_STATS`).
+        failure: why the run ended as a solver failure; ``stop``: why it ended
+            (``"failure"``, ``"collision"``, ``"success"``) or None.
+    """
+
+    scenario: Scenario
+    config: SimConfig
+    x: np.ndarray
+    n_steps: int
+    last_plan: np.ndarray
+    has_plan: np.ndarray
+    streak: np.ndarray
+    k: int = 0
+    states: list = field(default_factory=list)
+    rec: dict[str, list] = field(default_factory=dict)
+    failure: str | None = None
+    stop: str | None = None
+
+    @classmethod
+    def start(cls, scenario: Scenario, config: SimConfig) -> EpisodeState:
+        """The state before the first step: at the scenario's starts, nothing recorded."""
+        n, T = scenario.n_agents, scenario.horizon
+        limit = scenario.time_limit if config.max_time is None else config.max_time
+        x = scenario.starts.copy()
+        return cls(
+            scenario,
+            config,
+            x,
+            steps_in(limit, scenario.ts),
+            np.zeros((n, T, 2)),
+            np.zeros(n, bool),
+            np.zeros(n, int),
+            states=[x],
+            rec={
+                k: []
+                for k in ("controls", "plans", "predictions", "visible", "faults", *STEP_STATS)
+            },
+        )
+
+    def controls(
+        self,
+        planners: Sequence[Any],
+        outs: Sequence[Sequence[Any]],
+        visible: np.ndarray,
+        given: Mapping[int, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """This step's controls ``(N, 2)``, before clipping, from every planner's outputs
+        (``outs[p]``, one per ego; faults replaced as :func:`gather_outputs` says) and the
+        controls ``given`` for agents driven from outside (``(2,)`` each; the acceleration
+        limited so that the speed stays within ``v_bounds``). Records the step's plans,
+        predictions, statistics, faults and who saw whom (``visible (N, N)``)."""
+        sc, ts = self.scenario, self.scenario.ts
+        u, plans, preds, stats, fault = gather_outputs(
+            planners, outs, self.x, self.last_plan, self.has_plan, sc
+        )
+        for i, ui in (given or {}).items():
+            u[i] = ui
+            v_lo, v_hi = sc.params[i].v_bounds
+            v = self.x[i, 3]
+            # an external agent has no speed constraint of its own: its acceleration may not
+            # take it past v_bounds (nor push it further out, should it start there)
+            u[i, 0] = np.clip(ui[0], min((v_lo - v) / ts, 0.0), max((v_hi - v) / ts, 0.0))
+        self.streak = np.where(fault, self.streak + 1, 0)
+        self.last_plan = np.concatenate([self.last_plan[:, 1:], self.last_plan[:, -1:]], axis=1)
+        rec = self.rec
+        rec["visible"].append(visible)
+        rec["faults"].append(fault)
+        if self.config.record_plans:
+            rec["plans"].append(plans)
+            rec["predictions"].append(preds)
+        for name, row in zip(STEP_STATS, stats, strict=True):
+            rec[name].append(row)
+        return u
+
+    def advance(self, u: np.ndarray, x: np.ndarray, radii: np.ndarray) -> str | None:
+        """Take the step: the applied (clipped) controls ``u (N, 2)`` led to the state
+        ``x (N, 4)``. Then the stopping rules, in this order: a planner's non-finite plan for
+        ``max_consecutive_faults`` steps of one agent (``"failure"``), a collision (with
+        ``stop_on_collision``; bodies of ``radii (N,)`` m), success. Returns :attr:`stop`."""
+        sc, config = self.scenario, self.config
+        self.x, self.k = x, self.k + 1
+        self.states.append(x)
+        self.rec["controls"].append(u)
+        if (self.streak >= config.max_consecutive_faults).any():
+            i = int(np.argmax(self.streak))
+            self.failure = (
+                f"agent {i} ({sc.planners[i]}): non-finite plan for "
+                f"{int(self.streak[i])} consecutive steps"
+            )
+            log.warning("%s: %s", sc.name, self.failure)
+            self.stop = "failure"
+        elif config.stop_on_collision and collision_at(
+            x, radii, sc.world, config.rules.collision_tol
+        ):
+            log.info("%s: collision at step %d", sc.name, self.k)
+            self.stop = "collision"
+        elif is_success(x[None], sc.goals, config.rules)[0]:
+            log.info("%s: success at %.1f s", sc.name, self.k * sc.ts)
+            self.stop = "success"
+        return self.stop
+
+    def episode(self, wall: float = 0.0) -> Episode:
+        """The :class:`Episode` recorded so far."""
+        return build_episode(self.scenario, self.states, self.rec, self.config, self.failure, wall)
+
+
 class ClosedLoop:
     """One closed-loop run, a step at a time: what :func:`run` does, and what the
     environments of :mod:`ipgsim.env` drive.
@@ -221,7 +343,7 @@ class ClosedLoop:
         check_scenario(scenario)
         self.scenario = scenario
         self.config = config = config or SimConfig()
-        n, T = scenario.n_agents, scenario.horizon
+        n = scenario.n_agents
         if isinstance(external, int | str | np.integer):
             raise TypeError(f"external must be a list of agent indices, not {external!r}")
         ext = list(external)
@@ -234,25 +356,34 @@ class ClosedLoop:
         self.u_lo = np.array([a.u_min for a in scenario.params])
         self.u_hi = np.array([a.u_max for a in scenario.params])
         self.wa = scenario.world.arrays()
-        self.x = scenario.starts.copy()
-        self.states = [self.x]
-        self.k = 0
-        self.vis = self._visibility(self.x)
-        self.last_plan = np.zeros((n, T, 2))  # each agent's last good planned controls, shifted
-        self.has_plan = np.zeros(n, bool)
-        self.streak = np.zeros(n, int)
-        self.failure: str | None = None
-        self.stop: str | None = None
+        self.state = EpisodeState.start(scenario, config)
+        self.vis = self._visibility(self.state.x)
         self.agent_names: dict[int, str] = {}  # for messages; default "agent i"
-        limit = scenario.time_limit if config.max_time is None else config.max_time
-        self.n_steps = steps_in(limit, scenario.ts)
-        self.rec: dict[str, list] = {
-            k: [] for k in ("controls", "plans", "predictions", "visible", "faults", *STEP_STATS)
-        }
+        self.n_steps = self.state.n_steps
+
+    @property
+    def x(self) -> np.ndarray:
+        """The current joint state ``(N, 4)``."""
+        return self.state.x
+
+    @property
+    def k(self) -> int:
+        """Steps taken."""
+        return self.state.k
+
+    @property
+    def stop(self) -> str | None:
+        """Why the run ended (``"collision"``, ``"success"``, ``"failure"``), or None."""
+        return self.state.stop
+
+    @property
+    def failure(self) -> str | None:
+        """Why the run ended as a solver failure, or None."""
+        return self.state.failure
 
     def step(self, external_u: Mapping[int, Sequence[float]] | None = None) -> str | None:
         """Advance one step of ``scenario.ts`` seconds; returns :attr:`stop`."""
-        sc, config, ts = self.scenario, self.config, self.scenario.ts
+        ts = self.scenario.ts
         if self.stop is not None:
             raise RuntimeError(f"the run has ended ({self.stop}) and takes no more steps")
         if self.k >= self.n_steps:
@@ -267,49 +398,11 @@ class ClosedLoop:
         for pi, planner in enumerate(self.planners):
             out, self.memories[pi] = planner.plan(ctx, self.memories[pi])
             outs.append(out)
-        u, plans, preds, stats, fault = gather_outputs(
-            self.planners, outs, x, self.last_plan, self.has_plan, sc
-        )
-        for i, ui in given.items():
-            u[i] = ui
-            v_lo, v_hi = sc.params[i].v_bounds
-            v = x[i, 3]
-            # an external agent has no speed constraint of its own: its acceleration may not
-            # take it past v_bounds (nor push it further out, should it start there)
-            u[i, 0] = np.clip(ui[0], min((v_lo - v) / ts, 0.0), max((v_hi - v) / ts, 0.0))
-        self.streak = np.where(fault, self.streak + 1, 0)
-        self.last_plan = np.concatenate([self.last_plan[:, 1:], self.last_plan[:, -1:]], axis=1)
+        u = self.state.controls(self.planners, outs, vis, given)
         u = np.clip(u, self.u_lo, self.u_hi)
         x = np.asarray(_step(x, u, ts))
-        self.x, self.k = x, self.k + 1
         self.vis = self._visibility(x)
-        self.states.append(x)
-        rec = self.rec
-        rec["controls"].append(u)
-        rec["visible"].append(vis)
-        rec["faults"].append(fault)
-        if config.record_plans:
-            rec["plans"].append(plans)
-            rec["predictions"].append(preds)
-        for name, row in zip(STEP_STATS, stats, strict=True):
-            rec[name].append(row)
-        if (self.streak >= config.max_consecutive_faults).any():
-            i = int(np.argmax(self.streak))
-            self.failure = (
-                f"agent {i} ({sc.planners[i]}): non-finite plan for "
-                f"{int(self.streak[i])} consecutive steps"
-            )
-            log.warning("%s: %s", sc.name, self.failure)
-            self.stop = "failure"
-        elif config.stop_on_collision and collision_at(
-            x, self.radii, sc.world, config.rules.collision_tol
-        ):
-            log.info("%s: collision at step %d", sc.name, self.k)
-            self.stop = "collision"
-        elif is_success(x[None], sc.goals, config.rules)[0]:
-            log.info("%s: success at %.1f s", sc.name, self.k * ts)
-            self.stop = "success"
-        return self.stop
+        return self.state.advance(u, x, self.radii)
 
     def _visibility(self, x: np.ndarray) -> np.ndarray:
         # numpy arrays go straight into the jitted calls: that transfer is ~6 us, while
@@ -338,7 +431,7 @@ class ClosedLoop:
     def episode(self, wall: float = 0.0) -> Episode:
         """The :class:`Episode` recorded so far (marked ``info["in_progress"]`` while the run
         goes on)."""
-        ep = build_episode(self.scenario, self.states, self.rec, self.config, self.failure, wall)
+        ep = self.state.episode(wall)
         if self.external:
             ep.info["external"] = list(self.external)
         if not self.finished:
@@ -392,6 +485,7 @@ def build_episode(
     )
 
 
+RECORDS = ("controls", "plans", "predictions", "visible", "faults")
 STEP_STATS = ("iterations", "converged", "violation", "cost", "fallback", "solve_ms")
 
 

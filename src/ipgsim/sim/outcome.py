@@ -1,6 +1,6 @@
-"""Outcomes and metrics of closed-loop runs, from recorded states only.
+"""The outcome rules of a closed-loop run, from its recorded states only.
 
-Definitions follow the published records (see the README):
+Definitions follow the published records (shared/reference; the README's "Outcome rules"):
 
 * **success**: all agents at their goals: the sum over agents of the position distance to the
   goal below ``success_tol`` (1.0 m) (``rule = "sum"``), or each agent within ``success_tol``

@@ -288,6 +288,19 @@ def constraint_values(problem: Problem, params: PyTree, X: jax.Array, U: jax.Arr
     return c, fns.terminal_ineq(X[-1], params), fns.terminal_eq(X[-1], params)
 
 
+def merit(problem: Problem, params: PyTree, X: jax.Array, U: jax.Array, duals: Duals) -> jax.Array:
+    """The augmented-Lagrangian merit the solver minimises, of a trajectory under given
+    multipliers and penalties: the objective, the PHR term of each inequality and the
+    augmented term of each terminal equality."""
+    c, ct, h = constraint_values(problem, params, X, U)
+    return (
+        objective(problem, params, X, U)
+        + _phr(c, duals.lam, duals.mu)
+        + _phr(ct, duals.lam_t, duals.mu_t)
+        + _eq_term(h, duals.lam_eq, duals.mu_eq)
+    )
+
+
 def max_violation(problem: Problem, params: PyTree, X: jax.Array, U: jax.Array) -> jax.Array:
     """Largest constraint violation of a trajectory (0 when feasible)."""
     c, ct, h = constraint_values(problem, params, X, U)
