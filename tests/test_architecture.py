@@ -51,3 +51,12 @@ def test_every_layer_is_a_package_with_a_docstring():
         init = PKG / layer / "__init__.py"
         assert init.is_file(), layer
         assert ast.get_docstring(ast.parse(init.read_text())), layer
+
+
+def test_the_tests_mirror_the_package():
+    """Each folder of tests/ is a subpackage of ipgsim; tests of the top-level modules
+    (env, viz, report) and of the house itself sit in tests/ directly."""
+    tests = Path(__file__).resolve().parent
+    for d in sorted(p for p in tests.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
+        assert (PKG / d.name / "__init__.py").is_file(), f"tests/{d.name} mirrors no subpackage"
+        assert any(d.glob("test_*.py")), f"tests/{d.name} holds no test"

@@ -13,7 +13,7 @@ import pytest
 from matplotlib import colors as mcolors
 
 from ipgsim import viz
-from test_io import HORIZON, N_STEPS, synthetic_episode
+from support import HORIZON, N_STEPS, synthetic_episode
 
 
 def _lines(ax) -> dict[str, object]:
@@ -272,7 +272,7 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
     from matplotlib import image as mimage
 
     from ipgsim.storage import run_folder
-    from test_validation import _main
+    from support import run_cli as _main
 
     run = tmp_path / "run"
     ep = synthetic_episode()

@@ -19,8 +19,9 @@ from ipgsim import cli, scenarios
 from ipgsim.scenarios.model import ScenarioError
 from ipgsim.scenarios.schema import load_scenario, scenario_problems
 from ipgsim.storage import bench as storage_bench
+from support import run_cli
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 IPGSIM = Path(sys.executable).with_name("ipgsim")
 BASE = yaml.safe_load(scenarios.builtin_path("narrow_way").read_text())
 
@@ -254,16 +255,7 @@ def _write(tmp_path: Path, name: str, patch) -> Path:
 
 
 def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    """``ipgsim ARGS`` through the console script's entry point, in this process."""
-    monkeypatch.setattr(sys, "argv", ["ipgsim", *args])
-    monkeypatch.setenv("IPGSIM_CACHE", "")  # leave JAX's compilation cache settings alone
-    # after a signal the console script exits at once (os._exit); here, as sys.exit does
-    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
-    with pytest.raises(SystemExit) as e:
-        cli.main()
-        sys.exit(0)
-    out, err = capsys.readouterr()
-    return e.value.code, out, err
+    return run_cli(monkeypatch, capsys, *args)
 
 
 def test_the_table_is_long_and_distinct():

@@ -5,7 +5,7 @@
 * the Nash property of the joint solution, checked with an independent optimiser (scipy
   L-BFGS-B) on each agent's own cost ``J_i``, implemented here from the paper's formulas, to
   a relative best-response gain of 1e-6, plus a negative control that the check detects a
-  non-equilibrium (active body constraints and the terminal equality: tests/test_nash.py);
+  non-equilibrium (active body constraints and the terminal equality: tests/game/test_nash.py);
 * constraints of the solved open-loop plans of all 20 published narrow-way cases (centralized
   game and both imagined games), checked with numpy geometry written here;
 * the terminal goal equality, symmetry under swapping agents, permutations, switched-off

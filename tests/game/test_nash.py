@@ -14,7 +14,7 @@ equality ``x_i(T) = g_i``, ``terminal="constraint"``) in the centralized game an
 an IPG ego imagines, solved to a constraint tolerance of 1e-8 (``EQ_SOLVER``: at the default
 1e-4, the equality's own slack is worth ~1e-5 of ``J_i``, which a deviation can take); and a
 negative control showing the check detects a non-equilibrium. The 2- and 3-agent games with the
-terminal cost are checked the same way in tests/test_game.py.
+terminal cost are checked the same way in tests/game/test_game.py.
 """
 
 from __future__ import annotations
@@ -265,7 +265,7 @@ def _pass_close(n: int):
 
 
 def _exchange(n: int):
-    """The two-agent exchange (and a third crossing) of tests/test_game.py's Nash tests, with
+    """The two-agent exchange (and a third crossing) of tests/game/test_game.py's Nash tests, with
     the closed loop's terminal rule: every agent must be at its goal at ``T`` (4 s)."""
     agents = [
         AgentParams(goal=(6.0, 0.0, 0.0, 0.0), Q=(0.05, 0.05, 0.0, 0.0), D=10.0),
