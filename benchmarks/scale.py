@@ -23,7 +23,7 @@ is one JSON object:
   extra solves of 100 iterations; ``rescue_steps``) cost several times a plain step and
   dominate the mean in short runs; ``solve_ms_median`` shows a plain step;
 * ``realtime_factor_16``: simulated / wall time of the 16-agent run (target >= 2 on 2 cores),
-  at the default neighbour limit; ``benchmarks/neighbors.py`` measures it for smaller games
+  at the default neighbour limit; ``benchmarks/studies/neighbors.py`` measures it for smaller games
   with what each costs in crowd outcomes;
 * ``batch_vs_loop``: episodes/s of :func:`ipgsim.sim.lockstep.run_lockstep` on B narrow-way family
   cases of ``--batch-time`` s vs :func:`ipgsim.sim.run` one by one (both after a warm-up at

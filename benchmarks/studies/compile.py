@@ -1,6 +1,6 @@
 """Compile time and step time under XLA:CPU's two fusion emitters.
 
-Run: ``python benchmarks/compile.py [--rounds R] [--cases narrow_way,circle_swap_8]``
+Run: ``python benchmarks/studies/compile.py [--rounds R] [--cases narrow_way,circle_swap_8]``
 (4-6 min on 2 cores). ipgsim's process settings (``executors.worker_env``) choose XLA:CPU's
 elemental fusion emitters (``--xla_cpu_use_fusion_emitters=false``) on the jaxlib releases
 where that was measured; this script measures both choices again, interleaved, each in a
@@ -27,6 +27,9 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/_meta.py
 
 EMITTERS = {"mlir": "true", "elemental": "false"}
 CASES = {"narrow_way": 10.0, "circle_swap_8": 0.5}  # simulated seconds per run

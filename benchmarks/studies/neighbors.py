@@ -1,7 +1,7 @@
 """The neighbour limit's trade: crowd outcomes against speed, per ``max_neighbors``.
 
-Run: ``python benchmarks/neighbors.py [--neighbors 1,2,3,4] [--row-solves vmap,map] [--jobs 2]
-[--quick]``. Progress goes to stderr; the last line of stdout is one JSON object:
+Run: ``python benchmarks/studies/neighbors.py [--neighbors 1,2,3,4] [--row-solves vmap,map]
+[--jobs 2] [--quick]``. Progress goes to stderr; the last line of stdout is one JSON object:
 
 * ``runs``: for each setting (``K:rows``, ``PlannerConfig(max_neighbors=K, row_solves=rows)``)
   and built-in crowd (``counterflow_16``, ``corridor_crowd``, ``circle_swap_8``,
@@ -28,8 +28,11 @@ import json
 import multiprocessing as mp
 import sys
 import time
+from pathlib import Path
 
-from _meta import run_meta
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/_meta.py
+
+from _meta import run_meta  # noqa: E402
 
 CASES = ("counterflow_16", "corridor_crowd", "circle_swap_8", "circle_swap_16")
 ROWS = ("vmap", "map")

@@ -1,6 +1,6 @@
 """Crowd benchmark: dense 16-agent circle swaps under ``PlannerConfig.max_obstacle_agents``.
 
-Run: ``python benchmarks/crowd.py [--settings 0,4,all] [--jobs 2] [--quick]``. Progress goes
+Run: ``python benchmarks/studies/crowd.py [--settings 0,4,all] [--jobs 2] [--quick]``. Progress goes
 to stderr; the last line of stdout is one JSON object:
 
 * ``outcomes``: for each setting (``0``, ``4``, ``all``) and case (the built-in
@@ -26,8 +26,11 @@ import json
 import multiprocessing as mp
 import sys
 import time
+from pathlib import Path
 
-from _meta import run_meta
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/_meta.py
+
+from _meta import run_meta  # noqa: E402
 
 CASES = ("builtin", "1", "2")
 SIZES = (8, 16)

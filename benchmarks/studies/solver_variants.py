@@ -15,7 +15,7 @@ its successes, iterations and wall milliseconds per step, and the cases that did
 
 Usage::
 
-    python benchmarks/solver_variants.py --variant cap=penalty_max=1e4 \\
+    python benchmarks/studies/solver_variants.py --variant cap=penalty_max=1e4 \\
         [--variant NAME=KEY=VALUE[,KEY=VALUE...]] [--cases paper|random] [--count N]
         [--seed S] [--time-limit 10] [--jobs 2]
 
@@ -32,6 +32,9 @@ import multiprocessing as mp
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/_meta.py
 
 
 def log(msg: str) -> None:
