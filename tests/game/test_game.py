@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from game_reference import euler_rollout, own_cost, own_cost_value_and_grad
 from scipy.optimize import minimize
 
 from ipgsim.core.agents import AgentParams, centralized_pairs, imagined_pairs
@@ -127,37 +128,6 @@ def ref_agent_costs(agents, X, U, d_safe, D, terminal_weight):
     return J
 
 
-def _euler_jax(x0, U, ts):
-    def f(x, u):
-        px, py, th, v = x[0], x[1], x[2], x[3]
-        xn = jnp.stack(
-            [px + ts * v * jnp.cos(th), py + ts * v * jnp.sin(th), th + ts * u[1], v + ts * u[0]]
-        )
-        return xn, xn
-
-    _, xs = jax.lax.scan(f, x0, U)
-    return jnp.concatenate([x0[None], xs])
-
-
-@jax.jit
-def own_cost(u_flat, x0, goal, Q, R, B, Qf, others, d_safe, D, ts):
-    """``J_i`` of one agent as a function of its own controls ``u_flat (2T,)``, the others'
-    states ``others (T+1, N-1, 4)`` fixed: the paper's tracking, reverse, terminal and collision
-    terms (collisions at stages ``0..T-1``, like the stage costs)."""
-    T = others.shape[0] - 1
-    U = u_flat.reshape(T, 2)
-    X = _euler_jax(x0, U, ts)
-    e = X[:-1] - goal
-    J = jnp.sum(Q * e * e) + jnp.sum(R * U * U) + B * jnp.sum(jnp.maximum(-X[:-1, 3], 0.0))
-    eT = X[-1] - goal
-    J = J + jnp.sum(Qf * eT * eT)
-    d = jnp.sqrt(jnp.sum((X[:-1, None, :2] - others[:-1, :, :2]) ** 2, axis=-1))  # (T, N-1)
-    return J + jnp.sum(D * jnp.minimum(d - d_safe, 0.0) ** 2)
-
-
-_own_cost_vg = jax.jit(jax.value_and_grad(own_cost))
-
-
 def _own_cost_args(agents, i, x0, X, d_safe, D, terminal_weight) -> tuple:
     """The arguments of :func:`own_cost` after the controls, for agent ``i`` against the
     others' states ``X[:, others]``."""
@@ -184,7 +154,7 @@ def best_response(agents, i, x0, X, U, d_safe, D, terminal_weight, start):
     args = _own_cost_args(agents, i, x0, X, d_safe, D, terminal_weight)
 
     def fun(z):
-        v, g = _own_cost_vg(jnp.asarray(z), *args)
+        v, g = own_cost_value_and_grad(jnp.asarray(z), *args)
         return float(v), np.asarray(g, dtype=float)
 
     T = U.shape[0]
@@ -799,7 +769,7 @@ def _constrained_best_response(agents, i, x0, X, U, opts, centre, radius, start)
     rsum = jnp.asarray([a.radius + agents[j].radius for j in oth])
 
     def cons(z):
-        Xi = _euler_jax(jnp.asarray(x0[i]), z.reshape(T, 2), TS)
+        Xi = euler_rollout(jnp.asarray(x0[i]), z.reshape(T, 2), TS)
         P, v = Xi[2:, :2], Xi[1:, 3]
         post = jnp.sqrt(jnp.sum((P - c) ** 2, axis=1)) - radius - a.radius
         body = jnp.sqrt(jnp.sum((P[:, None] - others[2:, :, :2]) ** 2, axis=-1)) - rsum
@@ -808,7 +778,7 @@ def _constrained_best_response(agents, i, x0, X, U, opts, centre, radius, start)
     g, gj = jax.jit(cons), jax.jit(jax.jacfwd(cons))
 
     def fun(z):
-        val, grad = _own_cost_vg(jnp.asarray(z), *args)
+        val, grad = own_cost_value_and_grad(jnp.asarray(z), *args)
         return float(val), np.asarray(grad, dtype=float)
 
     res = minimize(

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from game_reference import euler_rollout, own_cost, own_cost_value_and_grad
 from scipy.optimize import minimize
 
 from ipgsim.core.agents import AgentParams
@@ -44,38 +45,6 @@ EQ_SOLVER = SolverConfig(constraint_tol=1e-8, max_outer=30, max_iter=500)
 # the reference: J_i and agent i's constraints, from the paper's formulas
 
 
-def rollout(x0, U):
-    """Euler unicycle: ``x0 (4,)``, ``U (T, 2)`` -> ``(T+1, 4)``."""
-
-    def f(x, u):
-        px, py, th, v = x
-        xn = jnp.stack(
-            [px + TS * v * jnp.cos(th), py + TS * v * jnp.sin(th), th + TS * u[1], v + TS * u[0]]
-        )
-        return xn, xn
-
-    _, xs = jax.lax.scan(f, x0, U)
-    return jnp.concatenate([x0[None], xs])
-
-
-@jax.jit
-def own_cost(z, x0, goal, Q, R, B, Qf, others, d_safe, D):
-    """``J_i`` of one agent as a function of its controls ``z (2T,)``: tracking
-    ``(x - g)^T Q (x - g) + u^T R u`` and reverse ``B max(-v, 0)`` over stages ``0..T-1``,
-    the terminal cost with ``Qf``, and the collision cost ``D (d - d_safe)^2`` where
-    ``d < d_safe`` against the others' fixed states ``others (T+1, N-1, 4)``."""
-    U = z.reshape(-1, 2)
-    X = rollout(x0, U)
-    e = X[:-1] - goal
-    J = jnp.sum(Q * e * e) + jnp.sum(R * U * U) + B * jnp.sum(jnp.maximum(-X[:-1, 3], 0.0))
-    eT = X[-1] - goal
-    d = jnp.sqrt(jnp.sum((X[:-1, None, :2] - others[:-1, :, :2]) ** 2, axis=-1))
-    return J + jnp.sum(Qf * eT * eT) + jnp.sum(D * jnp.minimum(d - d_safe, 0.0) ** 2)
-
-
-_own_cost_vg = jax.jit(jax.value_and_grad(own_cost))
-
-
 def _constraints(x0, others, radius, others_radius, v_bounds, goal, eq_tol):
     """Agent i's hard constraints as ``g(z) >= 0``: bodies apart from stage 2 on (the first
     position its controls move), speed bounds from stage 1 on, and, with ``eq_tol``, the
@@ -83,7 +52,7 @@ def _constraints(x0, others, radius, others_radius, v_bounds, goal, eq_tol):
     rsum = jnp.asarray(radius + np.asarray(others_radius))
 
     def g(z):
-        X = rollout(x0, z.reshape(-1, 2))
+        X = euler_rollout(x0, z.reshape(-1, 2), TS)
         P, v = X[2:, :2], X[1:, 3]
         body = jnp.sqrt(jnp.sum((P[:, None] - others[2:, :, :2]) ** 2, axis=-1)) - rsum
         parts = [body.reshape(-1), v - v_bounds[0], v_bounds[1] - v]
@@ -173,6 +142,7 @@ def best_response(g: Game, i: int, start: np.ndarray) -> tuple[float, float, flo
         jnp.asarray(g.X[:, oth]),
         jnp.asarray(g.d_safe[i, oth]),
         jnp.asarray(g.D[i, oth]),
+        TS,
     )
     eq_tol = None
     if g.equality:
@@ -188,7 +158,7 @@ def best_response(g: Game, i: int, start: np.ndarray) -> tuple[float, float, flo
     )
 
     def fun(z):
-        v, grad = _own_cost_vg(jnp.asarray(z), *args)
+        v, grad = own_cost_value_and_grad(jnp.asarray(z), *args)
         return float(v), np.asarray(grad, dtype=float)
 
     bounds = [(a.u_min[0], a.u_max[0]), (a.u_min[1], a.u_max[1])] * T
