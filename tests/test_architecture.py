@@ -36,6 +36,29 @@ def test_no_module_imports_another_modules_private_names():
     assert not bad, bad
 
 
+def test_no_module_reaches_into_another_modules_private_names():
+    """``module._name`` on an imported ipgsim module, in the package's own code."""
+    bad = []
+    for f in sorted(PKG.rglob("*.py")):
+        tree = ast.parse(f.read_text())
+        mods = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("ipgsim"):
+                mods |= {a.asname or a.name for a in node.names}
+            elif isinstance(node, ast.Import):
+                mods |= {a.asname or a.name for a in node.names if a.name.startswith("ipgsim")}
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+                and isinstance(node.value, ast.Name)
+                and node.value.id in mods
+            ):
+                bad.append(f"{f.relative_to(PKG)}:{node.lineno}: {node.value.id}.{node.attr}")
+    assert not bad, bad
+
+
 def test_every_layer_is_a_package_with_a_docstring():
     for layer in (
         "runtime",
