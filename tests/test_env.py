@@ -29,6 +29,7 @@ def test_gymnasium_checker_passes_and_make_works():
     slow = NavEnv(scenario_from_dict(_two_ignore_agents([3, 0, 0, 0], ts=0.2)))
     assert slow.metadata["render_fps"] == 5 and NavEnv.metadata["render_fps"] == 10
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert min(frame.shape[:2]) == 720  # the default render_size: the short side
     made = gymnasium.make("ipgsim/Nav-v0", scenario="hetero_vanilla", agent=1)
     obs, _ = made.reset(seed=0)
     assert made.observation_space.contains(obs) and obs.shape == (13,)
@@ -386,16 +387,15 @@ def test_render_draws_the_latest_plans_mid_episode(monkeypatch):
     from ipgsim import viz
 
     drawn = []
-    snapshot = viz.snapshot
+    update = viz.Panel.update
 
-    def spy(*args, **kw):  # what render draws, read off its figure before it is closed
-        fig = snapshot(*args, **kw)
-        ax = fig.axes[0]
+    def spy(self, k):  # what render draws, read off its panel
+        update(self, k)
+        ax = self.ax
         lines = {ln.get_gid(): len(ln.get_xdata()) for ln in ax.get_lines() if ln.get_gid()}
-        drawn.append((ax.get_title(), lines))
-        return fig
+        drawn.append((ax.get_title().split(": ", 1)[1], lines))
 
-    monkeypatch.setattr(viz, "snapshot", spy)
+    monkeypatch.setattr(viz.Panel, "update", spy)
 
     config = dataclasses.replace(ENV_CONFIG, max_time=0.6)
     env = NavEnv("hetero_vanilla", agent=1, config=config, render_mode="rgb_array")
@@ -558,3 +558,19 @@ def test_an_environment_made_in_a_fork_of_a_jax_process_is_refused(monkeypatch):
     assert ienv._FORKED_AFTER_JAX
     ienv._after_fork_in_parent()
     assert ienv._FORKED_AFTER_JAX
+
+
+def test_render_size_sets_the_frames_short_side():
+    """``render_size`` (also through gymnasium.make) is the rendered frame's short side; a
+    size that is no whole number of pixels from 64 to 4096 is refused."""
+    env = gymnasium.make(
+        "ipgsim/Nav-v0", scenario="narrow_way", render_mode="rgb_array", render_size=400
+    )
+    env.reset(seed=0)
+    assert min(env.render().shape[:2]) == 400
+    penv = ParallelNavEnv("narrow_way", render_mode="rgb_array", render_size=300)
+    penv.reset(seed=0)
+    assert min(penv.render().shape[:2]) == 300
+    for bad in (10, 5000, 720.5, True):
+        with pytest.raises(ValueError, match="render_size"):
+            NavEnv("narrow_way", render_size=bad)

@@ -299,10 +299,11 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
     code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(gif), "--agent", "0")
     assert code == 0, err
     assert iio.improps(gif).shape[0] == N_STEPS + 1
+    assert min(iio.improps(gif).shape[1:3]) == viz.DEFAULT_SIZE
     big = tmp_path / "big.gif"
-    code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(big), "--dpi", "160")
+    code, _, err = _main(monkeypatch, capsys, "plot", str(run), "--out", str(big), "--size", "1440")
     assert code == 0, err
-    assert iio.improps(big).shape[2] == 2 * iio.improps(gif).shape[2]  # twice as wide
+    assert min(iio.improps(big).shape[1:3]) == 1440  # the short side
     before = sorted(p.name for p in tmp_path.iterdir())
     for extra, line in (
         (["--times", "0.2,9"], "error: --times: 9 s is after the run's end (1.2 s)"),
@@ -310,6 +311,10 @@ def test_plot_draws_a_recorded_run_again(tmp_path, monkeypatch, capsys) -> None:
         (["--times", "-1"], "error: --times must be finite and non-negative, not '-1'"),
         (["--agent", "2"], "error: --agent must be an agent index in 0..1, not 2"),
         (["--dpi", "0"], "error: --dpi must be between 10 and 1200, not 0"),
+        (["--size", "900"], "error: --size sizes an animation (.gif, .mp4); panels take --dpi"),
+        (["--out", str(tmp_path / "b.gif"), "--size", "9"], "error: --size must be between 64"),
+        (["--out", str(tmp_path / "b.gif"), "--size", "720", "--dpi", "80"], "error: --size and"),
+        (["--view", "all"], "error: --view must be one of agents, world, not 'all'"),
         (["--prediction-colors", "mine"], "error: --prediction-colors must be predicted or"),
         (["--out", str(tmp_path / "b.jpg")], "error: --out"),
         (["--out", str(tmp_path / "b.gif"), "--times", "1"], "error: --times chooses panels"),
@@ -335,3 +340,61 @@ def test_a_policys_agent_is_titled_by_what_it_saw_not_by_a_planner():
     ep = SimpleNamespace(planner_of=lambda i: "external" if i == 1 else "ipg")
     assert _view_of(ep, 0) == "agent 0's planner view"
     assert _view_of(ep, 1) == "agent 1's view (your policy: what it saw)"
+
+
+def test_animation_and_frame_sizes(tmp_path: Path) -> None:
+    """An animation's frames and :func:`viz.frame` have the short side ``size`` (default
+    :data:`viz.DEFAULT_SIZE`, at least 720 px)."""
+    ep = synthetic_episode()
+    assert viz.DEFAULT_SIZE >= 720
+    (gif,) = viz.animate(ep, tmp_path / "a.gif")
+    assert min(iio.imread(gif, index=0).shape[:2]) == viz.DEFAULT_SIZE
+    (gif,) = viz.animate(ep, tmp_path / "b.gif", size=400)
+    assert min(iio.imread(gif, index=0).shape[:2]) == 400
+    assert min(viz.frame(ep).shape[:2]) == viz.DEFAULT_SIZE
+    img = viz.frame(ep, 3, size=500)
+    assert min(img.shape[:2]) == 500 and img.shape[2] == 3 and img.dtype == np.uint8
+    with pytest.raises(ValueError, match="size"):
+        viz.frame(ep, size=10)
+    with pytest.raises(ValueError, match="not both"):
+        viz.animate(ep, tmp_path / "c.gif", size=400, dpi=80)
+
+
+def test_agent_numbers_on_the_bodies_and_a_compact_legend() -> None:
+    ep = synthetic_episode()
+    fig = viz.snapshot(ep, times=[0.4])
+    ax = _visible_axes(fig)[0]
+    numbers = {t.get_gid(): t for t in ax.texts if (t.get_gid() or "").startswith("number:")}
+    assert sorted(numbers) == ["number:0", "number:1"]
+    x = np.asarray(ep.states)[round(0.4 / ep.scenario.ts)]
+    for i in range(2):
+        assert numbers[f"number:{i}"].get_text() == str(i)
+        assert np.allclose(numbers[f"number:{i}"].get_position(), x[i, :2])  # on the body
+    labels = [h.get_label() for h in viz.compact_handles(ep)]
+    assert len(labels) <= 9 and max(len(s) for s in labels) <= 30
+
+
+def test_the_zoomed_view_holds_every_path_and_goal_within_the_boundary() -> None:
+    ep = synthetic_episode()
+    b = ep.scenario.world.boundary
+    x0, x1, y0, y1 = viz.view_limits(ep)
+    xy = np.concatenate([np.asarray(ep.states)[..., :2].reshape(-1, 2), ep.scenario.goals[:, :2]])
+    assert (xy[:, 0] >= x0).all() and (xy[:, 0] <= x1).all()
+    assert (xy[:, 1] >= y0).all() and (xy[:, 1] <= y1).all()
+    assert b[0] <= x0 < x1 <= b[2] and b[1] <= y0 < y1 <= b[3]
+    assert viz.view_limits(ep, "world") == (b[0] - 0.25, b[2] + 0.25, b[1] - 0.25, b[3] + 0.25)
+    # a panel shows the view
+    fig = viz.snapshot(ep, times=[0.0])
+    ax = _visible_axes(fig)[0]
+    assert ax.get_xlim() == pytest.approx((x0, x1)) and ax.get_ylim() == pytest.approx((y0, y1))
+
+
+def test_paths_coloured_by_speed(tmp_path: Path) -> None:
+    ep = synthetic_episode()
+    fig = viz.snapshot(ep, times=[0.8], speed_colors=True)
+    ax = _visible_axes(fig)[0]
+    (path,) = [c for c in ax.collections if c.get_gid() == "path:0"]
+    k = round(0.8 / ep.scenario.ts)
+    assert np.allclose(path.get_array(), np.abs(np.asarray(ep.states)[1 : k + 1, 0, 3]))
+    (gif,) = viz.animate(ep, tmp_path / "s.gif", size=300, speed_colors=True)
+    assert min(iio.imread(gif, index=0).shape[:2]) == 300

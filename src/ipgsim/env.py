@@ -141,20 +141,25 @@ def _check_case(sc: Scenario, n: int, action_spaces: dict[int, spaces.Box], ts: 
             raise ValueError(f"agent {i}'s input bounds changed between cases")
 
 
-def _frame(ep) -> np.ndarray:
-    """The recording's last state drawn as the figures are (RGB ``(H, W, 3)`` uint8), with
-    the latest plans; the title gives the outcome once the run is over (not
-    ``info["in_progress"]``)."""
-    import matplotlib.pyplot as plt
-
+def _frame(ep, size: int) -> np.ndarray:
+    """The recording's last state drawn as an animation frame is (RGB ``(H, W, 3)`` uint8,
+    the short side ``size`` pixels, the view zoomed to the agents), with the latest plans;
+    the title gives the outcome once the run is over (not ``info["in_progress"]``)."""
     from ipgsim import viz
 
-    fig = viz.snapshot(ep, times=[ep.n_steps * ep.scenario.ts], dpi=80)
-    try:
-        fig.canvas.draw()
-        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    finally:
-        plt.close(fig)
+    return viz.frame(ep, size=size)
+
+
+#: The short side (pixels) of a rendered frame unless ``render_size`` says otherwise.
+RENDER_SIZE = 720
+
+
+def _render_size(size: Any) -> int:
+    if isinstance(size, bool) or not isinstance(size, int | np.integer) or not 64 <= size <= 4096:
+        raise ValueError(
+            f"render_size must be a whole number of pixels from 64 to 4096, not {size!r}"
+        )
+    return int(size)
 
 
 def _settings(env, scenario, config, collision_penalty, arrival_bonus, render_mode) -> Scenario:
@@ -298,6 +303,8 @@ class NavEnv(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"``: the paper-style figure of the current step,
             with the latest plan of every planning agent and its predictions of the others
             (yours included; your agent plans nothing, so it has none).
+        render_size: the short side of a rendered frame in pixels (64 to 4096), the view
+            zoomed to where the agents go.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -310,8 +317,10 @@ class NavEnv(gymnasium.Env):
         collision_penalty: float = 10.0,
         arrival_bonus: float = 10.0,
         render_mode: str | None = None,
+        render_size: int = RENDER_SIZE,
     ) -> None:
         first = _settings(self, scenario, config, collision_penalty, arrival_bonus, render_mode)
+        self.render_size = _render_size(render_size)
         self.agent = _index(agent, first.n_agents, "agent")
         self.n_agents = first.n_agents
         self.observation_space = _observation_space(first.n_agents)
@@ -359,7 +368,7 @@ class NavEnv(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.recording())
+        return _frame(self._ep.recording(), self.render_size)
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far (plans, predictions, outcome),
@@ -380,6 +389,7 @@ class ParallelNavEnv(ParallelEnv):
         collision_penalty: as in :class:`NavEnv`.
         arrival_bonus: as in :class:`NavEnv`.
         render_mode: as in :class:`NavEnv`.
+        render_size: as in :class:`NavEnv`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "name": "ipgsim_nav_v0"}
@@ -392,8 +402,10 @@ class ParallelNavEnv(ParallelEnv):
         collision_penalty: float = 10.0,
         arrival_bonus: float = 10.0,
         render_mode: str | None = None,
+        render_size: int = RENDER_SIZE,
     ) -> None:
         first = _settings(self, scenario, config, collision_penalty, arrival_bonus, render_mode)
+        self.render_size = _render_size(render_size)
         n = first.n_agents
         if controlled is None:
             mine = list(range(n))
@@ -492,7 +504,7 @@ class ParallelNavEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._ep is None:
             return None
-        return _frame(self._ep.recording())
+        return _frame(self._ep.recording(), self.render_size)
 
     def episode(self):
         """The :class:`~ipgsim.sim.Episode` recorded so far."""

@@ -36,8 +36,10 @@ matplotlib.use("Agg", force=False)
 
 import numpy as np  # noqa: E402
 from matplotlib import colors as mcolors  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle as CirclePatch  # noqa: E402
@@ -64,6 +66,12 @@ PALETTE = (
 OBSTACLE_FACE = "#BDBDBD"
 OBSTACLE_EDGE = "#616161"
 DEFAULT_FRACTIONS = (0.0, 1 / 3, 2 / 3, 1.0)
+#: The short side (pixels) of an animation frame and of an environment's render.
+DEFAULT_SIZE = 720
+#: What a panel shows: ``"agents"`` zooms to the agents' paths, starts and goals (with a
+#: margin, within the boundary; :func:`view_limits`), ``"world"`` the whole boundary.
+VIEWS = ("agents", "world")
+SPEED_MAP = "viridis"
 
 Progress = Callable[[int, int], None]
 
@@ -147,8 +155,15 @@ def light(color: str) -> tuple[float, float, float]:
 # One panel
 
 
-def draw_world(ax: Axes, world: World, margin: float = 0.25) -> None:
-    """Boundary, obstacles, equal aspect and limits (``margin`` metres around the boundary)."""
+def draw_world(
+    ax: Axes,
+    world: World,
+    margin: float = 0.25,
+    limits: tuple[float, float, float, float] | None = None,
+    fontsize: float = 7,
+) -> None:
+    """Boundary, obstacles, equal aspect and limits: ``limits`` ``(x0, x1, y0, y1)`` (m), or
+    ``margin`` metres around the boundary."""
     b = world.boundary
     ax.add_patch(
         Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1], fill=False, ec="black", lw=1.2, zorder=1)
@@ -168,21 +183,66 @@ def draw_world(ax: Axes, world: World, margin: float = 0.25) -> None:
                 zorder=1,
             )
         )
-    ax.set_xlim(b[0] - margin, b[2] + margin)
-    ax.set_ylim(b[1] - margin, b[3] + margin)
+    if limits is None:
+        limits = (b[0] - margin, b[2] + margin, b[1] - margin, b[3] + margin)
+    ax.set_xlim(limits[0], limits[1])
+    ax.set_ylim(limits[2], limits[3])
     ax.set_aspect("equal")
-    ax.tick_params(labelsize=7, length=2)
-    ax.set_xlabel("x (m)", fontsize=7, labelpad=1)
+    ax.tick_params(labelsize=fontsize, length=2)
+    ax.set_xlabel("x (m)", fontsize=fontsize, labelpad=1)
     spec = ax.get_subplotspec()
     if spec is None or spec.is_first_col():  # one y label per row of panels
-        ax.set_ylabel("y (m)", fontsize=7, labelpad=1)
+        ax.set_ylabel("y (m)", fontsize=fontsize, labelpad=1)
+
+
+def view_limits(
+    episodes: Episode | Sequence[Episode], view: str = "agents", margin: float | None = None
+) -> tuple[float, float, float, float]:
+    """The view ``(x0, x1, y0, y1)`` (m) of a panel. ``"world"``: the boundary and 0.25 m
+    around it. ``"agents"``: the box around every recorded position, start and goal of the
+    episodes, ``margin`` metres wider (default: the largest safety circle's radius plus
+    0.5 m), its short side widened to at least 40% of its long side, all within the world's
+    boundary."""
+    eps = [episodes] if isinstance(episodes, Episode) else list(episodes)
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {', '.join(VIEWS)}, not {view!r}")
+    b = np.asarray(eps[0].scenario.world.boundary, float)
+    if view == "world":
+        return (b[0] - 0.25, b[2] + 0.25, b[1] - 0.25, b[3] + 0.25)
+    pts = []
+    for ep in eps:
+        sc = ep.scenario
+        pts += [np.asarray(ep.states)[..., :2].reshape(-1, 2), sc.starts[:, :2], sc.goals[:, :2]]
+    xy = np.concatenate(pts)
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    if margin is None:
+        margin = 0.5 + max(p.safety / 2 for ep in eps for p in ep.scenario.params)
+    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
+    span = hi - lo
+    need = 0.4 * span.max() - span  # widen the short side, about the middle
+    grow = np.maximum(need, 0) / 2
+    lo, hi = lo - grow, hi + grow
+    for d in range(2):  # within the boundary: shift back inside, then clip
+        room = (b[d], b[d + 2])
+        if lo[d] < room[0]:
+            hi[d] += room[0] - lo[d]
+            lo[d] = room[0]
+        if hi[d] > room[1]:
+            lo[d] -= hi[d] - room[1]
+            hi[d] = room[1]
+        lo[d], hi[d] = max(lo[d], room[0]), min(hi[d], room[1])
+    return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
 
 
 class Panel:
     """Every artist of one episode in one axes; :meth:`update` moves them to step ``k``.
 
     Artists carry a ``gid`` naming what they are: ``path:i``, ``body:i``, ``safety:i``,
-    ``heading``, ``start:i``, ``goal:i``, ``plan:i`` and ``pred:i->j``.
+    ``number:i`` (the agent's index, a text on its body), ``heading``, ``start:i``,
+    ``goal:i``, ``plan:i`` and ``pred:i->j``. ``limits``: the view (default
+    :func:`view_limits` of ``ep``); ``speed_colors``: each past path coloured by the
+    agent's speed (:data:`SPEED_MAP`, 0 to the episode's top speed) instead of
+    the agent's colour; ``text_scale`` multiplies the font sizes.
     """
 
     def __init__(
@@ -192,6 +252,10 @@ class Panel:
         ego: int | None = None,
         prediction_colors: str = "predicted",
         title: str | None = None,
+        *,
+        limits: tuple[float, float, float, float] | None = None,
+        speed_colors: bool = False,
+        text_scale: float = 1.0,
     ) -> None:
         if prediction_colors not in ("predictor", "predicted"):
             raise ValueError("prediction_colors must be 'predictor' or 'predicted'")
@@ -201,9 +265,13 @@ class Panel:
             raise ValueError(f"ego must be an agent index in [0, {n}), not {ego}")
         self.ax, self.ep, self.ego, self.title = ax, ep, ego, title
         self.n = n
-        draw_world(ax, sc.world)
+        self.text_scale = text_scale
+        draw_world(ax, sc.world, limits=limits or view_limits(ep), fontsize=7 * text_scale)
         states = np.asarray(ep.states)
-        self.paths: list[Line2D] = []
+        self.speed_colors = speed_colors
+        self.speed_norm = mcolors.Normalize(0.0, max(float(np.nanmax(np.abs(states[..., 3]))), 0.1))
+        self.paths: list = []
+        self.numbers: list = []
         self.bodies: list[CirclePatch] = []
         self.safety: list[CirclePatch] = []
         self.plans: dict[int, Line2D] = {}
@@ -235,9 +303,28 @@ class Panel:
                 zorder=9,
                 gid=f"goal:{i}",
             )
-            (line,) = ax.plot([], [], color=c, lw=1.6, solid_capstyle="round", zorder=3)
+            if speed_colors:
+                line = LineCollection(
+                    [], cmap=SPEED_MAP, norm=self.speed_norm, lw=2.2, capstyle="round", zorder=3
+                )
+                ax.add_collection(line)
+            else:
+                (line,) = ax.plot([], [], color=c, lw=1.6, solid_capstyle="round", zorder=3)
             line.set_gid(f"path:{i}")
             self.paths.append(line)
+            number = ax.text(
+                *s0[:2],
+                str(i),
+                ha="center",
+                va="center",
+                fontsize=8 * text_scale,
+                fontweight="bold",
+                color="black",
+                zorder=8.5,
+                gid=f"number:{i}",
+                path_effects=[patheffects.withStroke(linewidth=2, foreground="white")],
+            )
+            self.numbers.append(number)
             body = CirclePatch(
                 s0[:2], a.params.radius, fc=mcolors.to_rgba(c, 0.55), ec=c, lw=1.2, zorder=7
             )
@@ -278,9 +365,10 @@ class Panel:
             zorder=8,
         )
         self.heading.set_gid("heading")
-        self.title_artist = ax.set_title("", fontsize=9)
+        self.title_artist = ax.set_title("", fontsize=9 * text_scale)
         self._dynamic += [
             *self.paths,
+            *self.numbers,
             *self.bodies,
             *self.safety,
             *self.plans.values(),
@@ -289,6 +377,18 @@ class Panel:
             self.title_artist,
         ]
         self._dynamic.sort(key=lambda a: a.get_zorder())
+
+    def fit_numbers(self) -> None:
+        """Size the agents' numbers to their bodies (about a body's diameter high, 5 to 16
+        points times ``text_scale``), by the axes' current scale: call it once the layout is
+        done."""
+        fig = self.ax.figure
+        px = abs(
+            self.ax.transData.transform((1.0, 0.0))[0] - self.ax.transData.transform((0.0, 0.0))[0]
+        )
+        for t, r in zip(self.numbers, self._radius, strict=True):
+            pt = 1.1 * r * px * 72.0 / fig.dpi
+            t.set_fontsize(float(np.clip(pt, 5.0 * self.text_scale, 16.0 * self.text_scale)))
 
     def set_animated(self, flag: bool) -> None:
         """Mark the moving artists animated: a full draw then leaves them out (blitting)."""
@@ -312,7 +412,13 @@ class Panel:
         k = int(min(max(k, 0), last))
         x = states[k]
         for i in range(self.n):
-            self.paths[i].set_data(states[: k + 1, i, 0], states[: k + 1, i, 1])
+            if self.speed_colors:
+                xy = states[: k + 1, i, :2]
+                self.paths[i].set_segments(np.stack([xy[:-1], xy[1:]], axis=1))
+                self.paths[i].set_array(np.abs(states[1 : k + 1, i, 3]))
+            else:
+                self.paths[i].set_data(states[: k + 1, i, 0], states[: k + 1, i, 1])
+            self.numbers[i].set_position((x[i, 0], x[i, 1]))
             self.bodies[i].center = (x[i, 0], x[i, 1])
             self.safety[i].center = (x[i, 0], x[i, 1])
         self.heading.set_offsets(x[:, :2])
@@ -339,6 +445,7 @@ class Panel:
                 self.bodies[j].set_edgecolor(mcolors.to_rgba(c, a))
                 self.safety[j].set_edgecolor(mcolors.to_rgba(c, a))
                 self.paths[j].set_alpha(a)
+                self.numbers[j].set_alpha(a)
         t = f"t = {time_text(k, ep.scenario.ts)} s"
         if k == last and last > 0 and not live:
             t += f" (end: {ep.outcome().status})"
@@ -346,7 +453,9 @@ class Panel:
 
     def artists(self) -> dict[str, object]:
         """Every updatable artist by its gid."""
-        out: dict[str, object] = {a.get_gid(): a for a in self.paths + self.bodies + self.safety}
+        out: dict[str, object] = {
+            a.get_gid(): a for a in self.paths + self.bodies + self.safety + self.numbers
+        }
         out.update({a.get_gid(): a for a in [*self.plans.values(), *self.preds.values()]})
         out["heading"] = self.heading
         return out
@@ -368,9 +477,11 @@ def _set_path(line: Line2D, p: np.ndarray | None) -> None:
 # Figure layout and legend
 
 
-def _panel_size(ep: Episode, width: float) -> tuple[float, float]:
+def _panel_size(ep: Episode, width: float, limits=None) -> tuple[float, float]:
     b = ep.scenario.world.boundary
     aspect = (b[3] - b[1] + 0.5) / (b[2] - b[0] + 0.5)
+    if limits is not None:
+        aspect = (limits[3] - limits[2]) / (limits[1] - limits[0])
     return width, max(1.2, min(width * aspect, 2.2 * width))
 
 
@@ -417,8 +528,9 @@ def _figure(
     dpi: float,
     with_planner: bool,
     ego: int | None = None,
+    limits: tuple[float, float, float, float] | None = None,
 ) -> tuple[Figure, list[Axes]]:
-    w, h = _panel_size(episodes[0], panel_width)
+    w, h = _panel_size(episodes[0], panel_width, limits)
     nrows = math.ceil(n_panels / ncols)
     handles = legend_handles(episodes[0], with_planner, ego)
     n_entries = len(handles)
@@ -441,6 +553,171 @@ def _figure(
         columnspacing=1.4,
     )
     return fig, axes[:n_panels]
+
+
+def compact_handles(ep: Episode, with_planner: bool = True, ego: int | None = None) -> list:
+    """The legend of an animation frame or a render, short: the agents (numbered on their
+    bodies) in one entry where they share a planner and ``s``, else one short entry each;
+    then the line styles."""
+    sc = ep.scenario
+    g = "#555555"
+    what = [
+        (ep.planner_of(i) if with_planner else None, a.params.safety)
+        for i, a in enumerate(sc.agents)
+    ]
+    hs: list = []
+    if len(set(what)) == 1 and sc.n_agents > 1:
+        planner, s = what[0]
+        label = f"agents 0-{sc.n_agents - 1}" + (f": {planner}" if planner else "")
+        label += f", s = {s:g} m"
+        hs.append(Patch(fc=mcolors.to_rgba(g, 0.35), ec=g, label=label))
+    else:
+        for i, (planner, s) in enumerate(what):
+            label = f"{i}: {planner}, s = {s:g} m" if planner else f"{i}: s = {s:g} m"
+            c = agent_color(i)
+            hs.append(Patch(fc=mcolors.to_rgba(c, 0.55), ec=c, label=label))
+    hs.append(Line2D([], [], color=g, lw=1.6, label="path"))
+    if ep.plans is not None:
+        hs.append(Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label="own plan"))
+    if ep.predictions is not None:
+        hs.append(Line2D([], [], color=light(g), lw=1.8, ls=PREDICTION_DOTS, label="predictions"))
+    hs += [
+        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle (s/2)"),
+        Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
+        Line2D([], [], marker="*", ms=10, mfc=g, mec="black", mew=0.6, ls="none", label="goal"),
+    ]
+    if ego is not None:
+        hs.append(
+            Patch(fc=mcolors.to_rgba(g, 0.15), ec=mcolors.to_rgba(g, 0.3), label="faded: unseen")
+        )
+    return hs
+
+
+def check_size(size: int) -> int:
+    """A frame's short side in pixels: an integer from 64 to 4096."""
+    if isinstance(size, bool) or not isinstance(size, int | np.integer) or not 64 <= size <= 4096:
+        raise ValueError(f"size must be a whole number of pixels from 64 to 4096, not {size!r}")
+    return int(size)
+
+
+def _frame_figure(
+    episodes: Sequence[Episode],
+    limits: tuple[float, float, float, float],
+    size: int | None,
+    dpi: float | None,
+    with_planner: bool,
+    ego: int | None,
+    speed_colors: bool,
+) -> tuple[Figure, list[Axes], float]:
+    """The figure of an animation frame or a render: the panels side by side, a compact
+    legend at the right (a tall view) or below (a wide one), room for a speed colour bar
+    where the paths are coloured by speed. ``size``: the short side in pixels (default
+    :data:`DEFAULT_SIZE`), or ``dpi`` at the layout's own size. Returns the figure, its
+    axes and the text scale."""
+    n = len(episodes)
+    aspect = (limits[3] - limits[2]) / (limits[1] - limits[0])
+    pw = 4.8 if n == 1 else 3.6  # inches a panel at the layout's own size
+    ph = min(max(pw * aspect, 0.45 * pw), 1.6 * pw)
+    handles = compact_handles(episodes[0], with_planner, ego)
+    right = aspect >= 0.8 and n == 1
+    longest = max(len(h.get_label()) for h in handles)
+    if right:
+        legend_w = 0.45 + 0.058 * longest
+        w, h = pw + legend_w, ph + 0.45
+        cols = 1
+    else:
+        w = n * pw
+        cols = max(1, min(len(handles), int(w / (0.45 + 0.058 * longest))))
+        h = ph + 0.45 + 0.2 * math.ceil(len(handles) / cols) + 0.15
+    if speed_colors:
+        h += 0.5
+    if dpi is None:
+        dpi = check_size(DEFAULT_SIZE if size is None else size) / min(w, h)
+    fig = Figure(figsize=(w, h), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = list(fig.subplots(1, n, squeeze=False).ravel())
+    fig.legend(
+        handles=handles,
+        loc="outside right upper" if right else "outside lower center",
+        ncol=cols,
+        fontsize=8,
+        frameon=False,
+        handlelength=2.2,
+        columnspacing=1.2,
+    )
+    return fig, axes, 1.15
+
+
+def _frame_panels(
+    episodes: Sequence[Episode],
+    titles: Sequence[str],
+    *,
+    size: int | None,
+    dpi: float | None,
+    ego: int | None,
+    prediction_colors: str,
+    view: str,
+    speed_colors: bool,
+    with_planner: bool,
+) -> tuple[Figure, list[Panel]]:
+    """The figure and panels of an animation or a render (one view for all panels)."""
+    limits = view_limits(episodes, view)
+    fig, axes, scale = _frame_figure(episodes, limits, size, dpi, with_planner, ego, speed_colors)
+    panels = [
+        Panel(
+            ax,
+            ep,
+            ego,
+            prediction_colors,
+            title=t,
+            limits=limits,
+            speed_colors=speed_colors,
+            text_scale=scale,
+        )
+        for ax, ep, t in zip(axes, episodes, titles, strict=True)
+    ]
+    if speed_colors:  # one scale for every panel
+        top = max(p.speed_norm.vmax for p in panels)
+        for p in panels:
+            p.speed_norm.vmax = top
+        sm = matplotlib.cm.ScalarMappable(mcolors.Normalize(0.0, top), SPEED_MAP)
+        bar = fig.colorbar(sm, ax=axes, location="bottom", shrink=0.6, aspect=40, pad=0.02)
+        bar.ax.tick_params(labelsize=7)
+        bar.set_label("speed (m/s)", fontsize=7)
+    return fig, panels
+
+
+def frame(
+    episode: Episode,
+    k: int | None = None,
+    *,
+    size: int = DEFAULT_SIZE,
+    ego: int | None = None,
+    prediction_colors: str = "predicted",
+    view: str = "agents",
+    speed_colors: bool = False,
+) -> np.ndarray:
+    """State index ``k`` (default the last) drawn as an animation frame is: RGB ``(H, W,
+    3)`` uint8, the short side ``size`` pixels. What :class:`ipgsim.env.NavEnv` renders."""
+    title = short_name(episode.scenario.name)
+    fig, (panel,) = _frame_panels(
+        [episode],
+        [title],
+        size=check_size(size),
+        dpi=None,
+        ego=ego,
+        prediction_colors=prediction_colors,
+        view=view,
+        speed_colors=speed_colors,
+        with_planner=True,
+    )
+    panel.update(len(episode.states) - 1 if k is None else k)
+    fig.canvas.draw()
+    panel.fit_numbers()
+    fig.canvas.draw()
+    out = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    fig.clear()
+    return out
 
 
 def _time_indices(ep: Episode, times: Sequence[float] | None) -> list[int]:
@@ -467,15 +744,26 @@ def snapshot(
     panel_width: float = 3.4,
     ncols: int | None = None,
     dpi: float = 150,
+    view: str = "agents",
+    speed_colors: bool = False,
 ) -> Figure:
     """Panels at ``times`` (s; default start, 1/3, 2/3 and end of the run), each titled with
     its time; one legend below them. Saved to ``path`` (PNG, PDF, SVG by suffix) atomically
-    when given. See the module docstring for what is drawn."""
+    when given. See the module docstring for what is drawn; ``view`` and ``speed_colors`` as
+    in :func:`animate`."""
     idx = _time_indices(episode, times)
+    limits = view_limits(episode, view)
     ncols = ncols or min(len(idx), 4)
-    fig, axes = _figure([episode], len(idx), panel_width, ncols, dpi, True, ego)
+    fig, axes = _figure([episode], len(idx), panel_width, ncols, dpi, True, ego, limits)
+    panels = []
     for ax, k in zip(axes, idx, strict=True):
-        Panel(ax, episode, ego, prediction_colors).update(k)
+        panel = Panel(ax, episode, ego, prediction_colors, limits=limits, speed_colors=speed_colors)
+        panel.update(k)
+        panels.append(panel)
+    fig.draw_without_rendering()  # the layout, by which the numbers fit the bodies
+    for panel in panels:
+        panel.fit_numbers()
+    fig.set_layout_engine("none")  # kept: a plan leaving the view does not move the panels
     if ego is not None:
         fig.suptitle(f"{episode.scenario.name}: {_view_of(episode, ego)}", fontsize=10)
     else:
@@ -561,6 +849,8 @@ def _render(
     for panel in panels:
         panel.update(0)
     canvas.draw()
+    for panel in panels:
+        panel.fit_numbers()
     fig.set_layout_engine("none")  # freeze the layout of the first frame: every frame alike
     # Blitting: draw the static parts (world, axes, legend) once, then per frame only the
     # moving artists of each panel over that background.
@@ -621,19 +911,36 @@ def animate(
     *,
     progress: Progress | None = None,
     prediction_colors: str = "predicted",
-    panel_width: float = 6.0,
-    dpi: float = 80,
+    size: int | None = None,
+    dpi: float | None = None,
+    view: str = "agents",
+    speed_colors: bool = False,
 ) -> list[Path]:
     """Animate the run: one frame per recorded state (``K+1`` frames) at ``fps`` (default
     ``1/Ts``, real time), drawn by the same :class:`Panel` as :func:`snapshot`. ``path`` is a
     ``.gif`` or ``.mp4`` file, or several: the frames are rendered once and written to each.
-    ``progress(done, total)`` is called after each frame."""
+    ``progress(done, total)`` is called after each frame. ``size``: the frames' short side
+    in pixels (default :data:`DEFAULT_SIZE`; an odd size is cut to even, as video needs), or
+    ``dpi`` instead: the layout's own size (about 5 by 3 inches) at that resolution. ``view``
+    (:data:`VIEWS`): zoomed to the agents or the whole world; ``speed_colors``: the paths
+    coloured by speed."""
     fps = _fps(fps, episode.scenario.ts)
-    fig, (ax,) = _figure([episode], 1, panel_width, 1, dpi, True, ego)
+    if size is not None and dpi is not None:
+        raise ValueError("give an animation's size or its dpi, not both")
     title = short_name(episode.scenario.name)
     if ego is not None:
         title += f", {_view_of(episode, ego)}"
-    panel = Panel(ax, episode, ego, prediction_colors, title=title)
+    fig, (panel,) = _frame_panels(
+        [episode],
+        [title],
+        size=size,
+        dpi=dpi,
+        ego=ego,
+        prediction_colors=prediction_colors,
+        view=view,
+        speed_colors=speed_colors,
+        with_planner=True,
+    )
     return _render(fig, [panel], panel.n_frames, _paths(path), fps, progress)
 
 
@@ -646,12 +953,15 @@ def animate_compare(
     *,
     progress: Progress | None = None,
     prediction_colors: str = "predicted",
-    panel_width: float = 4.5,
-    dpi: float = 80,
+    size: int | None = None,
+    dpi: float | None = None,
+    view: str = "agents",
+    speed_colors: bool = False,
 ) -> list[Path]:
     """Several runs of one case side by side (e.g. one per method), one frame per step of the
     longest run; a run that ended holds its last state. ``titles`` default to each run's
-    method label."""
+    method label; ``size``, ``dpi``, ``view`` and ``speed_colors`` as in :func:`animate`
+    (one view for all panels)."""
 
     if not episodes:
         raise ValueError("animate_compare needs at least one episode")
@@ -663,11 +973,19 @@ def animate_compare(
     if len(titles) != len(episodes):
         raise ValueError("need one title per episode")
     fps = _fps(fps, ts.pop())
-    fig, axes = _figure(episodes, len(episodes), panel_width, len(episodes), dpi, False, ego)
-    panels = [
-        Panel(ax, ep, ego, prediction_colors, title=t)
-        for ax, ep, t in zip(axes, episodes, titles, strict=True)
-    ]
+    if size is not None and dpi is not None:
+        raise ValueError("give an animation's size or its dpi, not both")
+    fig, panels = _frame_panels(
+        episodes,
+        titles,
+        size=size,
+        dpi=dpi,
+        ego=ego,
+        prediction_colors=prediction_colors,
+        view=view,
+        speed_colors=speed_colors,
+        with_planner=False,
+    )
     fig.suptitle(episodes[0].scenario.name, fontsize=10)
     n_frames = max(p.n_frames for p in panels)
     return _render(fig, panels, n_frames, _paths(path), fps, progress)
@@ -740,3 +1058,87 @@ def sweep_figure(
     if path is not None:
         save(fig, path)
     return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# A recorded run drawn again (ipgsim plot)
+
+ANIMATIONS = (".gif", ".mp4")
+
+
+def draw_episode(
+    ep: Episode,
+    out: str | Path,
+    times: Sequence[float] | None = None,
+    agent: int | None = None,
+    *,
+    prediction_colors: str = "predicted",
+    dpi: float | None = None,
+    size: int | None = None,
+    view: str = "agents",
+    speed_colors: bool = False,
+    progress: Progress | None = None,
+) -> Path:
+    """``ep`` drawn to ``out``: panels at ``times`` (:func:`snapshot`; ``.png``, ``.pdf``,
+    ``.svg``, at ``dpi``, default 150) or an animation (:func:`animate`; ``.gif``, ``.mp4``,
+    ``size`` or ``dpi``), ``agent``'s planner view where given. The folders ``out`` needs
+    are made, and removed again (those still empty) where drawing fails."""
+    out = Path(out)
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    try:  # written atomically, into folders made for it
+        if out.suffix.lower() in ANIMATIONS:
+            animate(
+                ep,
+                out,
+                ego=agent,
+                prediction_colors=prediction_colors,
+                progress=progress,
+                size=size,
+                dpi=dpi,
+                view=view,
+                speed_colors=speed_colors,
+            )
+        else:
+            fig = snapshot(
+                ep,
+                times,
+                agent,
+                out,
+                prediction_colors=prediction_colors,
+                dpi=dpi or 150,
+                view=view,
+                speed_colors=speed_colors,
+            )
+            fig.clear()
+    except BaseException:
+        for p in created:  # deepest first; a folder something else wrote into stays
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        raise
+    return out
+
+
+def plot_run(folder: str | Path, out: str | Path, times=None, agent=None, **options) -> Path:
+    """The run folder ``folder`` (:func:`ipgsim.storage.run_folder.load_run`) drawn to ``out``
+    by :func:`draw_episode` (``options``: its keyword arguments)."""
+    from ipgsim.storage import run_folder
+
+    return draw_episode(run_folder.load_run(folder), out, times, agent, **options)
+
+
+def plot_dataset_episode(
+    folder: str | Path,
+    episode: int | str,
+    out: str | Path,
+    method: str | None = None,
+    times=None,
+    agent=None,
+    **options,
+) -> Path:
+    """A dataset's episode (:func:`ipgsim.storage.dataset.load_episode`: a case id or name)
+    drawn to ``out`` by :func:`draw_episode`."""
+    from ipgsim.storage import dataset
+
+    return draw_episode(dataset.load_episode(folder, episode, method), out, times, agent, **options)

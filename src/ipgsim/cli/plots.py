@@ -78,8 +78,28 @@ def plot(
     ] = "predicted",
     dpi: Annotated[
         float | None,
-        typer.Option(help="Resolution, dots per inch (default 150 for panels, 80 for animations)."),
+        typer.Option(
+            help="Resolution, dots per inch (default 150 for panels; an animation is sized by "
+            "--size unless --dpi is given)."
+        ),
     ] = None,
+    size: Annotated[
+        int | None,
+        typer.Option(
+            help="An animation's frame size: its short side in pixels (default 720); "
+            "panels take --dpi."
+        ),
+    ] = None,
+    view: Annotated[
+        str,
+        typer.Option(
+            help="agents: zoomed to where the agents go (their paths, starts and goals); "
+            "world: the whole world."
+        ),
+    ] = "agents",
+    speed_colors: Annotated[
+        bool, typer.Option(help="Colour each path by the agent's speed (a colour bar shows it).")
+    ] = False,
     force: Annotated[bool, typer.Option(help="Overwrite an existing --out file.")] = False,
 ) -> None:
     """Draw a recorded run again: panels at chosen times, one agent's planner view, or an
@@ -89,7 +109,31 @@ def plot(
     --agent what that agent saw."""
     common.setup()
     from ipgsim import viz
-    from ipgsim.storage import dataset, run_folder
+
+    given = out is not None
+    suffix = _check_options(run_dir, out, episode, method, times, prediction_colors, dpi)
+    _check_frame_options(suffix, size, dpi, view)
+    ep, out = _load(run_dir, out, episode, method)
+    n = ep.scenario.n_agents
+    if agent is not None and not 0 <= agent < n:
+        raise UsageError(f"--agent must be an agent index in 0..{n - 1}, not {agent}")
+    at = None if times is None else _parse_times(times, ep.n_steps * ep.scenario.ts)
+    _check_out_file(out, given, force)
+    options = dict(prediction_colors=prediction_colors, dpi=dpi, size=size, view=view)
+    options["speed_colors"] = speed_colors
+    if suffix in PLOT_ANIMATIONS:
+        with common.progress() as prog:
+            task = prog.add_task("animation", total=len(ep.states))
+            done = lambda d, total: prog.update(task, completed=d)  # noqa: E731
+            viz.draw_episode(ep, out, agent=agent, progress=done, **options)
+    else:
+        viz.draw_episode(ep, out, at, agent, **options)
+    console.print(f"figure written to {out}", highlight=False, soft_wrap=True)
+
+
+def _check_options(run_dir, out, episode, method, times, prediction_colors, dpi) -> str:
+    """The checks before any reading; returns the output's suffix."""
+    from ipgsim.storage import dataset
 
     if prediction_colors not in ("predicted", "predictor"):
         raise UsageError(
@@ -106,8 +150,7 @@ def plot(
                 raise UsageError(f"{run_dir}: no such folder")
             if v is not None:
                 raise UsageError(f"{opt} picks from a dataset; {run_dir} is not a dataset folder")
-    given = out is not None
-    suffix = out.suffix.lower() if given else ".png"  # the cheap checks before any reading
+    suffix = out.suffix.lower() if out is not None else ".png"
     if suffix not in PLOT_PANELS + PLOT_ANIMATIONS:
         raise UsageError(
             f"--out {out}: the suffix must be one of {', '.join(PLOT_PANELS + PLOT_ANIMATIONS)}"
@@ -116,8 +159,30 @@ def plot(
         raise UsageError(f"--dpi must be between 10 and 1200, not {dpi:g}")
     if suffix in PLOT_ANIMATIONS and times is not None:
         raise UsageError("--times chooses panels; an animation (.gif, .mp4) shows every step")
+    return suffix
+
+
+def _check_frame_options(suffix: str, size: int | None, dpi: float | None, view: str) -> None:
+    from ipgsim import viz
+
+    if view not in viz.VIEWS:
+        raise UsageError(f"--view must be one of {', '.join(viz.VIEWS)}, not {view!r}")
+    if size is None:
+        return
+    if suffix not in PLOT_ANIMATIONS:
+        raise UsageError("--size sizes an animation (.gif, .mp4); panels take --dpi")
+    if dpi is not None:
+        raise UsageError("--size and --dpi both size an animation; give one")
+    if not 64 <= size <= 4096:
+        raise UsageError(f"--size must be between 64 and 4096 pixels, not {size}")
+
+
+def _load(run_dir: Path, out: Path | None, episode, method):
+    """The episode to draw, and the output path (its default by what was read)."""
+    from ipgsim.storage import dataset, run_folder
+
     ep = None
-    if is_dataset:
+    if (run_dir / dataset.MANIFEST).is_file():
         try:
             ep = dataset.load_episode(run_dir, episode, method)
         except dataset.DatasetError as e:
@@ -129,10 +194,10 @@ def plot(
             ep = run_folder.load_run(run_dir)
         except run_folder.RunFolderError as e:
             raise UsageError(str(e)) from None
-    n = ep.scenario.n_agents
-    if agent is not None and not 0 <= agent < n:
-        raise UsageError(f"--agent must be an agent index in 0..{n - 1}, not {agent}")
-    at = None if times is None else _parse_times(times, ep.n_steps * ep.scenario.ts)
+    return ep, out
+
+
+def _check_out_file(out: Path, given: bool, force: bool) -> None:
     check_names(out, "--out")
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder; name a file")
@@ -140,29 +205,3 @@ def plot(
         what = "--out" if given else "the default output"
         raise UsageError(f"{what} {out} exists; pass --force to overwrite it")
     check_writable(out, "--out")
-    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
-    try:  # written atomically (viz), into folders made for it
-        if suffix in PLOT_ANIMATIONS:
-            with common.progress() as prog:
-                task = prog.add_task("animation", total=len(ep.states))
-                viz.animate(
-                    ep,
-                    out,
-                    ego=agent,
-                    prediction_colors=prediction_colors,
-                    progress=lambda done, total: prog.update(task, completed=done),
-                    dpi=dpi or 80,
-                )
-        else:
-            fig = viz.snapshot(
-                ep, at, agent, out, prediction_colors=prediction_colors, dpi=dpi or 150
-            )
-            fig.clear()
-    except BaseException:
-        for p in created:  # deepest first; a folder something else wrote into stays
-            try:
-                p.rmdir()
-            except OSError:
-                break
-        raise
-    console.print(f"figure written to {out}", highlight=False, soft_wrap=True)
