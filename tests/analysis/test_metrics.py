@@ -5,7 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from ipgsim.analysis.metrics import min_clearance, obstacle_clearance, path_length, wilson_interval
+from ipgsim.analysis.metrics import (
+    min_clearance,
+    min_obstacle_clearance,
+    path_length,
+    wilson_interval,
+)
 from ipgsim.core.agents import AgentParams
 from ipgsim.core.world import Circle, Polygon, World, polygon_sdf_np
 from ipgsim.scenarios.model import AgentSpec, Scenario
@@ -99,7 +104,7 @@ def test_wilson_interval_ends_exactly_at_0_and_1_for_none_and_all():
         assert wilson_interval(0, n)[1] == pytest.approx(1 - wilson_interval(n, n)[0])
 
 
-def test_obstacle_clearance_by_hand():
+def test_min_obstacle_clearance_by_hand():
     """Each agent (radius 0.4 m) passes closest to a different thing: a circle, a rectangle's
     side, a triangle's apex, the boundary (overlapping it by 0.1 m)."""
     world = World(
@@ -114,7 +119,7 @@ def test_obstacle_clearance_by_hand():
         [(-5.0, 5.5), (-5.0, 6.0)],  # the apex (-5, 5): 0.5 m, then 1.0 m
         [(9.7, 0.0), (9.0, 0.0)],  # the boundary x = 10: 0.3 m, then 1.0 m
     )
-    np.testing.assert_allclose(obstacle_clearance(states, sc), [0.3, 0.6, 0.1, -0.1], atol=1e-9)
+    np.testing.assert_allclose(min_obstacle_clearance(states, sc), [0.3, 0.6, 0.1, -0.1], atol=1e-9)
 
 
 def test_path_jerk_by_hand():

@@ -19,6 +19,7 @@ from ipgsim import cli, scenarios
 from ipgsim.scenarios.model import ScenarioError
 from ipgsim.scenarios.schema import load_scenario, scenario_problems
 from ipgsim.storage import bench as storage_bench
+from ipgsim.storage.sweep import value_folder
 from support import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -978,17 +979,10 @@ def test_a_bare_ipgsim_prints_the_help_alone(tmp_path):
 def test_sweep_refuses_a_value_twice_and_keeps_every_digit_in_folder_names(monkeypatch, capsys):
     code, _, err = _main(monkeypatch, capsys, "sweep", "narrow_way", "--values", "10,10.0")
     assert code == 2 and err == "error: --values lists 10 twice\n"
-    assert cli.sweeps._value_folder("D", 40.0) == "D=40"
-    assert (
-        cli.sweeps._value_folder("D", 40.0000001)
-        == "D=40.0000001"
-        != cli.sweeps._value_folder("D", 40.0)
-    )
-    assert cli.sweeps._value_folder("D", 40.00000000000001) == "D=40.00000000000001"
-    assert (
-        cli.sweeps._value_folder("s", 0.1) == "s=0.1"
-        and cli.sweeps._value_folder("Q", 1e-7) == "Q=1e-07"
-    )
+    assert value_folder("D", 40.0) == "D=40"
+    assert value_folder("D", 40.0000001) == "D=40.0000001" != value_folder("D", 40.0)
+    assert value_folder("D", 40.00000000000001) == "D=40.00000000000001"
+    assert value_folder("s", 0.1) == "s=0.1" and value_folder("Q", 1e-7) == "Q=1e-07"
 
 
 def test_dask_info_logs_stay_out_of_the_cli_output_after_dask_is_imported():
@@ -1071,7 +1065,7 @@ def test_demo_twice_and_a_one_shard_dataset_end_to_end(monkeypatch, capsys, tmp_
     for _ in range(2):
         code, out, err = _main(monkeypatch, capsys, "demo")
         assert code == 0, err
-        assert "narrow_way: deadlock" in out
+        assert "narrow_way (ipg): deadlock" in out
     summary = json.loads((tmp_path / "ipgsim-demo" / "summary.json").read_text())
     assert summary["run"]["info"]["command"] == "demo"
     monkeypatch.setattr(scenarios, "load_scenario", builtin)
@@ -1092,7 +1086,7 @@ def test_a_resumed_generate_says_what_it_kept_and_what_it_computed(monkeypatch, 
     assert code == 0 and out.startswith("2 episodes in 2 shards written to ds/"), err
     code, out, err = _main(monkeypatch, capsys, *argv, "--resume")
     assert code == 0, err
-    assert out.strip() == "ds/ already holds all 2 episodes in 2 shards; nothing to compute"
+    assert out.splitlines()[0] == "ds/ already holds all 2 episodes in 2 shards; nothing to compute"
     shard = sorted(Path("ds").glob("episodes-*-00001-00001.parquet"))[0]
     before = shard.read_bytes()
     shard.write_bytes(b"damaged")

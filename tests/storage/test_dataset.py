@@ -228,7 +228,8 @@ def test_interrupted_generate_resumes_without_gaps_or_duplicates(
     reference, tmp_path, jax_cache, caplog
 ):
     out = tmp_path / "ds"
-    p = _cli(out, cache=jax_cache)
+    # one process: a SIGKILL would leave a pool's workers holding the pipes open
+    p = _cli(out, "--jobs", "1", cache=jax_cache)
     deadline = time.monotonic() + 600
     shards = 0
     while time.monotonic() < deadline and p.poll() is None:

@@ -31,7 +31,7 @@ import numpy as np
 from ipgsim.analysis.metrics import min_clearance, path_length, wilson_interval
 from ipgsim.planning.planners import brake_accel, row_mode
 from ipgsim.runtime.provenance import versions
-from ipgsim.scenarios.model import AS_SCENARIO, PLANNER_NAMES, Scenario
+from ipgsim.scenarios.model import AS_SCENARIO, PLANNER_NAMES, Scenario, method_name
 from ipgsim.scenarios.paper import paper_cases
 from ipgsim.sim.loop import ClosedLoop, Episode, SimConfig, external_control, run
 from ipgsim.sim.observation import observation
@@ -551,9 +551,9 @@ def evaluate_policy(
     time_limit = check_time_limit(time_limit)
     methods = list(dict.fromkeys(["centralized", *baselines]))
     valid = (*PLANNER_NAMES, AS_SCENARIO)
-    for m in [*methods, *([others] if others is not None else [])]:
-        if m not in valid:
-            raise ValueError(f"unknown method {m!r}; valid: {', '.join(valid)}")
+    methods = list(dict.fromkeys(method_name(m, valid) for m in methods))
+    if others is not None:
+        others = method_name(others, valid)
     check_label(label)
     for sc in cases:
         if isinstance(agent, bool) or not isinstance(agent, int | np.integer):

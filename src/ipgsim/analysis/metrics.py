@@ -76,7 +76,7 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     return (low, high)
 
 
-def obstacle_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
+def min_obstacle_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Smallest gap (m) of each agent's body to any obstacle or the boundary over a run of
     joint ``states (K+1, N, 4)`` in ``scenario``'s world. Returns ``(N,)``."""
     radii = np.array([a.radius for a in scenario.params])

@@ -48,7 +48,8 @@ def generate(
     ] = None,
     batch: Annotated[int, typer.Option(help="Cases per shard (and per task).")] = 16,
     jobs: Annotated[
-        int | None, typer.Option(help="Worker processes (--dask local: workers; default 1 / CPUs).")
+        int | None,
+        typer.Option(help="Worker processes (default: the CPUs this process may use)."),
     ] = None,
     dask: Annotated[
         str | None,
@@ -90,8 +91,6 @@ def generate(
         record_plans=False, planner=planner_config(row_solves, obstacle_agents, neighbors)
     )
     check_policy_options(policy, policy_agent, policy_others, policy_label)
-    if methods is None:
-        methods = "" if policy is not None else "ipg"
     check_writable(out, "--out")
     try:
         policy_run = (
@@ -99,34 +98,13 @@ def generate(
             if policy is None
             else load_policy(policy, policy_agent, policy_others, policy_label)
         )
-        spec = dataset.spec_from_options(
-            scenario,
-            count,
-            seed,
-            methods,
-            batch,
-            agents,
-            jitter,
-            time_limit,
-            engine,
-            sim,
-            policy_run,
-        )
-        old = dataset.check_out(spec, out, resume, force)
-        if old is None and resume:
-            # a mistyped --out would otherwise start a new dataset without a word
-            print_error(f"note: --resume: {out} holds no dataset yet; starting one there")
-        for label in (old or {}).get("stale_methods") or ():
-            what = {
-                "edited": f"the source of policy {label!r} changed since {out} was started",
-                "added": f"{out} had no policy yet",
-                "another": f"{out} was started with another policy",
-            }[old.get("stale_why", "edited")]
-            print_error(
-                f"note: --resume: {what}; its shards are computed again, the other methods' "
-                "are kept"
-            )
-        note_ipg_only(sim.planner, spec.methods)
+        plan = dataset.plan_generate(
+            scenario, out, count, seed, methods, batch, jobs, dask, resume, force,
+            agents, jitter, time_limit, engine, sim, policy_run,
+        )  # fmt: skip
+        for note in plan.notes:
+            print_error(note)
+        note_ipg_only(sim.planner, plan.spec.methods)
         kept = f"finished shards are kept in {out}; the same command with --resume completes it"
         ON_ABORT["hint"] = "no shard was finished yet"
         before = {"episodes": 0}  # kept from an earlier run (--resume)
@@ -149,44 +127,34 @@ def generate(
             ON_ABORT["hint"] = kept
 
         where = "starting a local Dask cluster" if dask == "local" else f"connecting to {dask}"
-        # a scheduler nobody answers at is refused only after --dask-timeout
-        if jobs is not None and (not dask or dask == "local"):
-            from ipgsim.runtime.executors import check_jobs
-
-            try:
-                check_jobs(jobs)
-            except ValueError as e:
-                raise UsageError(str(e)) from None
-            jobs = min(jobs, len(spec.shards()))  # no idle worker processes
         with err.status(f"{where}...") if dask else contextlib.nullcontext():
-            ex = dataset.open_executor(jobs, dask, dask_timeout)
+            ex = dataset.open_executor(plan.jobs, dask, dask_timeout)
         with ex, common.progress() as prog:
             task = prog.add_task(f"{scenario} ({ex.label})", total=None)
             manifest = dataset.generate(
-                spec,
-                out,
-                ex,
-                resume=resume,
-                force=force,
-                on_start=started,
-                on_shard=finished,
-                on_damaged=damaged,
-            )
+                plan.spec, out, ex, resume=resume, force=force,
+                on_start=started, on_shard=finished, on_damaged=damaged,
+            )  # fmt: skip
     except dataset.DatasetError as e:
         raise UsageError(str(e)) from None
     except experiments.PolicyError as e:  # the user's code, not ipgsim's: one line, exit 1
         policy_failed(e)
-    n = sum(e["episodes"]["rows"] for e in manifest["shards"])
-    k = len(manifest["shards"])
-    held = f"{n} episode{'s' * (n != 1)} in {k} shard{'s' * (k != 1)}"
-    old = before["episodes"]
-    if not old:
-        line = f"{held} written to {out}/ ({manifest['wall_s']:.1f} s)"
-    elif old == n:
-        line = f"{out}/ already holds all {held}; nothing to compute"
-    else:
-        line = (
-            f"{held} in {out}/: {n - old} computed now, {old} kept from before "
-            f"({manifest['wall_s']:.1f} s)"
-        )
-    console.print(line, highlight=False)
+    console.print(dataset.generated_line(manifest, out, before["episodes"]), highlight=False)
+    print_tally(dataset.outcome_tally(out))
+
+
+def print_tally(tally: list[dict]) -> None:
+    """The outcomes of a dataset's episodes per method, as a table on stdout."""
+    from rich.table import Table
+
+    other = any(row["other"] for row in tally)
+    table = Table("method", "episodes", "success", "deadlock", "collision", box=None)
+    if other:
+        table.add_column("other")
+    table.add_column("mean completion (s)")
+    for row in tally:
+        mean = row["mean_completion_s"]
+        cells = [row["method"], *(str(row[k]) for k in ("episodes", "success", "deadlock"))]
+        cells += [str(row["collision"]), *([str(row["other"])] if other else [])]
+        table.add_row(*cells, "-" if mean is None else f"{mean:.2f}")
+    console.print(table, highlight=False)

@@ -4,6 +4,7 @@ frozen dataclasses; the planner names; the error a scenario that cannot be used 
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
@@ -31,6 +32,43 @@ def split_methods(text: str) -> list[str]:
     if not all(parts):
         raise ValueError(f"--methods has an empty item: {text!r}")
     return parts
+
+
+def did_you_mean(name: str, valid: Sequence[str]) -> str:
+    """``"; did you mean 'ipg'?"`` for the name of ``valid`` closest to ``name`` (compared
+    without case, by :func:`difflib.get_close_matches`), or ``""`` where none is close."""
+    lowered = {v.lower(): v for v in valid}
+    close = difflib.get_close_matches(str(name).lower(), list(lowered), n=1)
+    return f"; did you mean {lowered[close[0]]!r}?" if close else ""
+
+
+def method_name(
+    name: str, valid: Sequence[str] = (*PLANNER_NAMES, AS_SCENARIO), kind: str = "method"
+) -> str:
+    """The name of ``valid`` that ``name`` spells, case aside (``"IPG"`` is ``"ipg"``); a
+    ``ValueError`` ``unknown method 'x'; valid: ...`` (with the closest name, if one is close)
+    for any other."""
+    if name in valid:
+        return name
+    for v in valid:
+        if isinstance(name, str) and name.lower() == v.lower():
+            return v
+    raise ValueError(
+        f"unknown {kind} {name!r}; valid: {', '.join(valid)}" + did_you_mean(name, valid)
+    )
+
+
+def check_methods(
+    names: Sequence[str],
+    valid: Sequence[str] = (*PLANNER_NAMES, AS_SCENARIO),
+    option: str = "--methods",
+) -> list[str]:
+    """The methods ``names`` as :func:`method_name` spells them; a ``ValueError`` for an
+    unknown one or for one listed twice (``--methods lists a method twice``)."""
+    out = [method_name(m, valid) for m in names]
+    if len(set(out)) != len(out):
+        raise ValueError(f"{option} lists a method twice")
+    return out
 
 
 class ScenarioProblem(NamedTuple):
@@ -149,6 +187,8 @@ class Scenario:
 
     def with_method(self, method: str) -> Scenario:
         """The same scenario with every agent driven by ``method``."""
-        if method not in PLANNER_NAMES:
-            raise ScenarioError(f"unknown method {method!r}; valid: {', '.join(PLANNER_NAMES)}")
+        try:
+            method = method_name(method, PLANNER_NAMES)
+        except ValueError as e:
+            raise ScenarioError(str(e)) from None
         return replace(self, agents=tuple(replace(a, planner=method) for a in self.agents))

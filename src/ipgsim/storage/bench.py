@@ -34,7 +34,13 @@ from ipgsim.analysis.experiments import CaseResult, PolicyRun
 from ipgsim.core.perception import PerceptionConfig
 from ipgsim.planning.planners import ROW_SOLVES, PlannerConfig, row_mode
 from ipgsim.runtime.executors import check_jobs
-from ipgsim.scenarios.model import AS_SCENARIO, PLANNER_NAMES, Scenario, split_methods
+from ipgsim.scenarios.model import (
+    AS_SCENARIO,
+    PLANNER_NAMES,
+    Scenario,
+    check_methods,
+    split_methods,
+)
 from ipgsim.scenarios.paper import paper_cases
 from ipgsim.sim.loop import SimConfig
 from ipgsim.sim.outcome import steps_in
@@ -219,14 +225,11 @@ def load_policy_run(policy: str, agent: int, others: str, label: str) -> PolicyR
 
 
 def _methods(methods: str | Sequence[str]) -> list[str]:
-    ms = split_methods(methods) if isinstance(methods, str) else list(methods)
-    valid = (*PLANNER_NAMES, AS_SCENARIO)
-    bad = [m for m in ms if m not in valid]
-    if bad:
-        raise BenchError(f"unknown method {bad[0]!r}; valid: {', '.join(valid)}")
-    if len(set(ms)) != len(ms):
-        raise BenchError("--methods lists a method twice")
-    return ms
+    try:
+        ms = split_methods(methods) if isinstance(methods, str) else list(methods)
+        return check_methods(ms)
+    except ValueError as e:
+        raise BenchError(str(e)) from None
 
 
 def _cases(

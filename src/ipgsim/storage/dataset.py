@@ -55,7 +55,7 @@ import yaml
 from ipgsim.analysis.experiments import PolicyRun, check_label, policy_identity, run_case
 from ipgsim.analysis.metrics import (
     min_clearance,
-    obstacle_clearance,
+    min_obstacle_clearance,
     path_jerk,
     path_length,
     personal_space_time,
@@ -72,6 +72,8 @@ from ipgsim.scenarios.model import (
     PLANNER_NAMES,
     Scenario,
     ScenarioError,
+    check_methods,
+    did_you_mean,
     split_methods,
 )
 from ipgsim.scenarios.schema import read_scenario_data, resolve_scenario_path
@@ -196,6 +198,10 @@ class DatasetSpec:
         methods = self.methods
         if isinstance(methods, str):  # "ipg,vanilla" as on the command line, not 3 letters
             methods = [m.strip() for m in methods.split(",") if m.strip()]
+        # forgiving of case ("IPG"); an unknown name is left for validate() to report
+        methods = [
+            m.lower() if isinstance(m, str) and m.lower() in DATASET_METHODS else m for m in methods
+        ]
         object.__setattr__(self, "methods", tuple(methods))
         if self.engine == "auto" and isinstance(self.batch, int | np.integer):
             object.__setattr__(self, "engine", choose_engine(self.batch))
@@ -248,11 +254,10 @@ class DatasetSpec:
             )
         if not self.methods and self.policy is None:
             raise DatasetError("--methods needs at least one method")
-        bad = [m for m in self.methods if m not in DATASET_METHODS]
-        if bad:
-            raise DatasetError(f"unknown method {bad[0]!r}; valid: {', '.join(DATASET_METHODS)}")
-        if len(set(self.methods)) != len(self.methods):
-            raise DatasetError("--methods lists a method twice")
+        try:
+            check_methods(self.methods, DATASET_METHODS)
+        except ValueError as e:
+            raise DatasetError(str(e)) from None
         if self.policy is not None:
             if not isinstance(self.policy, PolicyRun):
                 raise DatasetError(
@@ -286,7 +291,10 @@ class DatasetSpec:
                 )
             first = fam.case(self.seed, 0, **dict(self.options))
         except ScenarioError as e:
-            raise DatasetError(str(e).replace("\n", "; ")) from None
+            hint = ""
+            if self.base is None and self.scenario not in family_names():
+                hint = did_you_mean(self.scenario, family_names())
+            raise DatasetError(str(e).replace("\n", "; ") + hint) from None
 
         agent = None if self.policy is None else self.policy.agent
         if agent is not None and (
@@ -320,7 +328,7 @@ class DatasetSpec:
             "batch": self.batch,
             "time_limit": self.time_limit,
             "engine": self.engine,
-            "sim": _plain(dataclasses.asdict(self.sim)),
+            "sim": run_folder.jsonable(dataclasses.asdict(self.sim)),
             **({"policy": policy_identity(self.policy)} if self.policy is not None else {}),
         }
 
@@ -361,21 +369,6 @@ class ShardTask:
         return {kind: f"{kind}-{self.name}.parquet" for kind in ("episodes", "trajectories")}
 
 
-def _plain(x: Any) -> Any:
-    """``x`` as it reads back from strict JSON (tuples as lists, non-finite floats as None)."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _opt(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(float(x)) else float(x)
-
-
 def _collisions(ep: Episode) -> int:
     """Distinct colliding agent pairs plus agent-obstacle and agent-boundary contacts."""
     sc = ep.scenario
@@ -408,9 +401,9 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
     o = ep.outcome()
     radii = np.array([a.radius for a in sc.params])
     clear = min_clearance(np.asarray(ep.states), radii)
-    obs = obstacle_clearance(ep.states, ep.scenario)
+    obs = min_obstacle_clearance(ep.states, ep.scenario)
     length = path_length(np.asarray(ep.states))
-    arr = [_opt(t) for t in o.arrival_times]
+    arr = [run_folder.finite_or_none(t) for t in o.arrival_times]
     got = [t for t in arr if t is not None]
     # the solver figures are the planning agents': a policy's agent has no solver
     planned = [i for i in range(sc.n_agents) if ep.planner_of(i) != "external"]
@@ -430,7 +423,7 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
         "ts": sc.ts,
         "time_limit": o.time_limit,
         "status": o.status,
-        "completion_time": _opt(o.completion_time),
+        "completion_time": run_folder.finite_or_none(o.completion_time),
         "end_time": float(o.end_time),
         "collision_time": round(o.collision.step * sc.ts, 10) if o.collision else None,
         "collision_kind": o.collision.kind if o.collision else None,
@@ -454,7 +447,7 @@ def episode_record(ep: Episode, spec: DatasetSpec, k: int, method: str) -> dict[
         "converged_fraction": float(np.mean(converged)) if it.size else None,
         "fallback_steps": int(fallback.any(axis=1).sum()) if it.size else 0,
         "faults": int(np.asarray(ep.faults).sum()) if ep.faults is not None else 0,
-        "violation_max": _opt(np.max(violation)) if it.size else None,
+        "violation_max": run_folder.finite_or_none(np.max(violation)) if it.size else None,
         "safety": [a.safety for a in sc.params],
         "failure": ep.failure,
         "scenario_yaml": yaml.safe_dump(
@@ -1051,6 +1044,8 @@ def spec_from_options(
     else:
         ms = list(methods)
     path = Path(scenario)
+    if scenario not in family_names() and scenario.lower() in family_names() and not path.exists():
+        scenario = scenario.lower()  # a family's name in any case (CIRCLE_SWAP)
     # a family or built-in name wins over a stray file of that name in the current folder
     is_file = path.suffix.lower() in (".yaml", ".yml", ".json") or (
         path.is_file() and scenario not in family_names()
@@ -1148,3 +1143,130 @@ def run_cases(
             if on_result:
                 on_result(r)
     return out
+
+
+def default_jobs() -> int:
+    """The CPUs this process may run on (its affinity, where the system tells it; else the
+    machine's): ``ipgsim generate``'s default ``--jobs``."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class GeneratePlan:
+    """What :func:`plan_generate` found: the validated ``spec``, the manifest already in the
+    folder (``old``; None where there is none), the local worker processes to start
+    (``jobs``; None: the executor's default, for a Dask scheduler) and the notes to show
+    before the work (``note: ...`` lines)."""
+
+    spec: DatasetSpec
+    old: dict[str, Any] | None
+    jobs: int | None
+    notes: tuple[str, ...] = ()
+
+
+def plan_generate(
+    scenario: str,
+    out: str | Path,
+    count: int = 16,
+    seed: int = 0,
+    methods: str | Sequence[str] | None = None,
+    batch: int = 16,
+    jobs: int | None = None,
+    dask: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    agents: int | None = None,
+    jitter: float | None = None,
+    time_limit: float | None = None,
+    engine: str = "auto",
+    sim: SimConfig | None = None,
+    policy: PolicyRun | None = None,
+) -> GeneratePlan:
+    """``ipgsim generate``'s options checked before any work (a :class:`DatasetError` in
+    one line for a bad one): the spec (:func:`spec_from_options`; ``methods`` None is
+    ``ipg``, or none beside a ``policy``), the folder (:func:`check_out`), the notes on a
+    resume and the local workers: ``jobs`` (default :func:`default_jobs`, unless ``dask``
+    names a scheduler or ``local``) checked and cut to the shards to compute."""
+    if methods is None:
+        methods = "" if policy is not None else "ipg"
+    spec = spec_from_options(
+        scenario, count, seed, methods, batch, agents, jitter, time_limit, engine, sim, policy
+    )
+    old = check_out(spec, out, resume, force)
+    notes = []
+    if old is None and resume:
+        # a mistyped --out would otherwise start a new dataset without a word
+        notes.append(f"note: --resume: {out} holds no dataset yet; starting one there")
+    for _label in (old or {}).get("stale_methods") or ():
+        what = {
+            "edited": f"the source of policy {_label!r} changed since {out} was started",
+            "added": f"{out} had no policy yet",
+            "another": f"{out} was started with another policy",
+        }[old.get("stale_why", "edited")]
+        notes.append(
+            f"note: --resume: {what}; its shards are computed again, the other methods' are kept"
+        )
+    if jobs is None and not dask:
+        jobs = default_jobs()
+    # a scheduler nobody answers at is refused only after --dask-timeout
+    if jobs is not None and (not dask or dask == "local"):
+        try:
+            check_jobs(jobs)
+        except ValueError as e:
+            raise DatasetError(str(e)) from None
+        jobs = min(jobs, len(spec.shards()))  # no idle worker processes
+    return GeneratePlan(spec, old, jobs, tuple(notes))
+
+
+def generated_line(manifest: dict[str, Any], out: str | Path, kept: int) -> str:
+    """The line that ends ``ipgsim generate``: the episodes and shards in ``out`` and, on a
+    resume, how many of them (``kept``) were there before."""
+    n = sum(e["episodes"]["rows"] for e in manifest["shards"])
+    k = len(manifest["shards"])
+    held = f"{n} episode{'s' * (n != 1)} in {k} shard{'s' * (k != 1)}"
+    if not kept:
+        return f"{held} written to {out}/ ({manifest['wall_s']:.1f} s)"
+    if kept == n:
+        return f"{out}/ already holds all {held}; nothing to compute"
+    return (
+        f"{held} in {out}/: {n - kept} computed now, {kept} kept from before "
+        f"({manifest['wall_s']:.1f} s)"
+    )
+
+
+#: The outcomes :func:`outcome_tally` counts in columns of their own; any other (a solver
+#: failure) is counted under ``other``.
+TALLY_OUTCOMES = ("success", "deadlock", "collision")
+
+
+def outcome_tally(out: str | Path) -> list[dict[str, Any]]:
+    """Every episode of the dataset in ``out`` counted by method (in the manifest's order):
+    ``method``, ``episodes``, one count per :data:`TALLY_OUTCOMES`, ``other`` and
+    ``mean_completion_s`` (the mean completion time of the successes, s; None without one)."""
+    out = Path(out)
+    m = read_manifest(out) or {}
+    columns = ["method", "status", "completion_time"]
+    tables = [pq.read_table(out / e["episodes"]["file"], columns=columns) for e in m["shards"]]
+    rows = pa.concat_tables(tables).to_pylist() if tables else []
+    order = list(dict.fromkeys([*(m.get("methods") or []), *(r["method"] for r in rows)]))
+    tally = []
+    for method in order:
+        mine = [r for r in rows if r["method"] == method]
+        if not mine:
+            continue
+        times = [r["completion_time"] for r in mine if r["status"] == "success"]
+        times = [t for t in times if t is not None and math.isfinite(t)]
+        counts = {s: sum(r["status"] == s for r in mine) for s in TALLY_OUTCOMES}
+        tally.append(
+            {
+                "method": method,
+                "episodes": len(mine),
+                **counts,
+                "other": len(mine) - sum(counts.values()),
+                "mean_completion_s": sum(times) / len(times) if times else None,
+            }
+        )
+    return tally

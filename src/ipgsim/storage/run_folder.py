@@ -44,7 +44,7 @@ import yaml
 
 from ipgsim.analysis.metrics import (
     min_clearance,
-    obstacle_clearance,
+    min_obstacle_clearance,
     path_jerk,
     path_length,
     personal_space_time,
@@ -134,18 +134,20 @@ def write_text(path: str | Path, text: str) -> Path:
 
 def write_json(path: str | Path, data: Any) -> Path:
     """Write strict JSON (NaN and infinities become null) atomically."""
-    return write_text(path, json.dumps(_jsonable(data), indent=1, allow_nan=False) + "\n")
+    return write_text(path, json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """``x`` as it reads back from strict JSON: dict keys as text, tuples and arrays as lists,
+    NumPy numbers as Python ones, NaN and infinities as None, anything else as its text."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, np.generic):
-        return _jsonable(x.item())
+        return jsonable(x.item())
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if x is None or isinstance(x, bool | int | float | str):
@@ -305,7 +307,10 @@ def write_scenario(sc: Scenario, path: str | Path) -> Path:
     )
 
 
-def _none_if_nan(x: float) -> float | None:
+def finite_or_none(x: float | None) -> float | None:
+    """``x`` as a Python float, or None where it is None, NaN or infinite (strict JSON)."""
+    if x is None:
+        return None
     x = float(x)
     return x if math.isfinite(x) else None
 
@@ -315,10 +320,10 @@ def _stats(x: np.ndarray) -> dict[str, float | None]:
     if x.size == 0:
         return {"mean": None, "p50": None, "p95": None, "max": None}
     return {
-        "mean": _none_if_nan(x.mean()),
-        "p50": _none_if_nan(np.percentile(x, 50)),
-        "p95": _none_if_nan(np.percentile(x, 95)),
-        "max": _none_if_nan(x.max()),
+        "mean": finite_or_none(x.mean()),
+        "p50": finite_or_none(np.percentile(x, 50)),
+        "p95": finite_or_none(np.percentile(x, 95)),
+        "max": finite_or_none(x.max()),
     }
 
 
@@ -345,7 +350,7 @@ def summary(
     o = ep.outcome(time_limit)
     radii = np.array([a.radius for a in sc.params])
     clear = min_clearance(np.asarray(ep.states), radii)
-    obs = obstacle_clearance(ep.states, ep.scenario)
+    obs = min_obstacle_clearance(ep.states, ep.scenario)
     length = path_length(np.asarray(ep.states))
     jerk = path_jerk(ep.states, sc.ts)
     personal = personal_space_time(ep.states, radii, sc.ts)
@@ -354,9 +359,9 @@ def summary(
         it = np.asarray(ep.iterations)[:, sl]
         return {
             "iterations": _stats(it),
-            "converged_fraction": _none_if_nan(np.mean(ep.converged[:, sl])) if it.size else None,
+            "converged_fraction": finite_or_none(np.mean(ep.converged[:, sl])) if it.size else None,
             "fallback_steps": int(np.sum(ep.fallback[:, sl])),
-            "violation_max": _none_if_nan(np.max(ep.violation[:, sl])) if it.size else None,
+            "violation_max": finite_or_none(np.max(ep.violation[:, sl])) if it.size else None,
             "solve_ms": _stats(np.asarray(ep.solve_ms)[:, sl]),
         }
 
@@ -386,8 +391,8 @@ def summary(
                 "safety": a.params.safety,
                 "radius": a.params.radius,
                 "arrival_time": o.arrival_times[i],
-                "min_clearance_agents": _none_if_nan(clear[i]),
-                "min_clearance_obstacles": _none_if_nan(obs[i]),
+                "min_clearance_agents": finite_or_none(clear[i]),
+                "min_clearance_obstacles": finite_or_none(obs[i]),
                 "path_length": float(length[i]),
                 "jerk_mean": float(jerk[i]),
                 "personal_space_time": float(personal[i]),
