@@ -273,7 +273,7 @@ def test_cli_run_smoke(tmp_path, monkeypatch, capsys) -> None:
     names = {p.name for p in out.iterdir()}
     assert names == {
         "trajectories.parquet", "plans.npz", "eth_ucy.txt", "scenario.yaml", "summary.json",
-        "snapshot.png", "animation.gif", "animation.mp4",
+        "snapshot.png", "animation.gif", "animation.mp4", ".ipgsim-run",
     }  # fmt: skip
     assert names == set(cli.RUN_FILES)  # what --force replaces is what a run writes
     ep = run_folder.load_run(out)

@@ -46,7 +46,11 @@ def _root(
     version: Annotated[
         bool,
         typer.Option(
-            "--version", callback=_show_version, is_eager=True, help="Print the version and exit."
+            "--version",
+            callback=_show_version,
+            is_eager=True,
+            metavar="",  # a flag: no "<bool>" after it in the help
+            help="Print the version and exit.",
         ),
     ] = False,
 ) -> None:
@@ -68,6 +72,8 @@ ON_ABORT: dict[str, str | None] = {"hint": None}  # what main() says after Ctrl-
 # and "out": the output path last checked, which main() names when the disk fills up
 FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
+# what `run` leaves in its folder, so that it knows the folder for its own when run again
+RUN_MARKER = ".ipgsim-run"
 # What a run / a report / a sweep writes into its folder: with --force these replace an
 # earlier run's, and those this run does not write (an animation, a sweep value) go
 RUN_FILES = (
@@ -79,6 +85,7 @@ RUN_FILES = (
     "snapshot.png",
     "animation.gif",
     "animation.mp4",
+    RUN_MARKER,
 )
 REPORT_FILES = ("report.md", "outcomes.png", "extra_time.png")
 SWEEP_FILES = ("sweep.json", "sweep.png", "Q=*", "D=*", "s=*")  # a folder per SWEEP_PARAMS value
@@ -407,9 +414,13 @@ def load_for_cli(name: str, method: str | None, time_limit: float | None):
     import math
 
     from ipgsim import scenarios
+    from ipgsim.scenarios.model import method_name
 
-    if method is not None and method not in scenarios.PLANNER_NAMES:
-        raise UsageError(f"unknown method {method!r}; valid: {', '.join(scenarios.PLANNER_NAMES)}")
+    if method is not None:
+        try:
+            method = method_name(method, scenarios.PLANNER_NAMES)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise UsageError(f"--time-limit must be a positive number of seconds, not {time_limit}")
     sc = scenarios.load_scenario(name)

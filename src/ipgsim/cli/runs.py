@@ -15,6 +15,7 @@ from ipgsim.cli.common import (
     PLOT_ANIMATIONS,
     PLOT_PANELS,
     RUN_FILES,
+    RUN_MARKER,
     NeighborsOption,
     ObstacleAgentsOption,
     RowSolvesOption,
@@ -25,6 +26,7 @@ from ipgsim.cli.common import (
     note_ipg_only,
     planner_config,
     planner_options,
+    print_error,
     staged,
 )
 
@@ -36,7 +38,10 @@ def run_cmd(
         typer.Option(help="Planner for every agent (default: each agent's own planner)."),
     ] = None,
     seed: Annotated[
-        int | None, typer.Option(help="Seed recorded with the run (the simulation is exact).")
+        int | None,
+        typer.Option(
+            help="Recorded with the run only: nothing in a run is random, so it changes nothing."
+        ),
     ] = None,
     out: Annotated[
         Path | None,
@@ -58,31 +63,35 @@ def run_cmd(
     neighbors: NeighborsOption = "4",
     row_solves: RowSolvesOption = "auto",
 ) -> None:
-    """Simulate one scenario: figure, animation, summary.json and data into a folder."""
+    """Simulate one scenario: figure, animation, summary.json and data into a folder.
+
+    Run again, it replaces the files of the folder it wrote before (its default folder or
+    --out); a folder it did not write needs --force."""
+    t0 = time.perf_counter()
     common.setup()
-    from ipgsim.sim.loop import SimConfig, run
+    from ipgsim.sim.loop import SimConfig
     from ipgsim.storage import run_folder
 
     if seed is not None:
         check_seed(seed)
+        print_error(
+            f"note: --seed {seed} is only recorded: nothing in a run is random (a scenario runs "
+            "the same every time), so it changes nothing"
+        )
     planner = planner_config(row_solves, obstacle_agents, neighbors)
     sc = load_for_cli(scenario, method, time_limit)
     note_ipg_only(planner, sc.planners)
-    label = method or run_folder.method_label(sc)
+    label = method.lower() if method else run_folder.method_label(sc)  # --method IPG: ipg
     given = out is not None
     out = out or Path("ipgsim-run") / f"{sc.name}-{label}"
-    check_out(out, force, given=given)
-    with console.status(f"simulating {sc.name} ({label}; the first run compiles)..."):
-        ep = run(sc, SimConfig(planner=planner))
+    check_out(out, force or _an_earlier_run(out), given=given)
+    ep, stop = _simulate(sc, SimConfig(planner=planner), label)
     ep.info.update(method=label, seed=seed, planner=planner_options(planner))
     with staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, label, seed, animation)
-    o = ep.outcome()
-    console.print(
-        f"[bold]{sc.name}[/] ({label}): {o.status}"
-        + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
-        + f" ({ep.n_steps} steps, wall {ep.wall_s:.1f} s)"
-    )
+        (stage / RUN_MARKER).write_text(MARKER_TEXT)
+    console.print(_status_line(ep, label, t0))
+    console.print(_stop_line(ep, stop), highlight=False)
     _print_files(out, files)
 
 
@@ -103,22 +112,72 @@ def demo(
     check_out(out, force or _an_earlier_demo(out), given=given)
     common.setup()
     from ipgsim import scenarios
-    from ipgsim.sim.loop import run
 
     sc = scenarios.load_scenario("narrow_way")
-    with console.status("simulating narrow_way with IPG agents (first run compiles)..."):
-        ep = run(sc)
+    ep, stop = _simulate(sc, None, "ipg")
     ep.info.update(method="ipg", seed=None, command="demo")
     with staged(out, RUN_FILES) as stage:
         files = _write_outputs(ep, stage, "ipg", None, animation=True, mp4=False)
+    console.print(_status_line(ep, "ipg", t0))
+    console.print(_stop_line(ep, stop), highlight=False)
+    _print_files(out, files)
+
+
+MARKER_TEXT = "written by 'ipgsim run': running it again replaces this folder's run files\n"
+
+STOP_REASONS = {
+    "success": "every agent reached its goal",
+    "collision": "a collision",
+    "failure": "a solver failure",
+    None: "the time limit",
+}
+
+
+def _simulate(sc, config, label: str):
+    """:func:`ipgsim.sim.run` (the same steps) with a progress bar of the steps and the
+    simulated time; returns the episode and why it stopped (:attr:`ClosedLoop.stop`)."""
+    from ipgsim.sim.loop import ClosedLoop
+
+    loop = ClosedLoop(sc, config)
+    limit = loop.n_steps * sc.ts
+    with common.progress() as prog:
+        task = prog.add_task(f"{sc.name} ({label}; the first steps compile)", total=loop.n_steps)
+        t_start = time.perf_counter()
+        for _ in range(loop.n_steps):
+            stop = loop.step()
+            shown = f"{sc.name} ({label}) t = {loop.k * sc.ts:.1f} of {limit:.1f} s"
+            prog.update(task, completed=loop.k, description=shown)
+            if stop is not None:
+                break
+        ep = loop.episode(time.perf_counter() - t_start)
+    return ep, loop.stop
+
+
+def _status_line(ep, label: str, t0: float) -> str:
+    """``narrow_way (ipg): success in 7.9 s (80 steps; simulation 3.1 s, total 5.2 s)``: the
+    outcome, then the wall time of the simulation and of the whole command."""
     o = ep.outcome()
-    console.print(
-        f"[bold]{sc.name}[/]: {o.status}"
+    return (
+        f"[bold]{ep.scenario.name}[/] ({label}): {o.status}"
         + (f" in {o.completion_time:.1f} s" if o.completion_time else "")
-        + f" ({ep.n_steps} steps, simulation {ep.wall_s:.1f} s, total "
+        + f" ({ep.n_steps} steps; simulation {ep.wall_s:.1f} s, total "
         f"{time.perf_counter() - t0:.1f} s)"
     )
-    _print_files(out, files)
+
+
+def _stop_line(ep, stop: str | None) -> str:
+    """Why the simulation stopped, and when (simulated time)."""
+    return f"stopped at t = {ep.n_steps * ep.scenario.ts:.1f} s: {STOP_REASONS[stop]}"
+
+
+def _an_earlier_run(out: Path) -> bool:
+    """Whether ``out`` is a folder an earlier ``ipgsim run`` wrote (it holds
+    :data:`RUN_MARKER`): run again, it replaces that run's files instead of asking for
+    ``--force`` (other files in the folder stay, as with ``--force``)."""
+    try:
+        return out.is_dir() and (out / RUN_MARKER).is_file()
+    except OSError:  # a name too long: check_out says so
+        return False
 
 
 def _an_earlier_demo(out: Path) -> bool:

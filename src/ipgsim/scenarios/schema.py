@@ -48,6 +48,7 @@ from ipgsim.scenarios.model import (
     Scenario,
     ScenarioError,
     ScenarioProblem,
+    did_you_mean,
 )
 
 DATA = resources.files("ipgsim") / "data"
@@ -183,6 +184,14 @@ class AgentDefaults(_Strict):
     u_min: Vec2 | None = Field(default=None, description="lower input bounds [accel, yaw_rate]")
     u_max: Vec2 | None = Field(default=None, description="upper input bounds [accel, yaw_rate]")
     planner: Planner | None = Field(default=None, description="the method that drives the agent")
+
+    @field_validator("planner", mode="before")
+    @classmethod
+    def _planner_case(cls, v: Any) -> Any:
+        """A planner name in any case (``IPG``) as the planner's own."""
+        if isinstance(v, str) and v.lower() in PLANNER_NAMES:
+            return v.lower()
+        return v
 
     @field_validator("v_bounds")
     @classmethod
@@ -642,7 +651,8 @@ def _message(err: dict[str, Any]) -> str:
     if kind == "missing":
         return "required, but missing"
     if kind == "literal_error" and name == "planner":
-        return f"unknown planner {x!r}; valid: {', '.join(PLANNER_NAMES)}"
+        hint = did_you_mean(x, PLANNER_NAMES) if isinstance(x, str) else ""
+        return f"unknown planner {x!r}; valid: {', '.join(PLANNER_NAMES)}{hint}"
     if kind in ("too_short", "too_long"):
         n = ctx.get("min_length", ctx.get("max_length"))
         got = ctx.get("actual_length")
@@ -853,10 +863,13 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     path = Path(name_or_path)
     if not path.exists() and str(name_or_path) in builtin_names():
         return builtin_path(str(name_or_path))
+    if not path.exists() and str(name_or_path).lower() in builtin_names():  # NARROW_WAY
+        return builtin_path(str(name_or_path).lower())
     if not path.exists():
         raise ScenarioError(
             f"{name_or_path}: no such file or built-in scenario "
-            f"(built-ins: {', '.join(builtin_names())})",
+            f"(built-ins: {', '.join(builtin_names())})"
+            + did_you_mean(str(name_or_path), builtin_names()),
             source=str(name_or_path),
         )
     return path
