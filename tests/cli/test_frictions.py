@@ -127,3 +127,18 @@ def test_version_is_a_flag_in_the_help(monkeypatch, capsys):
     assert "<bool>" not in line and "Print the version and exit." in line
     code, out, _ = run_cli(monkeypatch, capsys, "--version")
     assert code == 0 and re.fullmatch(r"ipgsim \S+\n", out)
+
+
+def test_run_sizes_its_animation_and_refuses_a_size_out_of_range(tmp_path, monkeypatch, capsys):
+    from PIL import Image
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli.common, "setup", lambda: None)
+    path = _tiny(tmp_path)
+    code, _, err = run_cli(monkeypatch, capsys, "run", str(path), "--size", "10")
+    assert code == 2 and err == "error: --size must be between 64 and 4096 pixels, not 10\n"
+    assert not (tmp_path / "ipgsim-run").exists()  # nothing written
+    code, _, err = run_cli(monkeypatch, capsys, "run", str(path), "--size", "300", "--out", "r")
+    assert code == 0, err
+    with Image.open(tmp_path / "r" / "animation.gif") as gif:
+        assert min(gif.size) == 300

@@ -382,6 +382,18 @@ def load_policy(policy: str, agent: int, others: str, label: str):
         return bench.load_policy_run(policy, agent, others, label)
 
 
+FrameSizeOption = Annotated[
+    int | None,
+    typer.Option(help="The animation's frame size: its short side in pixels (default 720)."),
+]
+
+
+def check_frame_size(size: int | None) -> None:
+    """``--size`` of an animation: 64 to 4096 pixels on the short side."""
+    if size is not None and not 64 <= size <= 4096:
+        raise UsageError(f"--size must be between 64 and 4096 pixels, not {size}")
+
+
 def check_seed(seed: int) -> None:
     """A seed the files can record (:func:`ipgsim.storage.bench.check_seed`)."""
     from ipgsim.storage import bench

@@ -16,9 +16,11 @@ from ipgsim.cli.common import (
     PLOT_PANELS,
     RUN_FILES,
     RUN_MARKER,
+    FrameSizeOption,
     NeighborsOption,
     ObstacleAgentsOption,
     RowSolvesOption,
+    check_frame_size,
     check_out,
     check_seed,
     console,
@@ -53,6 +55,7 @@ def run_cmd(
     animation: Annotated[
         bool, typer.Option("--animation/--no-animation", help="Write animation.gif and .mp4.")
     ] = True,
+    size: FrameSizeOption = None,
     time_limit: Annotated[
         float | None, typer.Option(help="Run this long (s); default the scenario's limit.")
     ] = None,
@@ -68,6 +71,7 @@ def run_cmd(
     Run again, it replaces the files of the folder it wrote before (its default folder or
     --out); a folder it did not write needs --force."""
     t0 = time.perf_counter()
+    check_frame_size(size)
     common.setup()
     from ipgsim.sim.loop import SimConfig
     from ipgsim.storage import run_folder
@@ -88,7 +92,7 @@ def run_cmd(
     ep, stop = _simulate(sc, SimConfig(planner=planner), label)
     ep.info.update(method=label, seed=seed, planner=planner_options(planner))
     with staged(out, RUN_FILES) as stage:
-        files = _write_outputs(ep, stage, label, seed, animation)
+        files = _write_outputs(ep, stage, label, seed, animation, size=size)
         (stage / RUN_MARKER).write_text(MARKER_TEXT)
     console.print(_status_line(ep, label, t0))
     console.print(_stop_line(ep, stop), highlight=False)
@@ -102,11 +106,13 @@ def demo(
     force: Annotated[
         bool, typer.Option(help="Write into an existing, non-empty --out folder.")
     ] = False,
+    size: FrameSizeOption = None,
 ) -> None:
     """Run the narrow way with IPG agents: figure, animation and data into OUT.
 
     The trajectory data go in the formats of `ipgsim run`."""
     t0 = time.perf_counter()
+    check_frame_size(size)
     given = out is not None
     out = out if given else Path("ipgsim-demo")
     check_out(out, force or _an_earlier_demo(out), given=given)
@@ -117,7 +123,7 @@ def demo(
     ep, stop = _simulate(sc, None, "ipg")
     ep.info.update(method="ipg", seed=None, command="demo")
     with staged(out, RUN_FILES) as stage:
-        files = _write_outputs(ep, stage, "ipg", None, animation=True, mp4=False)
+        files = _write_outputs(ep, stage, "ipg", None, animation=True, mp4=False, size=size)
     console.print(_status_line(ep, "ipg", t0))
     console.print(_stop_line(ep, stop), highlight=False)
     _print_files(out, files)
@@ -202,7 +208,13 @@ def _an_earlier_demo(out: Path) -> bool:
 
 
 def _write_outputs(
-    ep, out: Path, method: str, seed: int | None, animation: bool, mp4: bool = True
+    ep,
+    out: Path,
+    method: str,
+    seed: int | None,
+    animation: bool,
+    mp4: bool = True,
+    size: int | None = None,
 ) -> dict[str, Path]:
     """Data files, the snapshot figure and (optionally) the animation of one run."""
     from ipgsim import viz
@@ -216,7 +228,12 @@ def _write_outputs(
         paths = [out / "animation.gif"] + ([out / "animation.mp4"] if mp4 else [])
         with common.progress() as prog:
             task = prog.add_task("animation", total=len(ep.states))
-            viz.animate(ep, paths, progress=lambda done, total: prog.update(task, completed=done))
+            viz.animate(
+                ep,
+                paths,
+                size=size,
+                progress=lambda done, total: prog.update(task, completed=done),
+            )
         files["animation"] = paths[0]
         if mp4:
             files["video"] = paths[1]
