@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 
 import pytest
 
 from ipgsim import cli
 from ipgsim.storage import bench
+from support import run_cli
 
 # two narrow-way cases drawn by the paper's sampler, 3 s each, two cheap methods
 ARGS = ("--cases", "random", "--trials", "2", "--time-limit", "3", "--max-time", "3")
@@ -18,15 +18,8 @@ SPEC = bench.BenchSpec(cases="random", trials=2, time_limit=3, max_time=3, metho
 
 
 def _main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["ipgsim", *args])
-    monkeypatch.setenv("IPGSIM_CACHE", "")
     monkeypatch.setattr(cli.common, "setup", lambda: None)
-    monkeypatch.setattr(cli.entry, "_exit_now", sys.exit)
-    with pytest.raises(SystemExit) as e:
-        cli.main()
-        sys.exit(0)
-    out, err = capsys.readouterr()
-    return e.value.code, out, err
+    return run_cli(monkeypatch, capsys, *args)
 
 
 def _same(payload: dict) -> dict:
