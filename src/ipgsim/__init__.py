@@ -1,12 +1,17 @@
 """ipgsim: multi-agent navigation interactions generated with Imagined Potential Games.
 
-Importing the package switches JAX to float64: the iLQR games converge to far worse optima in
-float32 (docs/model.md, "Solver"), so double precision is part of the method.
+Importing the package switches JAX to float64 (at once if JAX is already imported, else through
+``JAX_ENABLE_X64`` when it is): the iLQR games converge to far worse optima in float32
+(docs/model.md, "Solver"), so double precision is part of the method.
 """
 
-import jax
+import os
+import sys
 
-jax.config.update("jax_enable_x64", True)
+if "jax" in sys.modules:  # JAX came first: switch it now
+    sys.modules["jax"].config.update("jax_enable_x64", True)
+else:  # JAX reads this when it is imported, so a command that needs no JAX never imports it
+    os.environ["JAX_ENABLE_X64"] = "true"
 
 __version__ = "0.1.0"
 

@@ -142,3 +142,22 @@ def test_run_sizes_its_animation_and_refuses_a_size_out_of_range(tmp_path, monke
     assert code == 0, err
     with Image.open(tmp_path / "r" / "animation.gif") as gif:
         assert min(gif.size) == 300
+
+
+def test_the_cli_imports_no_jax_until_a_command_needs_it_and_ipgsim_still_means_float64():
+    """``ipgsim --version`` (and every command's parsing) loads no JAX; ``import ipgsim``
+    still switches JAX to float64, whether JAX is imported after it or before."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, ipgsim.cli; assert 'jax' not in sys.modules, 'jax imported'; "
+        "import jax.numpy as jnp; assert jnp.zeros(1).dtype == 'float64'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    code = "import jax, ipgsim, jax.numpy as jnp; assert jnp.zeros(1).dtype == 'float64'"
+    subprocess.run([sys.executable, "-c", code], check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "ipgsim", "--version"], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.startswith("ipgsim ")
