@@ -495,28 +495,32 @@ def legend_handles(ep: Episode, with_planner: bool = True, ego: int | None = Non
         else:
             label += f" (s = {a.params.safety:g} m)"
         hs.append(Patch(fc=mcolors.to_rgba(agent_color(i), 0.55), ec=agent_color(i), label=label))
+    return hs + _style_handles(ep, ego, short=False)
+
+
+def _style_handles(ep: Episode, ego: int | None, short: bool) -> list:
+    """The legend's line-style entries, in grey (``short``: the labels of a frame's legend)."""
     g = "#555555"
-    hs.append(Line2D([], [], color=g, lw=1.6, label="past path"))
+
+    def name(full: str, brief: str) -> str:
+        return brief if short else full
+
+    hs: list = [Line2D([], [], color=g, lw=1.6, label=name("past path", "path"))]
     if ep.plans is not None:  # a dataset's episode, or a run without plans, has none to show
-        hs.append(
-            Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label="own plan (dark dotted)")
-        )
+        label = name("own plan (dark dotted)", "own plan")
+        hs.append(Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label=label))
     if ep.predictions is not None:
-        label = "predictions (light dotted)"
+        label = name("predictions (light dotted)", "predictions")
         hs.append(Line2D([], [], color=light(g), lw=1.8, ls=PREDICTION_DOTS, label=label))
+    circle = name("safety circle (radius s/2)", "safety circle (s/2)")
     hs += [
-        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle (radius s/2)"),
+        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label=circle),
         Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
         Line2D([], [], marker="*", ms=10, mfc=g, mec="black", mew=0.6, ls="none", label="goal"),
     ]
     if ego is not None:
-        hs.append(
-            Patch(
-                fc=mcolors.to_rgba(g, 0.15),
-                ec=mcolors.to_rgba(g, 0.3),
-                label=f"faded: not seen by agent {ego}",
-            )
-        )
+        label = name(f"faded: not seen by agent {ego}", "faded: unseen")
+        hs.append(Patch(fc=mcolors.to_rgba(g, 0.15), ec=mcolors.to_rgba(g, 0.3), label=label))
     return hs
 
 
@@ -576,21 +580,7 @@ def compact_handles(ep: Episode, with_planner: bool = True, ego: int | None = No
             label = f"{i}: {planner}, s = {s:g} m" if planner else f"{i}: s = {s:g} m"
             c = agent_color(i)
             hs.append(Patch(fc=mcolors.to_rgba(c, 0.55), ec=c, label=label))
-    hs.append(Line2D([], [], color=g, lw=1.6, label="path"))
-    if ep.plans is not None:
-        hs.append(Line2D([], [], color=dark(g), lw=1.8, ls=PLAN_DOTS, label="own plan"))
-    if ep.predictions is not None:
-        hs.append(Line2D([], [], color=light(g), lw=1.8, ls=PREDICTION_DOTS, label="predictions"))
-    hs += [
-        Line2D([], [], color=g, lw=0.9, ls=(0, (4, 3)), label="safety circle (s/2)"),
-        Line2D([], [], marker="s", ms=5, mfc="white", mec=g, ls="none", label="start"),
-        Line2D([], [], marker="*", ms=10, mfc=g, mec="black", mew=0.6, ls="none", label="goal"),
-    ]
-    if ego is not None:
-        hs.append(
-            Patch(fc=mcolors.to_rgba(g, 0.15), ec=mcolors.to_rgba(g, 0.3), label="faded: unseen")
-        )
-    return hs
+    return hs + _style_handles(ep, ego, short=True)
 
 
 def check_size(size: int) -> int:
